@@ -479,9 +479,16 @@ def replay(
 
         def write_pending() -> None:
             if writer is not None:
-                for topic, msg, t in sorted(pending, key=lambda item: item[2]):
-                    writer.write(topic, msg, t)
+                writer.write_many(
+                    bags.serialized(topic, msg, t)
+                    for topic, msg, t in sorted(pending, key=lambda item: item[2])
+                )
             pending.clear()
+
+        def copy(batch: list[bags.RawMessage]) -> None:
+            """The input messages into the output bag, before the window's derived ones."""
+            if writer is not None:
+                writer.write_many(batch)
 
         bus = Bus()
         for stage in stage_list:
@@ -489,20 +496,21 @@ def replay(
                 stage.start(dict(reader.topics), bus)
         try:
             bar = _progress(reader.message_count, progress)
-            start, raw, n, done = None, {}, 0, 0
+            start, raw, batch, n, done = None, {}, [], 0, 0
             for m in reader.raw_messages():
                 if start is None:
                     start = m.log_time_ns
                 elif m.log_time_ns >= start + window_ns:
+                    copy(batch)
                     flush(start, raw)
                     bar.update(n - done)
                     done = n
                     start += (m.log_time_ns - start) // window_ns * window_ns
-                    raw = {}
+                    raw, batch = {}, []
                 raw.setdefault(m.topic, []).append(m)
-                if writer is not None:
-                    writer.write_raw(m)
+                batch.append(m)
                 n += 1
+            copy(batch)
             if raw:
                 flush(start, raw)
             for stage in stage_list:

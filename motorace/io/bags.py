@@ -22,13 +22,14 @@ from __future__ import annotations
 import contextlib
 import heapq
 import math
+import operator
 import shutil
 import struct
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
@@ -54,6 +55,7 @@ __all__ = [
     'labelled_array_msg',
     'navsatfix_msg',
     'read_series',
+    'serialized',
     'stamp_ns',
     'synthetic_session',
     'timing_stats',
@@ -91,9 +93,12 @@ def typestore() -> Any:
     return get_typestore(Stores.ROS2_JAZZY)
 
 
-@dataclass(frozen=True, slots=True)
-class RawMessage:
-    """One serialised message: topic, type, receive time [ns] and CDR bytes."""
+class RawMessage(NamedTuple):
+    """One serialised message: topic, type, receive time [ns] and CDR bytes.
+
+    An immutable named tuple rather than a dataclass: a replay makes one per message of
+    the log (hundreds of thousands), and a tuple is built three times faster.
+    """
 
     topic: str
     msgtype: str
@@ -103,6 +108,16 @@ class RawMessage:
     def decode(self) -> Any:
         """Deserialise to the Jazzy ``rosbags`` message dataclass."""
         return typestore().deserialize_cdr(self.data, self.msgtype)
+
+
+def serialized(topic: str, msg: Any, log_time_ns: int) -> RawMessage:
+    """A ``rosbags`` message serialised as CDR, for ``topic`` at receive time ``log_time_ns``."""
+    return RawMessage(
+        topic,
+        msg.__msgtype__,
+        int(log_time_ns),
+        bytes(typestore().serialize_cdr(msg, msg.__msgtype__)),
+    )
 
 
 def stamp_ns(msg: Any) -> int:
@@ -191,6 +206,7 @@ class BagReader:
         self.undecodable: dict[str, int] = {}
         self._reader: Any = None
         self._recovered: list[RawMessage] | None = None
+        self._index: _McapIndex | None = None
         try:
             from rosbags.rosbag2 import Reader
 
@@ -205,6 +221,9 @@ class BagReader:
                 (c.msgtype for c in reader.connections),
                 {c.msgtype: c.msgdef.data for c in reader.connections},
             )
+            files = _storage_files(self.path)
+            if len(files) == 1 and self.kind == 'mcap':
+                self._index = _McapIndex.load(files[0])
         except Exception as exc:  # any failure means: recover what is intact
             self._close_reader()
             self._recover(exc)
@@ -320,9 +339,17 @@ class BagReader:
         expected = sum(c.msgcount for c in conns)
         got, last = 0, -1
         try:
-            for conn, timestamp, data in self._reader.messages(connections=conns):
-                got, last = got + 1, timestamp
-                yield RawMessage(conn.topic, conn.msgtype, timestamp, bytes(data))
+            if self._index is not None:
+                problems: list[str] = []
+                for chunk in self._index.chunks(wanted, problems):
+                    yield from chunk
+                    got, last = got + len(chunk), chunk[-1].log_time_ns if chunk else last
+                    if problems:
+                        self.damage = f'{self.path}: {"; ".join(problems)}'
+            else:
+                for conn, timestamp, data in self._reader.messages(connections=conns):
+                    got, last = got + 1, timestamp
+                    yield RawMessage(conn.topic, conn.msgtype, timestamp, bytes(data))
         except Exception as exc:  # report the damage, keep what was read
             self.damage = f'{self.path}: read stopped after {got} messages ({exc})'
             if self.kind == 'mcap':
@@ -334,8 +361,9 @@ class BagReader:
                     if m.log_time_ns > last and (wanted is None or m.topic in wanted):
                         got += 1
                         yield m
-        if got < expected and self.damage is None:
-            self.damage = f'{self.path}: {expected - got} indexed messages unreadable'
+        if got < expected:
+            lost = f'{expected - got} indexed messages unreadable'
+            self.damage = f'{self.damage}, {lost}' if self.damage else f'{self.path}: {lost}'
 
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[tuple[RawMessage, Any]]:
         """``(raw, decoded)`` pairs in time order; undecodable ones skipped and counted."""
@@ -346,6 +374,130 @@ class BagReader:
                 self.undecodable[raw.topic] = self.undecodable.get(raw.topic, 0) + 1
                 continue
             yield raw, msg
+
+
+_U64 = struct.Struct('<Q')
+_MSG_HEAD = struct.Struct('<HIQ')  # message record: channel id, sequence, log time
+_CHUNK_HEAD = struct.Struct('<QQQI')  # chunk record: start, end, uncompressed size, CRC
+_FOOTER = 1 + 8 + 20 + len(_MCAP_MAGIC)  # footer record and the closing magic
+
+
+@dataclass(frozen=True, kw_only=True)
+class _McapIndex:
+    """Channels and chunks of an indexed MCAP file, from its summary section.
+
+    The fast sequential read of a sound file: chunks in file order, each read once and its
+    message records parsed directly. Used only when the chunks follow one another in time
+    (each starts at or after the end of the ones before), so chunk order is time order and
+    sorting within each chunk gives the receive-time order of the ``rosbags`` reader.
+    """
+
+    path: Path
+    channels: dict[int, tuple[str, str]]
+    chunks_at: tuple[tuple[int, frozenset[int]], ...]  # chunk offset, its channel ids
+
+    @classmethod
+    def load(cls, path: Path) -> _McapIndex | None:
+        """The index, or None (no summary, no chunk index, chunks overlapping in time)."""
+        with path.open('rb') as f:
+            size = f.seek(0, 2)
+            if size < len(_MCAP_MAGIC) + _FOOTER:
+                return None
+            f.seek(size - _FOOTER)
+            tail = f.read(_FOOTER)
+            (start,) = _U64.unpack_from(tail, 9)
+            if tail[0] != 0x02 or not tail.endswith(_MCAP_MAGIC) or not 0 < start < size:
+                return None
+            f.seek(start)
+            summary = f.read(size - _FOOTER - start)
+        schemas: dict[int, str] = {}
+        channels: dict[int, tuple[str, str]] = {}
+        chunks: list[tuple[int, int, int, frozenset[int]]] = []
+        pos = 0
+        while pos + 9 <= len(summary):
+            op = summary[pos]
+            body, pos = pos + 9, pos + 9 + _U64.unpack_from(summary, pos + 1)[0]
+            if op == 0x03:
+                schemas[struct.unpack_from('<H', summary, body)[0]] = _string(summary, body + 2)[0]
+            elif op == 0x04:
+                cid, sid = struct.unpack_from('<HH', summary, body)
+                channels[cid] = (_string(summary, body + 4)[0], schemas.get(sid, ''))
+            elif op == 0x08:
+                t0, t1, offset, _, n = struct.unpack_from('<QQQQI', summary, body)
+                ids = struct.unpack_from('<' + 'HQ' * (n // 10), summary, body + 36)[::2]
+                chunks.append((offset, t0, t1, frozenset(ids)))
+        chunks.sort()
+        ends = np.maximum.accumulate([c[2] for c in chunks]) if chunks else []
+        if not chunks or any(c[1] < e for c, e in zip(chunks[1:], ends[:-1], strict=True)):
+            return None
+        return cls(path=path, channels=channels, chunks_at=tuple((c[0], c[3]) for c in chunks))
+
+    def chunks(self, topics: set[str] | None, problems: list[str]) -> Iterator[list[RawMessage]]:
+        """The messages of ``topics`` (None: all) of each chunk, in receive-time order.
+
+        A damaged chunk gives its messages before the damage and appends the problem to
+        ``problems``; the chunks after it are still read (the summary says where they are).
+        """
+        from rosbags.rosbag2.storage_mcap import decompress
+
+        wanted = {
+            cid: ch for cid, ch in self.channels.items() if topics is None or ch[0] in topics
+        }
+        with self.path.open('rb') as f:
+            for offset, ids in self.chunks_at:
+                if ids.isdisjoint(wanted):
+                    continue
+                f.seek(offset)
+                head = f.read(9)
+                try:
+                    if len(head) < 9 or head[0] != 0x06:
+                        raise ValueError('no chunk record there')
+                    body = f.read(_U64.unpack_from(head, 1)[0])
+                    _, _, usize, crc = _CHUNK_HEAD.unpack_from(body, 0)
+                    compression, p = _string(body, 28)
+                    (clen,) = _U64.unpack_from(body, p)
+                    data = body[p + 8 : p + 8 + clen]
+                    inner = decompress(data, compression, usize, crc) if compression else data
+                except Exception as exc:  # struct, decoding, decompression, size errors
+                    problems.append(f'chunk at byte {offset} unreadable ({exc})')
+                    continue
+                messages, problem = _chunk_messages(inner, wanted)
+                if problem:
+                    problems.append(f'chunk at byte {offset}: {problem}')
+                yield messages
+
+
+def _chunk_messages(
+    inner: bytes, channels: dict[int, tuple[str, str]]
+) -> tuple[list[RawMessage], str | None]:
+    """Message records of ``channels`` in a chunk's records, sorted by receive time.
+
+    Returns the messages up to the first record that runs past the chunk, and that problem.
+    """
+    out: list[RawMessage] = []
+    pos, end, last, ordered, problem = 0, len(inner), -1, True, None
+    unpack_size, unpack_head = _U64.unpack_from, _MSG_HEAD.unpack_from
+    while pos < end:
+        op = inner[pos]
+        body = pos + 9
+        pos = body + (unpack_size(inner, pos + 1)[0] if body <= end else 0)
+        if pos > end:
+            problem = f'a record at byte {body - 9} runs past the chunk end'
+            break
+        if op == 0x05:
+            cid, _, t = unpack_head(inner, body)
+            ch = channels.get(cid)
+            if ch is not None:
+                out.append(RawMessage(ch[0], ch[1], t, inner[body + 22 : pos]))
+                ordered = ordered and t >= last
+                last = t
+    if not ordered:
+        out.sort(key=_log_time)
+    return out, problem
+
+
+def _log_time(m: RawMessage) -> int:
+    return m.log_time_ns
 
 
 def _u32(buf: bytes, pos: int) -> tuple[int, int]:
@@ -568,6 +720,8 @@ class BagWriter:
         self._writer = Writer(bag_dir, version=9, storage_plugin=plugin)
         self._writer.open()
         self._conns: dict[str, Any] = {}
+        self._ids: dict[tuple[str, str], int] = {}  # (topic, type) -> connection id
+        self._mcap = _bulk_mcap(self._writer)
         self.count = 0
 
     def __enter__(self) -> BagWriter:
@@ -588,14 +742,60 @@ class BagWriter:
 
     def write(self, topic: str, msg: Any, log_time_ns: int) -> None:
         """Serialise and write one ``rosbags`` message at receive time ``log_time_ns``."""
-        data = typestore().serialize_cdr(msg, msg.__msgtype__)
-        self._writer.write(self.connection(topic, msg.__msgtype__), int(log_time_ns), data)
-        self.count += 1
+        self.write_many([serialized(topic, msg, log_time_ns)])
 
     def write_raw(self, raw: RawMessage) -> None:
         """Copy one serialised message unchanged."""
-        self._writer.write(self.connection(raw.topic, raw.msgtype), raw.log_time_ns, raw.data)
-        self.count += 1
+        self.write_many([raw])
+
+    def write_many(self, raws: Iterable[RawMessage]) -> None:
+        """Copy serialised messages unchanged, in the given order.
+
+        MCAP storage takes the records straight into the ``rosbags`` MCAP writer's open chunk
+        (the bytes its own per-message ``write`` produces, a test checks it), which makes a
+        bulk copy several times faster; sqlite3 storage writes message by message.
+        """
+        if self._mcap is None:
+            for raw in raws:
+                self._writer.write(
+                    self.connection(raw.topic, raw.msgtype), raw.log_time_ns, raw.data
+                )
+                self.count += 1
+            return
+        w, st = self._writer, self._mcap
+        ids, pack = self._ids, _MSG_RECORD.pack
+        chunk = st.chunk
+        pos, c_min, c_max = chunk.bio.tell(), chunk.message_start_time, chunk.message_end_time
+        g_min, g_max = w.min_timestamp, w.max_timestamp
+        parts: list[bytes] = []
+        for raw in raws:
+            cid = ids.get((raw.topic, raw.msgtype))
+            if cid is None:  # its schema and channel records go into the chunk first
+                chunk.bio.write(b''.join(parts))
+                parts.clear()
+                cid = ids[raw.topic, raw.msgtype] = self.connection(raw.topic, raw.msgtype).id
+                pos = chunk.bio.tell()
+            t, data = raw.log_time_ns, raw.data
+            chunk.msgs[cid].append((t, pos))
+            w.counts[cid] += 1
+            st.channel_stats[cid] += 1
+            c_min, c_max = min(t, c_min), max(t, c_max)
+            g_min, g_max = min(t, g_min), max(t, g_max)
+            parts += (pack(0x05, 22 + len(data), cid, 0, t, t), data)
+            pos += 31 + len(data)
+            self.count += 1
+            if pos > _CHUNK_BYTES:  # as rosbags: close the chunk after the record that fills it
+                chunk.bio.write(b''.join(parts))
+                parts.clear()
+                chunk.message_start_time, chunk.message_end_time = c_min, c_max
+                st.close_chunk()
+                chunk = st.chunk
+                pos, c_min, c_max = chunk.bio.tell(), chunk.message_start_time, 0
+        chunk.bio.write(b''.join(parts))
+        chunk.message_start_time, chunk.message_end_time = c_min, c_max
+        w.min_timestamp, w.max_timestamp = g_min, g_max
+        st.message_start_time = min(st.message_start_time, g_min)
+        st.message_end_time = max(st.message_end_time, g_max)
 
     def close(self) -> None:
         """Finish the bag (writes index, summary, metadata)."""
@@ -607,6 +807,26 @@ class BagWriter:
             files = _storage_files(self._dir)
             files[0].replace(self.path)
             _remove(self._dir)
+
+
+_MSG_RECORD = struct.Struct('<BQHIQQ')  # opcode, length, channel, sequence, log/publish time
+_CHUNK_BYTES = 2**20  # the rosbags MCAP writer's chunk size
+
+
+def _bulk_mcap(writer: Any) -> Any:
+    """The ``rosbags`` MCAP storage writer if its chunk state is the one bulk writes know."""
+    from rosbags.rosbag2.enums import CompressionMode
+
+    try:
+        from rosbags.rosbag2.storage_mcap import McapWriter
+    except ImportError:  # another rosbags layout: message by message
+        return None
+    st = writer.storage
+    known = all(
+        hasattr(st, a) for a in ('chunk', 'channel_stats', 'message_start_time', 'close_chunk')
+    )
+    plain = writer.compression_mode != CompressionMode.MESSAGE
+    return st if isinstance(st, McapWriter) and known and plain else None
 
 
 def write_bag(
@@ -896,122 +1116,240 @@ def _finite_rows(*arrays: np.ndarray) -> np.ndarray:
     return ok
 
 
-def _xyz(v: Any) -> tuple[float, float, float]:
-    return (v.x, v.y, v.z)
+# CDR layouts of the input types: (attribute path, kind); kind is a numpy scalar type,
+# (type, n) a fixed array, 'str' a string, ('seq', type) a sequence (type 'str' too).
+_HEADER = (('header.stamp.sec', 'i4'), ('header.stamp.nanosec', 'u4'), ('header.frame_id', 'str'))
+_VEC = ('x', 'y', 'z')
+_BATTERY_F4 = (
+    'voltage',
+    'temperature',
+    'current',
+    'charge',
+    'capacity',
+    'design_capacity',
+    'percentage',
+)
+_LAYOUTS: dict[str, tuple[tuple[str, Any], ...]] = {
+    IMU: (
+        *_HEADER,
+        *((f'orientation.{c}', 'f8') for c in ('x', 'y', 'z', 'w')),
+        ('orientation_covariance', ('f8', 9)),
+        *((f'angular_velocity.{c}', 'f8') for c in _VEC),
+        ('angular_velocity_covariance', ('f8', 9)),
+        *((f'linear_acceleration.{c}', 'f8') for c in _VEC),
+        ('linear_acceleration_covariance', ('f8', 9)),
+    ),
+    NAVSATFIX: (
+        *_HEADER,
+        ('status.status', 'i1'),
+        ('status.service', 'u2'),
+        ('latitude', 'f8'),
+        ('longitude', 'f8'),
+        ('altitude', 'f8'),
+        ('position_covariance', ('f8', 9)),
+        ('position_covariance_type', 'u1'),
+    ),
+    TWIST: (
+        *_HEADER,
+        *((f'twist.linear.{c}', 'f8') for c in _VEC),
+        *((f'twist.angular.{c}', 'f8') for c in _VEC),
+    ),
+    BATTERY: (
+        *_HEADER,
+        *((name, 'f4') for name in _BATTERY_F4),
+        ('power_supply_status', 'u1'),
+        ('power_supply_health', 'u1'),
+        ('power_supply_technology', 'u1'),
+        ('present', 'u1'),
+        ('cell_voltage', ('seq', 'f4')),
+        ('cell_temperature', ('seq', 'f4')),
+        ('location', 'str'),
+        ('serial_number', 'str'),
+    ),
+    JOINT: (
+        *_HEADER,
+        ('name', ('seq', 'str')),
+        ('position', ('seq', 'f8')),
+        ('velocity', ('seq', 'f8')),
+        ('effort', ('seq', 'f8')),
+    ),
+}
 
 
-def _imu_fast(raws: Sequence[RawMessage]) -> ImuSeries | None:
-    """Vectorised CDR decode of Imu messages sharing one size and frame_id (else None)."""
-    size = len(raws[0].data)
+def _cdr_fields(data: bytes, layout: tuple[tuple[str, Any], ...]) -> tuple[list, dict] | None:
+    """Where each numeric field of one little-endian CDR message is, and its text fields.
+
+    Returns ``([(path, dtype, offset, count, is_array), ...], {path: text})``, or None if
+    the message is not little-endian CDR or does not end where the layout does.
+    """
+    if data[:2] != b'\x00\x01':
+        return None
+    numeric: list[tuple[str, np.dtype, int, int, bool]] = []
+    texts: dict[str, Any] = {}
+    pos = 4
+
+    def align(p: int, n: int) -> int:
+        return 4 + -(-(p - 4) // n) * n
+
+    def string(p: int) -> tuple[str, int]:
+        (size,) = struct.unpack_from('<I', data, align(p, 4))
+        start = align(p, 4) + 4
+        return data[start : start + size - 1].decode(), start + size
+
+    for path, kind in layout:
+        if kind == 'str':
+            texts[path], pos = string(pos)
+            continue
+        count, array = 1, False
+        if isinstance(kind, tuple):
+            array = True
+            if kind[0] == 'seq':
+                pos = align(pos, 4)
+                (count,) = struct.unpack_from('<I', data, pos)
+                pos += 4
+                if kind[1] == 'str':
+                    names = []
+                    for _ in range(count):
+                        name, pos = string(pos)
+                        names.append(name)
+                    texts[path] = tuple(names)
+                    continue
+                kind = kind[1]
+            else:
+                kind, count = kind
+        dtype = np.dtype('<' + kind)
+        if count:  # an empty sequence is not padded to its element size
+            pos = align(pos, dtype.itemsize)
+        numeric.append((path, dtype, pos, count, array))
+        pos += dtype.itemsize * count
+    return (numeric, texts) if pos == len(data) else None
+
+
+def _columns_fast(msgtype: str, raws: Sequence[RawMessage]) -> dict[str, Any] | None:
+    """Columns of messages sharing one CDR layout, straight from their bytes (else None).
+
+    All messages must have the first one's size and, outside its numeric fields, its very
+    bytes (strings, sequence lengths, padding): then every field sits at the same offset.
+    """
     first = raws[0].data
-    if first[:2] != b'\x00\x01' or any(len(r.data) != size for r in raws):
+    size = len(first)
+    if any(len(r.data) != size for r in raws):
         return None
-    (slen,) = struct.unpack_from('<I', first, 12)
-    floats_at = 4 + ((8 + 4 + slen + 7) // 8) * 8
-    if floats_at + 37 * 8 != size:
+    try:
+        found = _cdr_fields(first, _LAYOUTS[msgtype])
+    except (struct.error, UnicodeDecodeError):
         return None
+    if found is None:
+        return None
+    numeric, columns = found
     blob = np.frombuffer(b''.join(r.data for r in raws), dtype=np.uint8).reshape(len(raws), size)
-    if not (blob[:, 12:floats_at] == blob[0, 12:floats_at]).all():
+    fixed = np.ones(size, dtype=bool)
+    for _, dtype, offset, count, _ in numeric:
+        fixed[offset : offset + dtype.itemsize * count] = False
+    if not (blob[:, fixed] == blob[0, fixed]).all():
         return None
-    sec = blob[:, 4:8].copy().view('<i4')[:, 0].astype(np.int64)
-    nsec = blob[:, 8:12].copy().view('<u4')[:, 0].astype(np.int64)
-    f = blob[:, floats_at:].copy().view('<f8')
-    frame = bytes(first[16 : 16 + slen - 1]).decode()
-    return ImuSeries(
-        log_time_ns=np.array([r.log_time_ns for r in raws], dtype=np.int64),
-        stamp_ns=sec * _NS + nsec,
-        frame_id=frame,
-        valid=np.isfinite(f[:, np.r_[0:4, 13:16, 25:28]]).all(axis=1),
-        orientation_xyzw=f[:, 0:4],
-        orientation_covariance=f[:, 4:13],
-        angular_velocity_rad_s=f[:, 13:16],
-        angular_velocity_covariance=f[:, 16:25],
-        linear_acceleration_m_s2=f[:, 25:28],
-        linear_acceleration_covariance=f[:, 28:37],
-    )
+    for path, dtype, offset, count, array in numeric:
+        values = blob[:, offset : offset + dtype.itemsize * count].copy().view(dtype)
+        columns[path] = values if array else values[:, 0]
+    return columns
 
 
-def _base(raws: Sequence[RawMessage], msgs: Sequence[Any]) -> dict[str, Any]:
+def _columns_slow(msgtype: str, msgs: Sequence[Any]) -> dict[str, Any]:
+    """The same columns from deserialised messages (sequences padded with NaN)."""
+    columns: dict[str, Any] = {}
+    for path, kind in _LAYOUTS[msgtype]:
+        get = operator.attrgetter(path)
+        if kind == 'str' or kind == ('seq', 'str'):
+            columns[path] = get(msgs[0]) if msgs else ''
+            if kind != 'str':
+                columns[path] = tuple(columns[path])
+        elif isinstance(kind, tuple) and kind[0] == 'seq':
+            columns[path] = _padded([np.asarray(get(m), dtype=np.float64) for m in msgs])
+        elif isinstance(kind, tuple):
+            columns[path] = np.array([get(m) for m in msgs], dtype=np.float64).reshape(-1, kind[1])
+        else:
+            columns[path] = np.array([get(m) for m in msgs], dtype=kind)
+    return columns
+
+
+def _f8(c: dict[str, Any], *paths: str) -> np.ndarray:
+    """Columns stacked as float64 (N, len(paths)), or one column (N,)."""
+    if len(paths) == 1:
+        return np.asarray(c[paths[0]], dtype=np.float64)
+    return np.column_stack([np.asarray(c[p], dtype=np.float64) for p in paths])
+
+
+def _base(log_time_ns: np.ndarray, c: dict[str, Any]) -> dict[str, Any]:
+    sec = c['header.stamp.sec'].astype(np.int64)
     return {
-        'log_time_ns': np.array([r.log_time_ns for r in raws], dtype=np.int64),
-        'stamp_ns': np.array([stamp_ns(m) for m in msgs], dtype=np.int64),
-        'frame_id': msgs[0].header.frame_id if msgs else '',
+        'log_time_ns': log_time_ns,
+        'stamp_ns': sec * _NS + c['header.stamp.nanosec'].astype(np.int64),
+        'frame_id': c['header.frame_id'],
     }
 
 
-def _imu(raws: Sequence[RawMessage], msgs: Sequence[Any]) -> ImuSeries:
-    q = np.array(
-        [(m.orientation.x, m.orientation.y, m.orientation.z, m.orientation.w) for m in msgs]
-    ).reshape(-1, 4)
-    w = np.array([_xyz(m.angular_velocity) for m in msgs]).reshape(-1, 3)
-    a = np.array([_xyz(m.linear_acceleration) for m in msgs]).reshape(-1, 3)
+def _imu(log_time_ns: np.ndarray, c: dict[str, Any]) -> ImuSeries:
+    q = _f8(c, *(f'orientation.{k}' for k in ('x', 'y', 'z', 'w'))).reshape(-1, 4)
+    w = _f8(c, *(f'angular_velocity.{k}' for k in _VEC)).reshape(-1, 3)
+    a = _f8(c, *(f'linear_acceleration.{k}' for k in _VEC)).reshape(-1, 3)
     return ImuSeries(
-        **_base(raws, msgs),
+        **_base(log_time_ns, c),
         valid=_finite_rows(q, w, a),
         orientation_xyzw=q,
-        orientation_covariance=np.array([m.orientation_covariance for m in msgs]).reshape(-1, 9),
+        orientation_covariance=_f8(c, 'orientation_covariance'),
         angular_velocity_rad_s=w,
-        angular_velocity_covariance=np.array(
-            [m.angular_velocity_covariance for m in msgs]
-        ).reshape(-1, 9),
+        angular_velocity_covariance=_f8(c, 'angular_velocity_covariance'),
         linear_acceleration_m_s2=a,
-        linear_acceleration_covariance=np.array(
-            [m.linear_acceleration_covariance for m in msgs]
-        ).reshape(-1, 9),
+        linear_acceleration_covariance=_f8(c, 'linear_acceleration_covariance'),
     )
 
 
-def _fix(raws: Sequence[RawMessage], msgs: Sequence[Any]) -> GpsFixSeries:
-    status = np.array([m.status.status for m in msgs], dtype=np.int8)
-    lat = np.array([m.latitude for m in msgs], dtype=np.float64)
-    lon = np.array([m.longitude for m in msgs], dtype=np.float64)
+def _fix(log_time_ns: np.ndarray, c: dict[str, Any]) -> GpsFixSeries:
+    status = c['status.status'].astype(np.int8)
+    lat, lon = _f8(c, 'latitude'), _f8(c, 'longitude')
     return GpsFixSeries(
-        **_base(raws, msgs),
+        **_base(log_time_ns, c),
         valid=_finite_rows(lat, lon) & (status >= 0),
         status=status,
         latitude_deg=lat,
         longitude_deg=lon,
-        altitude_m=np.array([m.altitude for m in msgs], dtype=np.float64),
-        position_covariance=np.array([m.position_covariance for m in msgs]).reshape(-1, 9),
-        covariance_type=np.array([m.position_covariance_type for m in msgs], dtype=np.uint8),
+        altitude_m=_f8(c, 'altitude'),
+        position_covariance=_f8(c, 'position_covariance'),
+        covariance_type=c['position_covariance_type'].astype(np.uint8),
     )
 
 
-def _vel(raws: Sequence[RawMessage], msgs: Sequence[Any]) -> GpsVelSeries:
-    lin = np.array([_xyz(m.twist.linear) for m in msgs]).reshape(-1, 3)
-    ang = np.array([_xyz(m.twist.angular) for m in msgs]).reshape(-1, 3)
+def _vel(log_time_ns: np.ndarray, c: dict[str, Any]) -> GpsVelSeries:
+    lin = _f8(c, *(f'twist.linear.{k}' for k in _VEC)).reshape(-1, 3)
+    ang = _f8(c, *(f'twist.angular.{k}' for k in _VEC)).reshape(-1, 3)
     return GpsVelSeries(
-        **_base(raws, msgs), valid=_finite_rows(lin), linear_m_s=lin, angular_rad_s=ang
+        **_base(log_time_ns, c), valid=_finite_rows(lin), linear_m_s=lin, angular_rad_s=ang
     )
 
 
-def _battery(raws: Sequence[RawMessage], msgs: Sequence[Any]) -> BatterySeries:
-    def col(name: str) -> np.ndarray:
-        return np.array([getattr(m, name) for m in msgs], dtype=np.float64)
-
-    voltage, current = col('voltage'), col('current')
+def _battery(log_time_ns: np.ndarray, c: dict[str, Any]) -> BatterySeries:
+    voltage, current = _f8(c, 'voltage'), _f8(c, 'current')
     return BatterySeries(
-        **_base(raws, msgs),
+        **_base(log_time_ns, c),
         valid=_finite_rows(voltage, current),
         voltage_v=voltage,
         current_a=current,
-        temperature_c=col('temperature'),
-        percentage=col('percentage'),
-        charge_ah=col('charge'),
-        capacity_ah=col('capacity'),
-        cell_voltage_v=_padded([np.asarray(m.cell_voltage, np.float64) for m in msgs]),
-        cell_temperature_c=_padded([np.asarray(m.cell_temperature, np.float64) for m in msgs]),
+        temperature_c=_f8(c, 'temperature'),
+        percentage=_f8(c, 'percentage'),
+        charge_ah=_f8(c, 'charge'),
+        capacity_ah=_f8(c, 'capacity'),
+        cell_voltage_v=_f8(c, 'cell_voltage'),
+        cell_temperature_c=_f8(c, 'cell_temperature'),
     )
 
 
-def _joint(raws: Sequence[RawMessage], msgs: Sequence[Any]) -> JointSeries:
-    vel = _padded([np.asarray(m.velocity) for m in msgs])
-    eff = _padded([np.asarray(m.effort) for m in msgs])
+def _joint(log_time_ns: np.ndarray, c: dict[str, Any]) -> JointSeries:
+    vel, eff = _f8(c, 'velocity'), _f8(c, 'effort')
     return JointSeries(
-        **_base(raws, msgs),
+        **_base(log_time_ns, c),
         valid=_finite_rows(vel, eff),
-        name=tuple(msgs[0].name) if msgs else (),
-        position=_padded([np.asarray(m.position) for m in msgs]),
+        name=tuple(c['name']),
+        position=_f8(c, 'position'),
         velocity=vel,
         effort=eff,
     )
@@ -1020,8 +1358,14 @@ def _joint(raws: Sequence[RawMessage], msgs: Sequence[Any]) -> JointSeries:
 _DECODERS = {IMU: _imu, NAVSATFIX: _fix, TWIST: _vel, BATTERY: _battery, JOINT: _joint}
 
 
-def decode_series(msgtype: str, raws: Sequence[RawMessage]) -> tuple[Series, int]:
+def decode_series(
+    msgtype: str, raws: Sequence[RawMessage], *, vectorised: bool = True
+) -> tuple[Series, int]:
     """Typed columns of serialised messages of one input type.
+
+    Messages sharing one CDR layout (same size, strings and sequence lengths: a sensor's
+    stream) are decoded at once from their bytes; otherwise (or ``vectorised=False``) one by
+    one, sequences padded with NaN to the longest.
 
     Returns
     -------
@@ -1030,18 +1374,19 @@ def decode_series(msgtype: str, raws: Sequence[RawMessage]) -> tuple[Series, int
     """
     if msgtype not in _DECODERS:
         raise BagError(f'no typed reader for {msgtype} (have: {", ".join(_DECODERS)})')
-    if msgtype == IMU and raws:
-        fast = _imu_fast(raws)
-        if fast is not None:
-            return fast, 0
-    kept, msgs = [], []
-    for raw in raws:
-        try:
-            msgs.append(raw.decode())
-        except Exception:  # corrupt payloads are counted, not fatal
-            continue
-        kept.append(raw)
-    return _DECODERS[msgtype](kept, msgs), len(raws) - len(kept)
+    columns = _columns_fast(msgtype, raws) if raws and vectorised else None
+    kept = raws
+    if columns is None:
+        kept, msgs = [], []
+        for raw in raws:
+            try:
+                msgs.append(raw.decode())
+            except Exception:  # corrupt payloads are counted, not fatal
+                continue
+            kept.append(raw)
+        columns = _columns_slow(msgtype, msgs)
+    log_time = np.fromiter((r.log_time_ns for r in kept), dtype=np.int64, count=len(kept))
+    return _DECODERS[msgtype](log_time, columns), len(raws) - len(kept)
 
 
 def read_series(reader: BagReader, topic: str) -> Series:

@@ -114,22 +114,55 @@ def test_typed_series_hold_the_written_values(tmp_path):
     assert all(s.valid.all() for s in (imu, fix, vel, bat, mot))
 
 
-def test_vectorised_imu_decoder_matches_message_decoder():
-    raws = list(m for m in bags.synthetic_session(2.0, seed=3) if m.topic == '/imu/data_raw')
-    fast, bad = bags.decode_series(bags.IMU, raws)
-    slow = bags._imu(raws, [r.decode() for r in raws])
+def _series_equal(a, b):
+    for name in a.__dataclass_fields__:
+        x, y = getattr(a, name), getattr(b, name)
+        np.testing.assert_array_equal(x, y, err_msg=name)
+        assert np.asarray(x).dtype == np.asarray(y).dtype, name
+
+
+@pytest.mark.parametrize('topic', list(bags.INPUT_TOPICS))
+def test_vectorised_decoders_match_the_message_decoder(topic):
+    raws = [m for m in bags.synthetic_session(2.0, seed=3) if m.topic == topic]
+    msgtype = bags.INPUT_TOPICS[topic]
+    assert bags._columns_fast(msgtype, raws) is not None  # one layout: decoded from bytes
+    fast, bad = bags.decode_series(msgtype, raws)
+    slow, slow_bad = bags.decode_series(msgtype, raws, vectorised=False)
+    assert bad == slow_bad == 0
+    assert len(fast) == len(raws) > 0
+    _series_equal(fast, slow)
+    assert fast.frame_id == raws[0].decode().header.frame_id
+
+
+def test_mixed_layouts_are_decoded_message_by_message():
+    """Other cell counts, frame ids or string lengths: the per-message path, NaN-padded."""
+    store = bags.typestore()
+    msgs = [
+        bags.battery_msg(1, voltage_v=118.0, current_a=-5.0, cell_voltage_v=[4.0, 4.1]),
+        bags.battery_msg(2, voltage_v=117.0, current_a=-6.0, cell_voltage_v=[4.0, 4.1, 3.9]),
+        bags.battery_msg(
+            3, voltage_v=116.0, current_a=-7.0, cell_voltage_v=[4.0, 4.1], location='x'
+        ),
+    ]
+    raws = [
+        bags.RawMessage(
+            '/battery/measured', bags.BATTERY, k, bytes(store.serialize_cdr(m, bags.BATTERY))
+        )
+        for k, m in enumerate(msgs)
+    ]
+    assert bags._columns_fast(bags.BATTERY, raws) is None
+    assert bags._columns_fast(bags.BATTERY, raws[:1]) is not None
+    series, bad = bags.decode_series(bags.BATTERY, raws)
     assert bad == 0
-    assert len(fast) == 800
-    for name in (
-        'stamp_ns',
-        'log_time_ns',
-        'angular_velocity_rad_s',
-        'linear_acceleration_m_s2',
-        'orientation_xyzw',
-        'orientation_covariance',
-        'valid',
-    ):
-        np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name), err_msg=name)
+    np.testing.assert_array_equal(series.voltage_v, [118.0, 117.0, 116.0])
+    np.testing.assert_allclose(
+        series.cell_voltage_v, [[4.0, 4.1, np.nan], [4.0, 4.1, 3.9], [4.0, 4.1, np.nan]], rtol=1e-6
+    )
+    for one in raws:  # each alone takes the fast path and agrees
+        _series_equal(
+            bags.decode_series(bags.BATTERY, [one])[0],
+            bags.decode_series(bags.BATTERY, [one], vectorised=False)[0],
+        )
 
 
 def test_nan_and_undecodable_messages_are_flagged_not_fatal():
@@ -242,8 +275,8 @@ def test_unknown_message_types_are_registered_from_the_bag(tmp_path):
     assert (msg.lap_time_s, msg.lap) == (91.5, 3)
 
 
-@pytest.mark.parametrize(('fill', 'problem'), [(b'\xff', 'read stopped'), (b'\x00', 'unreadable')])
-def test_corrupt_middle_of_an_indexed_mcap_is_reported(tmp_path, fill, problem):
+@pytest.mark.parametrize('fill', [b'\xff', b'\x00'])
+def test_corrupt_middle_of_an_indexed_mcap_is_reported(tmp_path, fill):
     path = _session_bag(tmp_path, 's.mcap')
     with bags.BagReader(path) as reader:
         full = list(reader.raw_messages())
@@ -254,8 +287,12 @@ def test_corrupt_middle_of_an_indexed_mcap_is_reported(tmp_path, fill, problem):
     bad.write_bytes(bytes(data))
     with bags.BagReader(bad) as reader:
         part = list(reader.raw_messages())
-        assert problem in reader.damage
-    assert 0.45 * len(full) < len(part) < len(full)
+        assert 'runs past the chunk end' in reader.damage
+        assert f'{len(full) - len(part)} indexed messages unreadable' in reader.damage
+    # only the damaged chunk's tail is lost: the chunks after it are read from the index
+    # (a chunk is 1 MiB, about 3200 of these messages)
+    assert len(full) - 3300 < len(part) < len(full)
+    assert [m.log_time_ns for m in part] == sorted(m.log_time_ns for m in part)
     # rosbags writes chunks without CRC: the few payloads under the 1000 overwritten bytes
     # can come through altered (records are ~330 B); everything else is byte-identical
     assert len(set(part) - set(full)) <= 4

@@ -471,11 +471,14 @@ def _battery(ctx: Context, eff: Effects) -> dict[str, Prediction]:
     t0 = _start_temperature(log.t_s, temp)
     state0 = _initial_state(pack, log, current, t0)
     speed = _filled(log['gps_speed_mps']) if log.has('gps_speed_mps') else 0.0
-    sim = pack.simulate(state0, current, t_s=log.t_s, t_air_c=t0, speed_mps=speed)
+    run = {'t_s': log.t_s, 't_air_c': t0, 'speed_mps': speed}
+    if log.has('current_sq_a2'):
+        run['current_ms_a2'] = _bridged(log['current_sq_a2'])
+    sim = pack.simulate(state0, current, **run)
     refined = _refined_soc(pack, log, current, sim, state0.soc)
     if refined != state0.soc:
         state0 = dataclasses.replace(state0, soc=refined)
-        sim = pack.simulate(state0, current, t_s=log.t_s, t_air_c=t0, speed_mps=speed)
+        sim = pack.simulate(state0, current, **run)
     early = np.isfinite(temp) & (log.t_s <= log.t_s[0] + _T0_WINDOW_S)
     offset = float(np.mean(temp[early] - sim.t_cell_c[early])) if early.sum() > 2 else 0.0
     return {

@@ -5,7 +5,8 @@ first sample) by linear interpolation; a grid point further than ``gap_factor`` 
 intervals from its nearest source sample is NaN, so a dropout is never bridged. Signal names
 and sign conventions (SI, current positive = discharge):
 
-``current_a``, ``voltage_v``, ``temperature_c`` (pack, ``/battery/measured``);
+``current_a``, ``voltage_v``, ``temperature_c`` (pack, ``/battery/measured``;
+``current_sq_a2``: the current's mean square over a grid step, for the ohmic heat);
 ``motor_speed_rad_s``, ``torque_nm`` (``/motor/state``); ``gps_speed_mps``
 (``/gps/vel``); ``east_m``, ``north_m``, ``altitude_m`` (``/gps/fix``, local tangent plane);
 ``imu_a{x,y,z}_mps2``, ``imu_w{x,y,z}_radps``, ``imu_alpha_x_radps2`` (roll acceleration,
@@ -134,6 +135,7 @@ def _streams(raws: Mapping[str, list], source: str) -> tuple[dict[str, tuple[Arr
     if raws.get('/battery/measured'):
         b = _series(raws, '/battery/measured')
         out['current_a'] = (b.stamp_ns, -b.current_a)
+        out['current_sq_a2'] = (b.stamp_ns, b.current_a * b.current_a)
         out['voltage_v'] = (b.stamp_ns, b.voltage_v)
         out['temperature_c'] = (b.stamp_ns, b.temperature_c)
     if raws.get('/motor/state'):

@@ -43,6 +43,7 @@ __all__ = [
     'correlation_length',
     'diagnose',
     'fit_mask',
+    'unresolved_band',
     'usable_causes',
 ]
 
@@ -98,6 +99,7 @@ class CandidateFit:
     gain_pct: float
     delta_bic: float
     significant: bool
+    unresolved: tuple[float, float] | None = None
 
     @property
     def score(self) -> float:
@@ -115,6 +117,7 @@ class CandidateFit:
             'gain_pct': self.gain_pct,
             'score': round(self.score, 3),
             'significant': self.significant,
+            'unresolved': None if self.unresolved is None else [*map(_round, self.unresolved)],
         }
 
 
@@ -213,6 +216,14 @@ class _Problem:
             out[k] = (float(np.mean(r * r)) * int(base.sum()), int(base.sum()))
         return out
 
+    def signature_ms(self, pred: Prediction | None, ref: Prediction | None, channel: str) -> float:
+        """Held-out mean square of the predicted change ``pred − ref`` on ``channel``."""
+        if pred is None or ref is None or channel not in self.masks:
+            return 0.0
+        d = pred.predicted - ref.predicted
+        m = self.masks[channel] & self.held & np.isfinite(d)
+        return float(np.mean(d[m] * d[m])) if m.sum() >= 3 else 0.0
+
     def objective(self, preds: Mapping[str, Prediction]) -> float:
         return sum(self.weights[k] * s for k, (s, _) in self.sse(preds, self.fit).items())
 
@@ -221,33 +232,81 @@ def _groups_of(causes: Sequence[Cause]) -> list[str]:
     return sorted({g for c in causes for g in c.groups})
 
 
-def _fit_one(problem: _Problem, base: Mapping[str, float], cause: Cause) -> float:
+@dataclass(frozen=True)
+class _Fit:
+    """A 1-D fit: the value, the grid it searched and the held-out signature on that grid."""
+
+    value: float
+    grid: Array
+    signature_ms: Array  # held-out mean square of pred(grid) − pred(start), gain channel
+
+
+def _fit_one(problem: _Problem, base: Mapping[str, float], cause: Cause) -> _Fit:
     """Bounded 1-D fit of ``cause`` on the fit part, other effects held at ``base``.
 
     The objective is the cause's own gain channel (the other channels of its groups carry
-    model error of their own that would pull the parameter). A grid over the prior range,
-    then Brent's method around the best node; a flat objective (e.g. a derate threshold
-    never reached) keeps the current value.
+    model error of their own that would pull the parameter). A grid over the prior range and
+    the current value, then Brent's method around the best node; a flat objective (e.g. a
+    derate threshold never reached) keeps the current value. The grid's predictions also
+    give the cause's held-out signature (for :func:`unresolved_band`).
     """
     groups = list(cause.groups)
+    channel = cause.channel
+
+    def gain_channel(x: float) -> Prediction | None:
+        return problem.predictions({**base, cause.name: x}, groups).get(channel)
 
     def f(x: float) -> float:
-        preds = problem.predictions({**base, cause.name: x}, groups)
-        return problem.objective({k: p for k, p in preds.items() if k == cause.channel})
+        pred = gain_channel(x)
+        return problem.objective({} if pred is None else {channel: pred})
 
     start = float(base[cause.name])
-    f_start = f(start)
-    grid = np.linspace(cause.low, cause.high, _GRID)
-    values = np.array([f(x) for x in grid])
-    if values.min() >= f_start * (1.0 - 1e-9):
-        return start  # nothing in the range explains the fit part better: keep the value
-    ties = np.flatnonzero(values <= values.min() * (1.0 + 1e-9) + 1e-12)
-    k = int(ties[np.argmin(np.abs(grid[ties] - start))])  # flat: nearest the current value
-    lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, _GRID - 1)]
+    grid = np.union1d(np.linspace(cause.low, cause.high, _GRID), [start])
+    preds = [gain_channel(x) for x in grid]
+    values = np.array([problem.objective({} if q is None else {channel: q}) for q in preds])
+    at_start = int(np.searchsorted(grid, start))
+    signature = np.array([problem.signature_ms(q, preds[at_start], channel) for q in preds])
+    if values.min() >= values[at_start] * (1.0 - 1e-9):
+        k = at_start  # nothing on the grid beats the current value: refine around it
+    else:
+        ties = np.flatnonzero(values <= values.min() * (1.0 + 1e-9) + 1e-12)
+        k = int(ties[np.argmin(np.abs(grid[ties] - start))])  # flat: nearest the current value
+    lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
     res = minimize_scalar(
         f, bounds=(lo, hi), method='bounded', options={'xatol': 1e-4 * (cause.high - cause.low)}
     )
-    return float(res.x) if res.fun <= values[k] else float(grid[k])
+    value = float(res.x) if res.fun < values[k] * (1.0 - 1e-9) else float(grid[k])
+    return _Fit(value=value, grid=grid, signature_ms=signature)
+
+
+def unresolved_band(
+    grid: Array, signature_ms: Array, start: float, floor_ms: float, gain_pct: float
+) -> tuple[float, float]:
+    """Values around ``start`` the log cannot resolve with a held-out gain of ``gain_pct``.
+
+    A true value ``x`` shifts the channel by its signature ``S(x)`` (mean square over the
+    held-out part); the model at ``start`` then has ``RMSE² = floor + S(x)`` against the
+    ``floor`` (noise and model error) left by the better model, so the gain reaches ``g`` only
+    where ``S(x) ≥ (1/(1 − g)² − 1) floor``. The band's ends are interpolated in ``√S``
+    (linear in a small departure) between the grid nodes; a side with no resolvable node
+    ends at the prior range.
+    """
+    g = min(gain_pct, 99.0) / 100.0
+    need = np.sqrt((1.0 / (1.0 - g) ** 2 - 1.0) * max(floor_ms, 0.0))
+    root = np.sqrt(np.maximum(signature_ms, 0.0))
+    k0 = int(np.argmin(np.abs(grid - start)))
+
+    def end(step: int) -> float:
+        k = k0
+        while 0 <= k + step < grid.size:
+            if root[k + step] >= need:
+                span = root[k + step] - root[k]
+                w = (need - root[k]) / span if span > 0.0 else 1.0
+                return float(grid[k] + np.clip(w, 0.0, 1.0) * (grid[k + step] - grid[k]))
+            k += step
+        return float(grid[k])
+
+    return end(-1), end(1)
 
 
 def _fit_joint(problem: _Problem, base: Mapping[str, float], causes: Sequence[Cause]):
@@ -287,6 +346,8 @@ def _score(
     min_gain_pct: float,
     bic_margin: float,
     parameters: Mapping[str, float],
+    fit: _Fit | None = None,
+    resolve_gain_pct: float = 50.0,
 ) -> CandidateFit:
     groups = list(cause.groups)
     before = problem.predictions(base, groups)
@@ -303,6 +364,11 @@ def _score(
         delta = n_eff * float(np.log(max(num, 1e-300) / den)) + np.log(n_eff)
     rb, ra = _rmse(before, problem, cause.channel), _rmse(after, problem, cause.channel)
     gain = 100.0 * (1.0 - ra / rb) if rb > 0 and np.isfinite(ra) else 0.0
+    band = None
+    if fit is not None and np.isfinite(ra):
+        floor = min(ra, rb) ** 2  # what the better of the two models leaves
+        start = float(base[cause.name])
+        band = unresolved_band(fit.grid, fit.signature_ms, start, floor, resolve_gain_pct)
     return CandidateFit(
         cause=cause.name,
         parameters={k: _round(v) for k, v in parameters.items()},
@@ -316,6 +382,7 @@ def _score(
             and delta < -bic_margin
             and abs(trial[cause.name] - base[cause.name]) >= cause.resolution
         ),
+        unresolved=band,
     )
 
 
@@ -335,6 +402,7 @@ def diagnose(
     max_causes: int = 3,
     min_gain_pct: float = 10.0,
     bic_margin: float = 6.0,
+    resolve_gain_pct: float = 50.0,
 ) -> Diagnosis:
     """Baseline residuals, candidate fits and greedy held-out selection (see module doc).
 
@@ -357,6 +425,9 @@ def diagnose(
         Most causes in the diagnosis.
     min_gain_pct, bic_margin
         Significance: held-out RMSE gain on the cause's channel and ΔBIC margin.
+    resolve_gain_pct
+        Held-out gain that sets each candidate's ``unresolved`` band
+        (:func:`unresolved_band`): values inside it would not improve its channel that much.
     """
     if not 0.1 <= fit_fraction <= 0.9:
         raise DataError(f'fit fraction {fit_fraction!r} out of [0.1, 0.9]')
@@ -370,16 +441,23 @@ def diagnose(
     problem.set_reference(nominal)
     baseline = {k: channel_stats(p, log.t_s) for k, p in nominal.items()}
     pool = usable_causes(log, CATALOGUE if causes is None else causes, has_track=track is not None)
-    opts = {'min_gain_pct': min_gain_pct, 'bic_margin': bic_margin}
+    opts = {
+        'min_gain_pct': min_gain_pct,
+        'bic_margin': bic_margin,
+        'resolve_gain_pct': resolve_gain_pct,
+    }
 
     def round_of(base: Mapping[str, float], pool: Sequence[Cause]) -> list[CandidateFit]:
         fits = []
         for cause in pool:
-            value = _fit_one(problem, base, cause)
-            trial = {**base, cause.name: value}
+            fit = _fit_one(problem, base, cause)
+            trial = {**base, cause.name: fit.value}
             fits.append(
-                _score(problem, base, trial, cause, parameters={cause.name: value}, **opts)
-            )
+                _score(
+                    problem, base, trial, cause, parameters={cause.name: fit.value}, fit=fit,
+                    **opts,
+                )
+            )  # fmt: skip
         return sorted(fits, key=lambda c: (c.significant, c.score), reverse=True)
 
     candidates = round_of(effects, pool)

@@ -445,6 +445,7 @@ class Pack:
         t_s: ArrayLike | None = None,
         t_air_c: ArrayLike = 25.0,
         speed_mps: ArrayLike = 0.0,
+        current_ms_a2: ArrayLike | None = None,
         tol_c: float = 1e-5,
         max_iter: int = 50,
     ) -> SimResult:
@@ -460,6 +461,10 @@ class Pack:
             Either the step length(s) or the sample times (the last sample gets Δt = 0).
         t_air_c, speed_mps
             Air temperature and road speed, scalars or per sample.
+        current_ms_a2
+            Mean square pack current over each step (A², at least ``current_a²``), for a
+            current averaged over the step (a logger's sample): the ripple it hides adds
+            ``R0 (⟨i²⟩ − i²)`` of ohmic heat per cell (5.23). Default: no ripple.
         tol_c, max_iter
             Convergence of the thermal waveform relaxation.
         """
@@ -469,6 +474,13 @@ class Pack:
         t_air = np.broadcast_to(np.asarray(t_air_c, dtype=float), (n,))
         speed = np.broadcast_to(np.asarray(speed_mps, dtype=float), (n,))
         i = current / self.params.cells_parallel
+        ripple = (
+            0.0
+            if current_ms_a2 is None
+            else np.maximum(
+                np.asarray(current_ms_a2, float) / self.params.cells_parallel**2 - i * i, 0.0
+            )
+        )
         soc = np.concatenate(
             ([state0.soc], self._advance_soc(state0.soc, np.cumsum(i * dt) / 3600.0))
         )
@@ -484,7 +496,7 @@ class Pack:
             i_rc1 = ltv_filter(a1, (1 - a1) * i, state0.i_rc[0])
             i_rc2 = ltv_filter(a2, (1 - a2) * i, state0.i_rc[1])
             v = _terminal(ocv, i, r0, i_rc1[:-1] * r1 + i_rc2[:-1] * r2, v_hyst)
-            ohmic = i * (ocv - v)
+            ohmic = i * (ocv - v) + r0 * ripple
             ent = entropic_heat_w(i, temp[:-1], docv_dt)
             g = self._cooling_wpk(temp[:-1], t_air, speed)
             a_t, u_t = thermal_update(temp[:-1], ohmic + ent, g, t_air, dt, self.heat_capacity_jpk)

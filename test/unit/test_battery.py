@@ -55,6 +55,22 @@ def test_simulate_equals_repeated_step(pack, model):
     np.testing.assert_allclose(sim.final.as_vector(), s.as_vector(), atol=1e-7)
 
 
+def test_ripple_heat_of_an_averaged_current_matches_the_fine_current(pack):
+    """A 0/2I square wave held at 10 ms heats like its 0.1 s mean I with ⟨i²⟩ = 2 I²."""
+    fine = np.tile(np.repeat([0.0, 400.0], 5), 600)  # 60 s, 10 ms samples
+    coarse = fine.reshape(-1, 10)
+    state = pack.initial_state(soc=0.8, t_cell_c=25.0)
+    ref = pack.simulate(state, fine, dt_s=0.01, t_air_c=25.0)
+    mean = coarse.mean(axis=1)
+    ms = (coarse**2).mean(axis=1)
+    plain = pack.simulate(state, mean, dt_s=0.1, t_air_c=25.0)
+    ripple = pack.simulate(state, mean, dt_s=0.1, t_air_c=25.0, current_ms_a2=ms)
+    rise = ref.final.t_cell_c - 25.0
+    assert ripple.final.t_cell_c - 25.0 == pytest.approx(rise, rel=0.02)
+    assert plain.final.t_cell_c - 25.0 < 0.7 * rise  # the mean alone misses the ripple heat
+    assert ripple.final.soc == pytest.approx(ref.final.soc, abs=1e-9)  # same charge
+
+
 def test_pulse_response_is_r0_step_then_rc_exponential():
     p = cell_pack('RC-1', hysteresis=False, entropic=False)
     state = p.initial_state(soc=0.6, t_cell_c=25.0)

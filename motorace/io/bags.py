@@ -19,8 +19,11 @@ importers (:func:`imu_msg`, :func:`navsatfix_msg`, ...).
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import heapq
+import io
+import itertools
 import math
 import operator
 import shutil
@@ -492,12 +495,12 @@ def _chunk_messages(
                 ordered = ordered and t >= last
                 last = t
     if not ordered:
-        out.sort(key=_log_time)
+        out.sort(key=_LOG_TIME)
     return out, problem
 
 
-def _log_time(m: RawMessage) -> int:
-    return m.log_time_ns
+_LOG_TIME = operator.itemgetter(2)  # RawMessage.log_time_ns
+_DATA = operator.itemgetter(3)  # RawMessage.data
 
 
 def _u32(buf: bytes, pos: int) -> tuple[int, int]:
@@ -762,40 +765,49 @@ class BagWriter:
                 )
                 self.count += 1
             return
+        st, pack = self._mcap, _MSG_RECORD.pack
+        raws = list(raws)
+        done = 0
+        while done < len(raws):  # one pass per chunk the messages fill
+            chunk = st.chunk
+            pos = chunk.bio.tell()
+            parts: list[bytes] = []
+            times: list[int] = []
+            ids: list[int] = []
+            for raw in itertools.islice(raws, done, None):
+                cid = self._ids.get((raw.topic, raw.msgtype))
+                if cid is None:  # its schema and channel records go into the chunk first
+                    break
+                t, data = raw.log_time_ns, raw.data
+                chunk.msgs[cid].append((t, pos))
+                parts += (pack(0x05, 22 + len(data), cid, 0, t, t), data)
+                times.append(t)
+                ids.append(cid)
+                pos += 31 + len(data)
+                if pos > _CHUNK_BYTES:  # as rosbags: the record that fills the chunk closes it
+                    break
+            chunk.bio.write(b''.join(parts))
+            if times:
+                self._account(ids, min(times), max(times))
+            done += len(times)
+            if pos > _CHUNK_BYTES:
+                _close_chunk(st)
+            elif done < len(raws):
+                raw = raws[done]
+                self._ids[raw.topic, raw.msgtype] = self.connection(raw.topic, raw.msgtype).id
+
+    def _account(self, ids: list[int], t_min: int, t_max: int) -> None:
+        """Counts and time bounds of messages just put into the open chunk, as rosbags."""
         w, st = self._writer, self._mcap
-        ids, pack = self._ids, _MSG_RECORD.pack
+        for cid, n in collections.Counter(ids).items():
+            w.counts[cid] += n
+            st.channel_stats[cid] += n
         chunk = st.chunk
-        pos, c_min, c_max = chunk.bio.tell(), chunk.message_start_time, chunk.message_end_time
-        g_min, g_max = w.min_timestamp, w.max_timestamp
-        parts: list[bytes] = []
-        for raw in raws:
-            cid = ids.get((raw.topic, raw.msgtype))
-            if cid is None:  # its schema and channel records go into the chunk first
-                chunk.bio.write(b''.join(parts))
-                parts.clear()
-                cid = ids[raw.topic, raw.msgtype] = self.connection(raw.topic, raw.msgtype).id
-                pos = chunk.bio.tell()
-            t, data = raw.log_time_ns, raw.data
-            chunk.msgs[cid].append((t, pos))
-            w.counts[cid] += 1
-            st.channel_stats[cid] += 1
-            c_min, c_max = min(t, c_min), max(t, c_max)
-            g_min, g_max = min(t, g_min), max(t, g_max)
-            parts += (pack(0x05, 22 + len(data), cid, 0, t, t), data)
-            pos += 31 + len(data)
-            self.count += 1
-            if pos > _CHUNK_BYTES:  # as rosbags: close the chunk after the record that fills it
-                chunk.bio.write(b''.join(parts))
-                parts.clear()
-                chunk.message_start_time, chunk.message_end_time = c_min, c_max
-                st.close_chunk()
-                chunk = st.chunk
-                pos, c_min, c_max = chunk.bio.tell(), chunk.message_start_time, 0
-        chunk.bio.write(b''.join(parts))
-        chunk.message_start_time, chunk.message_end_time = c_min, c_max
-        w.min_timestamp, w.max_timestamp = g_min, g_max
-        st.message_start_time = min(st.message_start_time, g_min)
-        st.message_end_time = max(st.message_end_time, g_max)
+        chunk.message_start_time = min(chunk.message_start_time, t_min)
+        chunk.message_end_time = max(chunk.message_end_time, t_max)
+        w.min_timestamp = st.message_start_time = min(w.min_timestamp, t_min)
+        w.max_timestamp = st.message_end_time = max(w.max_timestamp, t_max)
+        self.count += len(ids)
 
     def close(self) -> None:
         """Finish the bag (writes index, summary, metadata)."""
@@ -811,6 +823,37 @@ class BagWriter:
 
 _MSG_RECORD = struct.Struct('<BQHIQQ')  # opcode, length, channel, sequence, log/publish time
 _CHUNK_BYTES = 2**20  # the rosbags MCAP writer's chunk size
+
+
+def _close_chunk(st: Any) -> None:
+    """``McapWriter.close_chunk`` of rosbags with the message indexes packed at once."""
+    from rosbags.rosbag2.storage_mcap import PendingChunk
+
+    chunk, bio = st.chunk, st.bio
+    data = chunk.bio.getvalue()
+    compressed = st.compressor(data)
+    comp = st.compression.encode()
+    chunk_start = bio.tell()
+    bio.write(struct.pack('<BQ', 0x06, 8 * 3 + 4 + 4 + len(comp) + 8 + len(compressed)))
+    bio.write(_CHUNK_HEAD.pack(chunk.message_start_time, chunk.message_end_time, len(data), 0))
+    bio.write(struct.pack('<I', len(comp)) + comp + _U64.pack(len(compressed)))
+    bio.write(compressed)
+    chunk_end = bio.tell()
+    offsets = []
+    for cid, msgs in chunk.msgs.items():
+        offsets.append((cid, bio.tell()))
+        index = np.array(msgs, dtype='<u8').tobytes()
+        bio.write(struct.pack('<BQHI', 0x07, 2 + 4 + len(index), cid, len(index)) + index)
+    rec = io.BytesIO()
+    rec.write(struct.pack('<QQQQI', chunk.message_start_time, chunk.message_end_time,
+                          chunk_start, chunk_end - chunk_start, len(offsets) * 10))  # fmt: skip
+    for cid, offset in offsets:
+        rec.write(struct.pack('<HQ', cid, offset))
+    rec.write(_U64.pack(bio.tell() - chunk_end))
+    rec.write(struct.pack('<I', len(comp)) + comp)
+    rec.write(struct.pack('<QQ', len(compressed), len(data)))
+    st.chunks.append(rec)
+    st.chunk = PendingChunk(2**63 - 1, 0, io.BytesIO(), collections.defaultdict(list))
 
 
 def _bulk_mcap(writer: Any) -> Any:
@@ -1231,9 +1274,10 @@ def _columns_fast(msgtype: str, raws: Sequence[RawMessage]) -> dict[str, Any] | 
     All messages must have the first one's size and, outside its numeric fields, its very
     bytes (strings, sequence lengths, padding): then every field sits at the same offset.
     """
-    first = raws[0].data
+    datas = list(map(_DATA, raws))
+    first = datas[0]
     size = len(first)
-    if any(len(r.data) != size for r in raws):
+    if min(map(len, datas)) != size or max(map(len, datas)) != size:
         return None
     try:
         found = _cdr_fields(first, _LAYOUTS[msgtype])
@@ -1242,15 +1286,25 @@ def _columns_fast(msgtype: str, raws: Sequence[RawMessage]) -> dict[str, Any] | 
     if found is None:
         return None
     numeric, columns = found
-    blob = np.frombuffer(b''.join(r.data for r in raws), dtype=np.uint8).reshape(len(raws), size)
+    blob = np.frombuffer(b''.join(datas), dtype=np.uint8).reshape(len(raws), size)
     fixed = np.ones(size, dtype=bool)
     for _, dtype, offset, count, _ in numeric:
         fixed[offset : offset + dtype.itemsize * count] = False
     if not (blob[:, fixed] == blob[0, fixed]).all():
         return None
-    for path, dtype, offset, count, array in numeric:
-        values = blob[:, offset : offset + dtype.itemsize * count].copy().view(dtype)
-        columns[path] = values if array else values[:, 0]
+    run: list[tuple[str, int, bool]] = []  # adjacent fields of one type: one copy, then views
+    for k, (path, dtype, offset, count, array) in enumerate(numeric):
+        run.append((path, count, array))
+        nxt = numeric[k + 1] if k + 1 < len(numeric) else None
+        if nxt is None or nxt[1] != dtype or nxt[2] != offset + dtype.itemsize * count:
+            size = dtype.itemsize * sum(c for _, c, _ in run)
+            end = offset + dtype.itemsize * count
+            values = blob[:, end - size : end].copy().view(dtype)
+            at = 0
+            for name, n, is_array in run:
+                columns[name] = values[:, at : at + n] if is_array else values[:, at]
+                at += n
+            run = []
     return columns
 
 
@@ -1385,7 +1439,7 @@ def decode_series(
                 continue
             kept.append(raw)
         columns = _columns_slow(msgtype, msgs)
-    log_time = np.fromiter((r.log_time_ns for r in kept), dtype=np.int64, count=len(kept))
+    log_time = np.fromiter(map(_LOG_TIME, kept), dtype=np.int64, count=len(kept))
     return _DECODERS[msgtype](log_time, columns), len(raws) - len(kept)
 
 

@@ -1,5 +1,7 @@
 """rosbag2 read/write: round trips, typed series, damaged files, missing topics."""
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -296,3 +298,37 @@ def test_corrupt_middle_of_an_indexed_mcap_is_reported(tmp_path, fill):
     # rosbags writes chunks without CRC: the few payloads under the 1000 overwritten bytes
     # can come through altered (records are ~330 B); everything else is byte-identical
     assert len(set(part) - set(full)) <= 4
+
+
+def test_bulk_copy_writes_the_bytes_of_the_rosbags_writer(tmp_path):
+    """write_many fills rosbags' MCAP chunks itself: the file must be rosbags' own, byte for byte
+    (several chunks, topics appearing mid-stream, batches of every size)."""
+    raws = list(bags.synthetic_session(20.0, seed=2))
+    late = [
+        bags.serialized('/late/topic', bags.float64_msg(k), raws[-1].log_time_ns + k)
+        for k in range(3)
+    ]
+    raws += late
+    (tmp_path / 'bulk').mkdir()
+    (tmp_path / 'single').mkdir()
+    with bags.BagWriter(tmp_path / 'bulk' / 'x.mcap') as writer:
+        assert writer._mcap is not None  # the bulk path is the one under test
+        start = 0
+        for size in itertools.cycle([1, 700, 5, 3000, 0, 42]):
+            writer.write_many(raws[start : start + size])
+            start += size
+            if start >= len(raws):
+                break
+        assert writer.count == len(raws)
+    with bags.BagWriter(tmp_path / 'single' / 'x.mcap') as writer:
+        for raw in raws:  # rosbags' own per-message write
+            writer._writer.write(
+                writer.connection(raw.topic, raw.msgtype), raw.log_time_ns, raw.data
+            )
+    bulk = (tmp_path / 'bulk' / 'x.mcap').read_bytes()
+    assert len(bulk) > 3 * 2**20  # several 1 MiB chunks
+    assert bulk == (tmp_path / 'single' / 'x.mcap').read_bytes()
+    with bags.BagReader(tmp_path / 'bulk' / 'x.mcap') as reader:
+        assert reader._index is not None
+        assert reader.damage is None
+        assert list(reader.raw_messages()) == raws

@@ -51,7 +51,8 @@ __all__ = [
 _NS = 1_000_000_000
 _RATE_POINTS = 3000  # points per topic in input_rates.png
 Emit = Callable[[str, Any, int], None]
-"""``emit(topic, msg, log_time_ns)``: publish a derived message."""
+"""``emit(topic, msg, log_time_ns)``: publish a derived message (rosbags message or
+:class:`~motorace.io.bags.Cdr`)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -230,7 +231,7 @@ class GpsSpeedStage:
         t, v = s.log_time_ns[s.valid], s.speed_m_s[s.valid]
         self._cols.add(t=t, v=v)
         for ti, vi in zip(t.tolist(), v.tolist(), strict=True):
-            emit('/replay/speed', bags.float64_msg(vi), ti)
+            emit('/replay/speed', bags.float64_cdr(vi), ti)
 
     def summary(self) -> dict[str, Any]:
         """Section of summary.json."""
@@ -289,7 +290,7 @@ class BatteryStage:
             temp=s.temperature_c[ok], cmin=cmin, cmax=cmax,
         )  # fmt: skip
         for ti, pi in zip(s.log_time_ns[ok].tolist(), power.tolist(), strict=True):
-            emit('/replay/battery_power', bags.float64_msg(pi), ti)
+            emit('/replay/battery_power', bags.float64_cdr(pi), ti)
 
     def summary(self) -> dict[str, Any]:
         """Section of summary.json."""

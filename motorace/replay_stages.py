@@ -23,6 +23,7 @@ and speeds are used one by one. The start-up plan is cached on disk (``plan_cach
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import hashlib
 import math
@@ -817,6 +818,8 @@ class PlannerStage(_LapStage):
         self.no_limit_nm = float(max(self.setup.vehicle.motor.demand_torque_nm))
         self._current: float | None = None  # the torque limit last emitted
         self._limits: Any = None  # the active plan's strategy.limits.Limits
+        self._starts: list[float] = []  # its segment starts
+        self._key: tuple | None = None  # (segment, at its speed limit), limit: the last limit
         self._segments: list[tuple[float, float, float]] = []
         self._state: dict[str, float] = {}
         self._limit_rows: list[tuple[int, float]] = []
@@ -922,6 +925,8 @@ class PlannerStage(_LapStage):
         segs = [(g.start_m, g.end_m, g.torque_limit_nm) for g in plan.limits.segments]
         self._segments = segs
         self._limits = plan.limits
+        self._starts = [g.start_m for g in plan.limits.segments]
+        self._key = None
         labels = [f'S{k}:{a:.1f}-{b:.1f}' for k, (a, b, _) in enumerate(segs, start=1)]
         emit(LIMITS, bags.labelled_array_msg(labels, [g[2] for g in segs]), t_ns)
         self.bus.publish('plan', t_ns, segs)
@@ -934,18 +939,25 @@ class PlannerStage(_LapStage):
 
         if 'distance_m' not in self._state or self._limits is None:
             return
-        current = min(
-            self._limits.controller_torque_nm(
-                self.setup.vehicle, self._state['distance_m'], self._state['speed_mps']
-            ),
-            self.no_limit_nm,
-        )
+        d, v = self._state['distance_m'], self._state['speed_mps']
+        # the limit depends only on the segment the bike is in and whether it is at the
+        # segment's speed limit: the same key gives the same limit without recomputing it
+        k = bisect.bisect_right(self._starts, d) - 1
+        inside = k >= 0 and d < self._limits.segments[k].end_m
+        key = (k, v >= self._limits.segments[k].speed_limit_mps) if inside else None
+        if self._key is not None and key == self._key[0]:
+            current = self._key[1]
+        else:
+            current = min(
+                self._limits.controller_torque_nm(self.setup.vehicle, d, v), self.no_limit_nm
+            )
+            self._key = (key, current)
         if self._current is not None and abs(current - self._current) < REPUBLISH_NM:
             return
         self._current = current
         self._limit_rows.append((t_ns, current))
         if emit is not None:
-            emit(LIMIT, bags.float64_msg(current), t_ns)
+            emit(LIMIT, bags.float64_cdr(current), t_ns)
             self.emitted += 1
 
     def _process_recorded(self, window: Any) -> None:

@@ -43,6 +43,7 @@ __all__ = [
     'BagReader',
     'BagWriter',
     'BatterySeries',
+    'Cdr',
     'GpsFixSeries',
     'GpsVelSeries',
     'ImuSeries',
@@ -52,6 +53,7 @@ __all__ = [
     'Storage',
     'battery_msg',
     'decode_series',
+    'float64_cdr',
     'float64_msg',
     'imu_msg',
     'joint_state_msg',
@@ -113,8 +115,26 @@ class RawMessage(NamedTuple):
         return typestore().deserialize_cdr(self.data, self.msgtype)
 
 
+class Cdr(NamedTuple):
+    """A message already serialised (CDR bytes of ``msgtype``), written as it is."""
+
+    msgtype: str
+    data: bytes
+
+
+_FLOAT64 = 'std_msgs/msg/Float64'
+_FLOAT64_CDR = struct.Struct('<4sd')
+
+
+def float64_cdr(value: float) -> Cdr:
+    """std_msgs/Float64 serialised directly (what :func:`float64_msg` serialises to)."""
+    return Cdr(_FLOAT64, _FLOAT64_CDR.pack(b'\x00\x01\x00\x00', value))
+
+
 def serialized(topic: str, msg: Any, log_time_ns: int) -> RawMessage:
-    """A ``rosbags`` message serialised as CDR, for ``topic`` at receive time ``log_time_ns``."""
+    """A ``rosbags`` message (or a :class:`Cdr`) as CDR for ``topic`` at ``log_time_ns``."""
+    if isinstance(msg, Cdr):
+        return RawMessage(topic, msg.msgtype, int(log_time_ns), msg.data)
     return RawMessage(
         topic,
         msg.__msgtype__,
@@ -1046,7 +1066,7 @@ def joint_state_msg(
 
 def float64_msg(value: float) -> Any:
     """std_msgs/Float64."""
-    return typestore().types['std_msgs/msg/Float64'](data=float(value))
+    return typestore().types[_FLOAT64](data=float(value))
 
 
 def labelled_array_msg(labels: Sequence[str], values: Sequence[float]) -> Any:

@@ -103,6 +103,7 @@ class CoursePath:
         self._ds = np.diff(s)
         self._tree = cKDTree(np.stack([e[:-1], n[:-1]], axis=1))
         self._mid = 0.5 * (s[:-1] + s[1:])
+        self._ds_max = float(self._ds.max())
 
     @classmethod
     def from_track(cls, track: _HasPath) -> CoursePath:
@@ -146,10 +147,16 @@ class CoursePath:
             seg = np.unique(np.concatenate([np.atleast_1d(idx) - 1, np.atleast_1d(idx)]))
             seg = np.mod(seg, n_seg) if self.closed else np.clip(seg, 0, n_seg - 1)
             return self._project_segments(np.unique(seg), east, north)
-        gap = self._mid - float(self.wrap(near_s_m))
+        near = float(self.wrap(near_s_m))
+        # candidates by bisection (1 m of margin), then the exact test on them only
+        reach = window_m + self._ds_max + 1.0
+        shifts = (-self.length_m, 0.0, self.length_m) if self.closed else (0.0,)
+        ends = np.searchsorted(self._mid, [(near + d - reach, near + d + reach) for d in shifts])
+        cand = np.unique(np.concatenate([np.arange(i, j) for i, j in ends]))
+        gap = self._mid[cand] - near
         if self.closed:
             gap = (gap + 0.5 * self.length_m) % self.length_m - 0.5 * self.length_m
-        seg = np.flatnonzero(np.abs(gap) <= window_m + self._ds)
+        seg = cand[np.abs(gap) <= window_m + self._ds[cand]]
         if seg.size == 0:
             return self.project(east, north)
         return self._project_segments(seg, east, north)

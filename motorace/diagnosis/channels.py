@@ -78,6 +78,8 @@ Effects = Mapping[str, float]
 _GRIPS = np.linspace(0.5, 1.3, 9)
 _TORQUE_WINDOW_S = 10.0
 _T0_WINDOW_S = 10.0  # the initial temperature is a nuisance: matched over the first 10 s
+_LONG_WINDOW_S = 1.5  # smoothing of the road acceleration, measured and predicted
+_ERODE_S = 1.0  # driven spans lose this much at each end: the filter reaches over it
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -491,7 +493,7 @@ def _longitudinal(ctx: Context, eff: Effects) -> dict[str, Prediction]:
     log, veh = ctx.log, ctx.vehicle
     radius = eff['rolling_radius']
     v = ctx.wheel_speed * radius
-    measured = _smooth_derivative(v, log.dt_s, 1.0)
+    measured = _smooth_derivative(v, log.dt_s, _LONG_WINDOW_S)
     frr, force, m_eq = ctx.resistances
     a = veh.aero
     air = _filled(v) + eff['headwind_mps'] * ctx.wind_cosine
@@ -500,10 +502,10 @@ def _longitudinal(ctx: Context, eff: Effects) -> dict[str, Prediction]:
     grade = course + eff['road_gradient'] * reference
     gravity = veh.chassis.mass_kg * veh.chassis.gravity_mps2 * grade
     balance = (force / radius - drag * air * np.abs(air) - frr - gravity) / m_eq
-    predicted = _smooth(balance, log.dt_s, 1.0)  # the same filter as the measured derivative
+    predicted = _smooth(balance, log.dt_s, _LONG_WINDOW_S)  # as the measured derivative
     torque = log['torque_nm']
     driven = (torque > 0.05 * np.nanmax(np.abs(torque))) & (v > 5.0) & ~ctx.traction_limited
-    driven = _eroded(driven, round(0.5 / log.dt_s))
+    driven = _eroded(driven, round(_ERODE_S / log.dt_s))
     return {
         'acceleration': Prediction(
             measured=np.where(driven, measured, np.nan), predicted=predicted

@@ -117,7 +117,7 @@ battery:
   cells_parallel: 1
   cell_capacity_ah: 153.8341925033811
   cell_mass_kg: 2.0300000000000002
-  cell_cp_jpkgk: 1340.5073562420478
+  cell_cp_jpkgk: 1407.4053776814403
   r_dc_ohm: 0.0
   hysteresis_m0_v: 0.0
   hysteresis_m1_v: 0.0
@@ -171,7 +171,7 @@ battery:
   cell_table: nmc_power_pouch
   thermal:
     cell_area_m2: 0.005
-    h_conv_wpm2k: 0.5000053859080296
+    h_conv_wpm2k: 0.5000051588682264
     emissivity: 0.9
     wire_conductance_wpk: 0.02
   duct:

@@ -7,6 +7,7 @@ and sensor synthesis) and give :func:`~motorace.diagnosis.select.diagnose` only 
 
 from __future__ import annotations
 
+import functools
 import json
 import subprocess
 import sys
@@ -145,33 +146,82 @@ def test_cli_unknown_cause_is_a_usage_error(tmp_path):
     assert 'Traceback' not in done.stderr
 
 
-def _draw(name: str, rng: np.random.Generator) -> float:
-    """A magnitude from the documented range, at least half-way from nominal to its end."""
+# The ride each effect is hidden in: (track, laps, IMU rate, split). Slow effects need time:
+# the winding has to pass the derate threshold, apexes need laps of pace.
+_RIDES = {
+    'tyre_grip': ('assen', 6, 20.0, 'time'),
+    'road_gradient': ('assen', 4, 20.0, 'time'),
+    'battery_entropic_heat': ('assen', 4, 20.0, 'time'),
+    'imu_lever_arm_m': ('assen', 2, 400.0, 'time'),  # 400 Hz: the synth default
+    'motor_derate_c': ('sachsenring', 8, 20.0, 'blocks'),
+}
+_DEFAULT_RIDE = ('assen', 2, 20.0, 'time')
+_DRAW_GAIN_PCT = 65.0  # draws give >= 65 % gain by the band; the acceptance asks 50 %
+# Share of the documented range outside the band (README, measured on the seed-1000 null
+# rides): the rest is below what the channel's floor lets any model resolve. The floors:
+# rider pace (apexes), IMU noise and lean dynamics, acceleration noise on short straights,
+# and a winding that passes only ~105 °C in 8 laps.
+_MIN_SHARE = {'tyre_grip': 0.25, 'imu_lever_arm_m': 0.3, 'road_gradient': 0.45,
+              'motor_derate_c': 0.55}  # fmt: skip
+
+
+def _ride_of(names) -> tuple[str, int, float, str]:
+    rides = [_RIDES.get(n, _DEFAULT_RIDE) for n in names]
+    return max(rides, key=lambda r: (r[1], r[2]))
+
+
+@functools.cache
+def _bands(ride: tuple[str, int, float, str]) -> dict[str, tuple[float, float]]:
+    """Each cause's unresolved band, reported by ``diagnose`` on a null log of ``ride``."""
+    track, laps, imu, split = ride
+    null = _diagnose(
+        load_vehicle('tt2018'), load_track(track), {}, 1000, laps=laps, imu_hz=imu,
+        split=split, resolve_gain_pct=_DRAW_GAIN_PCT,
+    )  # fmt: skip
+    return {c.cause: c.unresolved for c in null.candidates}
+
+
+def _resolvable(name: str, band: tuple[float, float]) -> list[tuple[float, float]]:
+    """The documented range of ``name`` outside ``band``: the pieces a log can resolve."""
     e = EFFECTS[name]
-    ends = [x for x in (e.low, e.high) if abs(x - e.nominal) > 1e-9 and e.low <= e.nominal]
-    if not e.low <= e.nominal <= e.high:  # the derate: nominal outside the range
-        return float(rng.uniform(e.low, e.low + 0.2 * (e.high - e.low)))
-    end = ends[int(rng.integers(len(ends)))]
-    return float(e.nominal + rng.uniform(0.5, 1.0) * (end - e.nominal))
+    pieces = [(e.low, min(band[0], e.high)), (max(band[1], e.low), e.high)]
+    return [(a, b) for a, b in pieces if b > a]
+
+
+def _draw(name: str, rng: np.random.Generator, ride) -> float:
+    """A magnitude uniform over the documented range the ride can resolve (see _bands)."""
+    pieces = _resolvable(name, _bands(ride)[name])
+    lengths = np.array([b - a for a, b in pieces])
+    a, b = pieces[int(rng.choice(len(pieces), p=lengths / lengths.sum()))]
+    return float(rng.uniform(a, b))
 
 
 _SEEDS = 5
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize('name', [n for n in EFFECTS if n != 'motor_derate_c'])
-def test_hidden_effect_named_recovered_gain(tt, assen, name):
+@pytest.mark.parametrize('name', list(EFFECTS))
+def test_hidden_effect_named_recovered_gain(tt, name):
+    """Named first, recovered within 20 %, held-out gain >= 50 %, in >= 90 % of 5 seeds.
+
+    Magnitudes are uniform over the documented range minus the band the diagnosis itself
+    reports as unresolvable on a null log of the same ride (its share: ``_MIN_SHARE``).
+    """
+    ride = _ride_of([name])
+    track, laps, imu, split = ride
+    width = EFFECTS[name].high - EFFECTS[name].low
+    share = sum(b - a for a, b in _resolvable(name, _bands(ride)[name])) / width
+    assert share >= _MIN_SHARE.get(name, 0.8)
     rng = np.random.default_rng(list(EFFECTS).index(name))
     named = recovered = gained = 0
     for seed in range(_SEEDS):
-        value = _draw(name, rng)
-        imu = 400.0 if name == 'imu_lever_arm_m' else 20.0  # 400 Hz: the synth default
-        laps = 3 if name == 'tyre_grip' else 2  # apexes over more than one lap of pace
-        result = _diagnose(tt, assen, {name: value}, seed, imu_hz=imu, laps=laps)
+        value = _draw(name, rng, ride)
+        result = _diagnose(
+            tt, load_track(track), {name: value}, seed, imu_hz=imu, laps=laps, split=split
+        )
         first = result.candidates[0]
         own = next(c for c in result.candidates if c.cause == name)
         named += first.cause == name and first.significant
-        width = EFFECTS[name].high - EFFECTS[name].low
         recovered += own.parameters[name] == pytest.approx(value, rel=0.2, abs=0.05 * width)
         gained += own.gain_pct >= 50.0
     assert named >= 0.9 * _SEEDS
@@ -180,19 +230,15 @@ def test_hidden_effect_named_recovered_gain(tt, assen, name):
 
 
 @pytest.mark.slow
-def test_hidden_motor_derate(tt):
-    """The winding passes the threshold only late in a run: fit on blocks, not the start."""
-    track = load_track('sachsenring')
-    rng = np.random.default_rng(7)
-    named = 0
-    for seed in range(_SEEDS):
-        value = float(rng.uniform(80.0, 86.0))
-        result = _diagnose(tt, track, {'motor_derate_c': value}, seed, laps=4, split='blocks')
-        first = result.candidates[0]
-        named += first.cause == 'motor_derate_c' and first.parameters[
-            'motor_derate_c'
-        ] == pytest.approx(value, rel=0.2)
-    assert named >= 0.8 * _SEEDS
+def test_unresolvable_magnitudes_name_no_other_cause(tt, assen):
+    """Inside its band an effect may go unnamed, but nothing else is blamed for it."""
+    ride = _DEFAULT_RIDE
+    for seed, name in enumerate(('battery_resistance', 'aero_drag', 'gps_latency_s')):
+        lo, hi = _bands(ride)[name]
+        nominal = EFFECTS[name].nominal
+        value = nominal + 0.5 * ((hi if hi > nominal else lo) - nominal)
+        selected = {c.cause for c in _diagnose(tt, assen, {name: value}, seed).selected}
+        assert selected <= {name}
 
 
 @pytest.mark.slow
@@ -209,8 +255,11 @@ def test_two_hidden_effects_over_seeds(tt, assen):
              ('imu_lever_arm_m', 'gps_latency_s')]  # fmt: skip
     both = 0
     for seed, pair in enumerate(pairs):
-        effects = {n: _draw(n, rng) for n in pair}
-        imu = 400.0 if 'imu_lever_arm_m' in pair else 20.0
-        named = {c.cause for c in _diagnose(tt, assen, effects, seed, imu_hz=imu).selected}
-        both += set(pair) <= named
+        ride = _ride_of(pair)
+        effects = {n: _draw(n, rng, ride) for n in pair}
+        track, laps, imu, split = ride
+        result = _diagnose(
+            tt, load_track(track), effects, seed, imu_hz=imu, laps=laps, split=split
+        )
+        both += set(pair) <= {c.cause for c in result.selected}
     assert both >= 0.8 * len(pairs)

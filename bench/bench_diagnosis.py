@@ -1,4 +1,7 @@
-"""Diagnosis: a 20-minute virtual-bike bag (TT bike, 11 laps of Assen) read and diagnosed."""
+"""Diagnosis: a 20-minute virtual-bike bag (TT bike, 11 laps of Assen) read and diagnosed;
+the share of each hidden effect's documented range its test ride resolves (``diagnose``'s
+own ``unresolved`` band on a null ride, at the 50 % gain of the acceptance and the 65 % the
+tests draw with)."""
 
 from __future__ import annotations
 
@@ -7,6 +10,30 @@ import time
 from pathlib import Path
 
 from bench import Figure
+
+
+def _resolvable_shares() -> list[Figure]:
+    from motorace.diagnosis.hidden import RIDES, Ride, resolvable, unresolved_bands
+    from motorace.synth.effects import EFFECTS
+
+    out = []
+    for name, e in EFFECTS.items():
+        ride = RIDES.get(name, Ride())
+        shares = []
+        for gain in (50.0, 65.0):
+            band = unresolved_bands(ride, gain)[name]
+            shares.append(sum(b - a for a, b in resolvable(name, band)) / (e.high - e.low))
+        lo, hi = unresolved_bands(ride, 50.0)[name]
+        out.append(
+            Figure(
+                f'{name}: resolvable share at 50 % gain ({ride.track} {ride.laps} laps; '
+                f'unresolved {lo:.3g}..{hi:.3g} {e.unit}; at 65 %: {shares[1]:.0%})',
+                100.0 * shares[0],
+                '%',
+                'info',
+            )
+        )
+    return out
 
 
 def run() -> list[Figure]:
@@ -30,6 +57,7 @@ def run() -> list[Figure]:
     minutes = log.t_s[-1] / 60.0
     named = ', '.join(f'{c.cause} {c.parameters[c.cause]:.3g}' for c in result.selected)
     return [
+        *_resolvable_shares(),
         Figure(f'read {minutes:.0f}-min bag onto the 10 Hz grid', loaded - start, 's', '< 20 s'),
         Figure(f'diagnose it (named: {named or "none"})', done - loaded, 's', '< 40 s'),
         Figure('read + diagnose, 20-minute log', done - start, 's', '< 60 s'),

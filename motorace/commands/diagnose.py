@@ -195,9 +195,11 @@ def render(result: dict[str, Any]) -> str:
     lines.append('candidates (fitted before the split, scored after):')
     for c in result['candidates'][:6]:
         flag = '*' if c['significant'] else ' '
+        band = c.get('unresolved')
         lines.append(
             f' {flag}{c["cause"]:22s} {c["parameters"]}  {c["channel"]} '
             f'{c["rmse_before"]:.4g} -> {c["rmse_after"]:.4g} ({c["gain_pct"]:+.1f} %)'
+            + (f'  unresolved {band[0]:.4g}..{band[1]:.4g}' if band else '')
         )
     if result['diagnosis']:
         lines.append(

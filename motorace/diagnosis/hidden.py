@@ -3,11 +3,17 @@
 The same ride and sensor synthesis as ``motorace synth`` (:func:`motorace.synth.session.
 synth_session`: seeds split the same way), decoded by the diagnosis' own reader
 (:func:`motorace.diagnosis.log.log_from_messages`), for tests and benchmarks.
+
+:data:`RIDES` is the ride each effect is hidden in by the acceptance tests and the bench;
+:func:`resolvable_band` is the band of an effect's range that such a ride cannot resolve,
+as ``diagnose`` itself reports it on a log without the effect.
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -15,7 +21,57 @@ from motorace.diagnosis.log import DiagLog, log_from_messages
 from motorace.model.track import Track
 from motorace.model.vehicle import Vehicle
 
-__all__ = ['synth_log']
+__all__ = ['RIDES', 'Ride', 'resolvable', 'ride_of', 'synth_log', 'unresolved_bands']
+
+
+@dataclass(frozen=True)
+class Ride:
+    """A virtual-bike session: course, laps, IMU rate and the diagnosis' fit/held-out split."""
+
+    track: str = 'assen'
+    laps: int = 2
+    imu_rate_hz: float = 20.0
+    split: str = 'time'
+
+
+RIDES: dict[str, Ride] = {
+    'tyre_grip': Ride(laps=6),  # apexes: the rider's lap-to-lap pace is the floor
+    'road_gradient': Ride(laps=4),
+    'battery_entropic_heat': Ride(laps=4),  # the reversible heat accumulates
+    'imu_lever_arm_m': Ride(imu_rate_hz=400.0),  # the synth's default rate
+    'motor_derate_c': Ride(track='sachsenring', laps=12, split='blocks'),  # 19 min: ~110 °C
+}
+"""The ride each effect is hidden in (others: :class:`Ride` defaults, 2 laps of Assen)."""
+
+
+def ride_of(names) -> Ride:
+    """One ride for several effects hidden together: the longest, fastest-sampled."""
+    rides = [RIDES.get(n, Ride()) for n in names]
+    return max(rides, key=lambda r: (r.laps, r.imu_rate_hz))
+
+
+@functools.cache
+def unresolved_bands(
+    ride: Ride, gain_pct: float = 50.0, seed: int = 1000
+) -> dict[str, tuple[float, float]]:
+    """Each cause's ``unresolved`` band reported by ``diagnose`` on a null log of ``ride``."""
+    from motorace.diagnosis.select import diagnose
+    from motorace.io.params import load_vehicle
+    from motorace.io.tracks import load_track
+
+    vehicle, track = load_vehicle('tt2018'), load_track(ride.track)
+    log = synth_log(vehicle, track, laps=ride.laps, seed=seed, imu_rate_hz=ride.imu_rate_hz)
+    null = diagnose(vehicle, log, track=track, split=ride.split, resolve_gain_pct=gain_pct)
+    return {c.cause: c.unresolved for c in null.candidates}
+
+
+def resolvable(name: str, band: tuple[float, float]) -> list[tuple[float, float]]:
+    """The pieces of ``name``'s documented range outside ``band``."""
+    from motorace.synth.effects import EFFECTS
+
+    e = EFFECTS[name]
+    pieces = [(e.low, min(band[0], e.high)), (max(band[1], e.low), e.high)]
+    return [(a, b) for a, b in pieces if b > a]
 
 
 def synth_log(

@@ -17,6 +17,11 @@ On the held-out part the cause is **significant** when both
 Selection is greedy: the best significant cause joins the model, all joined parameters are
 refitted together (bounded Powell), the rest are refitted on top; it stops when nothing else
 is significant ("no significant cause" when nothing is at the first round).
+
+Every candidate also reports the band of its prior range this log cannot resolve
+(:func:`unresolved_band`): values there would shift its channel by too little against the
+floor of noise and model error to give a held-out gain of ``resolve_gain_pct`` — on a
+log without the effect, the smallest departure the diagnosis could name.
 """
 
 from __future__ import annotations

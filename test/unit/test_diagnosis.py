@@ -7,7 +7,6 @@ and sensor synthesis) and give :func:`~motorace.diagnosis.select.diagnose` only 
 
 from __future__ import annotations
 
-import functools
 import json
 import subprocess
 import sys
@@ -16,7 +15,7 @@ import numpy as np
 import pytest
 
 from motorace.diagnosis.causes import CATALOGUE, by_name
-from motorace.diagnosis.hidden import synth_log
+from motorace.diagnosis.hidden import Ride, resolvable, ride_of, synth_log, unresolved_bands
 from motorace.diagnosis.log import on_grid
 from motorace.diagnosis.select import correlation_length, diagnose, fit_mask
 from motorace.io.params import load_vehicle
@@ -146,54 +145,35 @@ def test_cli_unknown_cause_is_a_usage_error(tmp_path):
     assert 'Traceback' not in done.stderr
 
 
-# The ride each effect is hidden in: (track, laps, IMU rate, split). Slow effects need time:
-# the winding has to pass the derate threshold, apexes need laps of pace.
-_RIDES = {
-    'tyre_grip': ('assen', 6, 20.0, 'time'),
-    'road_gradient': ('assen', 4, 20.0, 'time'),
-    'battery_entropic_heat': ('assen', 4, 20.0, 'time'),
-    'imu_lever_arm_m': ('assen', 2, 400.0, 'time'),  # 400 Hz: the synth default
-    'motor_derate_c': ('sachsenring', 8, 20.0, 'blocks'),
-}
-_DEFAULT_RIDE = ('assen', 2, 20.0, 'time')
 _DRAW_GAIN_PCT = 65.0  # draws give >= 65 % gain by the band; the acceptance asks 50 %
-# Share of the documented range outside the band (README, measured on the seed-1000 null
-# rides): the rest is below what the channel's floor lets any model resolve. The floors:
+# Share of the documented range outside that band (README: measured on the seed-1000 null
+# rides); the rest is below what the channel's floor lets any model resolve. The floors:
 # rider pace (apexes), IMU noise and lean dynamics, acceleration noise on short straights,
-# and a winding that passes only ~105 °C in 8 laps.
+# a winding that passes only ~110 °C in 19 minutes.
 _MIN_SHARE = {'tyre_grip': 0.25, 'imu_lever_arm_m': 0.3, 'road_gradient': 0.45,
-              'motor_derate_c': 0.55}  # fmt: skip
+              'motor_derate_c': 0.65}  # fmt: skip
 
 
-def _ride_of(names) -> tuple[str, int, float, str]:
-    rides = [_RIDES.get(n, _DEFAULT_RIDE) for n in names]
-    return max(rides, key=lambda r: (r[1], r[2]))
-
-
-@functools.cache
-def _bands(ride: tuple[str, int, float, str]) -> dict[str, tuple[float, float]]:
-    """Each cause's unresolved band, reported by ``diagnose`` on a null log of ``ride``."""
-    track, laps, imu, split = ride
-    null = _diagnose(
-        load_vehicle('tt2018'), load_track(track), {}, 1000, laps=laps, imu_hz=imu,
-        split=split, resolve_gain_pct=_DRAW_GAIN_PCT,
-    )  # fmt: skip
-    return {c.cause: c.unresolved for c in null.candidates}
-
-
-def _resolvable(name: str, band: tuple[float, float]) -> list[tuple[float, float]]:
-    """The documented range of ``name`` outside ``band``: the pieces a log can resolve."""
+def _share(name: str, ride: Ride) -> float:
     e = EFFECTS[name]
-    pieces = [(e.low, min(band[0], e.high)), (max(band[1], e.low), e.high)]
-    return [(a, b) for a, b in pieces if b > a]
+    band = unresolved_bands(ride, _DRAW_GAIN_PCT)[name]
+    return sum(b - a for a, b in resolvable(name, band)) / (e.high - e.low)
 
 
-def _draw(name: str, rng: np.random.Generator, ride) -> float:
-    """A magnitude uniform over the documented range the ride can resolve (see _bands)."""
-    pieces = _resolvable(name, _bands(ride)[name])
+def _draw(name: str, rng: np.random.Generator, ride: Ride) -> float:
+    """A magnitude uniform over the documented range the ride can resolve."""
+    pieces = resolvable(name, unresolved_bands(ride, _DRAW_GAIN_PCT)[name])
     lengths = np.array([b - a for a, b in pieces])
     a, b = pieces[int(rng.choice(len(pieces), p=lengths / lengths.sum()))]
     return float(rng.uniform(a, b))
+
+
+def _diagnose_on(ride: Ride, effects, seed: int):
+    vehicle, track = load_vehicle('tt2018'), load_track(ride.track)
+    log = synth_log(
+        vehicle, track, effects, laps=ride.laps, seed=seed, imu_rate_hz=ride.imu_rate_hz
+    )
+    return diagnose(vehicle, log, track=track, split=ride.split)
 
 
 _SEEDS = 5
@@ -207,18 +187,14 @@ def test_hidden_effect_named_recovered_gain(tt, name):
     Magnitudes are uniform over the documented range minus the band the diagnosis itself
     reports as unresolvable on a null log of the same ride (its share: ``_MIN_SHARE``).
     """
-    ride = _ride_of([name])
-    track, laps, imu, split = ride
+    ride = ride_of([name])
     width = EFFECTS[name].high - EFFECTS[name].low
-    share = sum(b - a for a, b in _resolvable(name, _bands(ride)[name])) / width
-    assert share >= _MIN_SHARE.get(name, 0.8)
+    assert _share(name, ride) >= _MIN_SHARE.get(name, 0.8)
     rng = np.random.default_rng(list(EFFECTS).index(name))
     named = recovered = gained = 0
     for seed in range(_SEEDS):
         value = _draw(name, rng, ride)
-        result = _diagnose(
-            tt, load_track(track), {name: value}, seed, imu_hz=imu, laps=laps, split=split
-        )
+        result = _diagnose_on(ride, {name: value}, seed)
         first = result.candidates[0]
         own = next(c for c in result.candidates if c.cause == name)
         named += first.cause == name and first.significant
@@ -230,14 +206,13 @@ def test_hidden_effect_named_recovered_gain(tt, name):
 
 
 @pytest.mark.slow
-def test_unresolvable_magnitudes_name_no_other_cause(tt, assen):
+def test_unresolvable_magnitudes_name_no_other_cause():
     """Inside its band an effect may go unnamed, but nothing else is blamed for it."""
-    ride = _DEFAULT_RIDE
     for seed, name in enumerate(('battery_resistance', 'aero_drag', 'gps_latency_s')):
-        lo, hi = _bands(ride)[name]
+        lo, hi = unresolved_bands(Ride(), _DRAW_GAIN_PCT)[name]
         nominal = EFFECTS[name].nominal
         value = nominal + 0.5 * ((hi if hi > nominal else lo) - nominal)
-        selected = {c.cause for c in _diagnose(tt, assen, {name: value}, seed).selected}
+        selected = {c.cause for c in _diagnose_on(Ride(), {name: value}, seed).selected}
         assert selected <= {name}
 
 
@@ -248,18 +223,18 @@ def test_null_logs_report_nothing(tt, assen):
 
 
 @pytest.mark.slow
-def test_two_hidden_effects_over_seeds(tt, assen):
+def test_two_hidden_effects_over_seeds():
     rng = np.random.default_rng(3)
     pairs = [('battery_resistance', 'aero_drag'), ('gps_latency_s', 'battery_hysteresis'),
              ('rolling_radius', 'battery_entropic_heat'), ('headwind_mps', 'battery_resistance'),
-             ('imu_lever_arm_m', 'gps_latency_s')]  # fmt: skip
+             ('imu_lever_arm_m', 'gps_latency_s'), ('tyre_grip', 'battery_resistance'),
+             ('road_gradient', 'gps_latency_s'), ('aero_drag', 'battery_hysteresis'),
+             ('motor_derate_c', 'battery_resistance'),
+             ('headwind_mps', 'rolling_radius')]  # fmt: skip
     both = 0
     for seed, pair in enumerate(pairs):
-        ride = _ride_of(pair)
+        ride = ride_of(pair)
         effects = {n: _draw(n, rng, ride) for n in pair}
-        track, laps, imu, split = ride
-        result = _diagnose(
-            tt, load_track(track), effects, seed, imu_hz=imu, laps=laps, split=split
-        )
+        result = _diagnose_on(ride, effects, seed)
         both += set(pair) <= {c.cause for c in result.selected}
     assert both >= 0.8 * len(pairs)

@@ -19,20 +19,31 @@ vehicle/track setup and one record bus). Damage (truncated/corrupt bag) and bad 
 
 from __future__ import annotations
 
+import functools
 import html
+import itertools
 import json
 import math
+import os
 import sys
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 
-from motorace.errors import UsageError
+from motorace.errors import ModelError, UsageError
 from motorace.io import bags
-from motorace.replay_stages import LAP_STAGES, Bus, ReplaySetup, lap_table
+from motorace.replay_stages import (
+    LAP_STAGES,
+    BatteryStateStage,
+    Bus,
+    PlannerStage,
+    ReplaySetup,
+    TelemetryStage,
+    lap_table,
+)
 
 __all__ = [
     'STAGES',
@@ -416,6 +427,218 @@ def _progress(total: int, enabled: bool) -> Any:
     )
 
 
+class _Decoder:
+    """Typed series of the wanted input topics of each window; counts what it cannot use."""
+
+    def __init__(self, wanted: set[str], window_ns: int) -> None:
+        self.wanted, self.window_ns = wanted, window_ns
+        self.undecodable: dict[str, int] = {}
+        self.unknown: set[str] = set()
+        self.wrong_type: dict[str, str] = {}
+
+    def window(self, start: int, raw: dict[str, list[bags.RawMessage]]) -> Window:
+        """The window at ``start`` with the series of its wanted input topics."""
+        series = {}
+        for topic, msgs in raw.items():
+            msgtype = msgs[0].msgtype
+            expected = bags.INPUT_TOPICS.get(topic)
+            if topic in self.wanted and expected == msgtype:
+                series[topic], bad = bags.decode_series(msgtype, msgs)
+                if bad:
+                    self.undecodable[topic] = self.undecodable.get(topic, 0) + bad
+            elif expected is not None and expected != msgtype:
+                self.wrong_type[topic] = msgtype
+            elif expected is None:
+                self.unknown.add(topic)
+        return Window(start_ns=start, end_ns=start + self.window_ns, raw=raw, series=series)
+
+
+def _windows(
+    reader: bags.BagReader, window_ns: int
+) -> Iterator[tuple[int, dict[str, list[bags.RawMessage]], list[bags.RawMessage]]]:
+    """``(start_ns, messages per topic, messages in order)`` of each non-empty window."""
+    start, raw, batch = None, {}, []
+    for m in reader.raw_messages():
+        if start is None:
+            start = m.log_time_ns
+        elif m.log_time_ns >= start + window_ns:
+            yield start, raw, batch
+            start += (m.log_time_ns - start) // window_ns * window_ns
+            raw, batch = {}, []
+        raw.setdefault(m.topic, []).append(m)
+        batch.append(m)
+    if batch:
+        yield start, raw, batch
+
+
+_Emitted = list[tuple[str, Any, int]]
+_REMOTE = (TelemetryStage, BatteryStateStage)  # the estimators: the heavy part
+
+
+def _collect(out: _Emitted) -> Emit:
+    def emit(topic: str, msg: Any, log_time_ns: int) -> None:
+        out.append((topic, msg, log_time_ns))
+
+    return emit
+
+
+def _finish(stage: Stage, emit: Emit) -> None:
+    if hasattr(stage, 'finish'):
+        stage.finish(emit)
+
+
+def _processor(window: Window) -> Callable[[Stage, Emit], None]:
+    return lambda stage, emit: stage.process(window, emit)
+
+
+class _Remote:
+    """The estimator stages in a forked process, in step with the main replay loop.
+
+    The worker reads the bag itself, cuts the same windows and runs its stages on them; for
+    every window it sends their derived messages (serialised) and the records they put on
+    their buses, which the main process adds to its copies of those buses before the later
+    stages (the lap prediction) read them. Messages, records and summaries are those of a
+    single process; the worker also draws its stages' figures while the main one draws.
+    """
+
+    def __init__(
+        self, stages: list[Stage], remote: list[int], log: Path, window_ns: int, report: Any
+    ) -> None:
+        import multiprocessing
+
+        self.remote = remote
+        self.buses = list({id(stages[i].bus): stages[i].bus for i in remote}.values())
+        self._conn, child = multiprocessing.Pipe(duplex=False)
+        work = {i: stages[i] for i in remote}
+        self._proc = multiprocessing.get_context('fork').Process(
+            target=_remote_main,
+            args=(child, work, self.buses, log, window_ns, report),
+            daemon=True,
+        )
+        self._proc.start()
+        child.close()
+        self.summaries: dict[int, dict[str, Any]] = {}
+        self.laps: list[dict[str, Any]] = []
+        self._names: dict[int, list[str]] | None = None
+
+    @classmethod
+    def split(cls, stages: list[Stage], log: Path, window_ns: int, report: Any) -> _Remote | None:
+        """Start the worker for the active estimator stages, or None (nothing to gain)."""
+        import multiprocessing
+
+        remote = [i for i, s in enumerate(stages) if isinstance(s, _REMOTE) and s.active]
+        if not remote or len(os.sched_getaffinity(0)) < 2:
+            return None
+        if 'fork' not in multiprocessing.get_all_start_methods():
+            return None
+        return cls(stages, remote, log, window_ns, report)
+
+    def _receive(self, kind: str) -> tuple:
+        try:
+            msg = self._conn.recv()
+        except EOFError:
+            raise ModelError(f'replay worker ended (exit code {self._proc.exitcode})') from None
+        if msg[0] == 'error':
+            raise msg[1]
+        if msg[0] != kind:
+            raise ModelError(f'replay worker out of step: sent {msg[0]!r}, expected {kind!r}')
+        return msg[1:]
+
+    def step(self, start: int | None) -> dict[int, _Emitted]:
+        """The remote stages' derived messages of the window at ``start`` (None: finish)."""
+        got, emitted, records = self._receive('step')
+        if got != start:
+            raise ModelError(f'replay worker out of step: window {got} instead of {start}')
+        for bus, new in zip(self.buses, records, strict=True):
+            for topic, rows in new.items():
+                bus.records.setdefault(topic, []).extend(rows)
+        return emitted
+
+    def results(self) -> None:
+        """Summaries, laps and lap rows of the remote stages (the worker then draws)."""
+        self.summaries, self.laps, lap_rows = self._receive('summary')
+        for bus, rows in zip(self.buses, lap_rows, strict=True):
+            bus.lap_rows = functools.partial(list, rows)
+
+    def figures(self, i: int) -> list[str]:
+        """File names of the PNGs of remote stage ``i`` (drawn by the worker)."""
+        if self._names is None:
+            (self._names,) = self._receive('figures')
+        return self._names.get(i, [])
+
+    def close(self) -> None:
+        """Wait for the worker (stop it after an error in the main process)."""
+        if self._names is None:
+            self._proc.terminate()
+        self._proc.join(timeout=10)
+        self._conn.close()
+
+
+class _RemoteStage:
+    """What the report needs of a stage run by the worker: its summary and figures."""
+
+    def __init__(self, stage: Stage, i: int, remote: _Remote) -> None:
+        self.name, self.topics = stage.name, stage.topics
+        self._i, self._remote = i, remote
+
+    def summary(self) -> dict[str, Any]:
+        """The worker's summary of the stage."""
+        return self._remote.summaries[self._i]
+
+    def figures(self, directory: Path) -> list[str]:
+        """The PNGs the worker drew into ``directory``."""
+        return self._remote.figures(self._i)
+
+
+def _remote_main(
+    conn: Any,
+    stages: dict[int, Stage],
+    buses: list[Bus],
+    log: Path,
+    window_ns: int,
+    report: Any,
+) -> None:
+    """The worker of :class:`_Remote`: windows, finish, summaries, then figures."""
+    try:
+        seen = [{t: len(r) for t, r in bus.records.items()} for bus in buses]
+
+        def new_records() -> list[dict[str, list]]:
+            out = []
+            for bus, sizes in zip(buses, seen, strict=True):
+                out.append({t: r[sizes.get(t, 0) :] for t, r in bus.records.items()})
+                sizes.update((t, len(r)) for t, r in bus.records.items())
+            return out
+
+        def send(start: int | None, call: Callable[[Stage, Emit], None]) -> None:
+            emitted: dict[int, _Emitted] = {}
+            for i, stage in stages.items():
+                call(stage, _collect(out := []))
+                raws = (bags.serialized(*e) for e in out)
+                emitted[i] = [(r.topic, bags.Cdr(r.msgtype, r.data), r.log_time_ns) for r in raws]
+            conn.send(('step', start, emitted, new_records()))
+
+        with bags.BagReader(log) as reader:
+            decoder = _Decoder({t for s in stages.values() for t in s.topics}, window_ns)
+            for start, raw, _ in _windows(reader, window_ns):
+                send(start, _processor(decoder.window(start, raw)))
+        send(None, _finish)
+        summaries = {i: stage.summary() for i, stage in stages.items()}
+        laps = lap_table(list(stages.values()))
+        conn.send(('summary', summaries, laps, [b.lap_rows() for b in buses]))
+        names = {}
+        if report is not None:
+            Path(report).mkdir(parents=True, exist_ok=True)
+            names = {i: stage.figures(Path(report)) for i, stage in stages.items()}
+        conn.send(('figures', names))
+    except BaseException as exc:  # the main process raises it
+        try:
+            conn.send(('error', exc))
+        except Exception:  # not picklable: its text
+            conn.send(('error', ModelError(f'replay worker: {exc!r}')))
+    finally:
+        conn.close()
+
+
 def replay(
     log: str | Path,
     *,
@@ -426,6 +649,7 @@ def replay(
     overwrite: bool = False,
     progress: bool = True,
     context: dict[str, Any] | None = None,
+    parallel: bool = True,
 ) -> dict[str, Any]:
     """Run ``stages`` over a bag; write the output bag and report; return the summary.
 
@@ -443,83 +667,57 @@ def replay(
         Log-time window handed to the stages at once.
     context
         Extra entries for the summary (vehicle, track, ...).
+    parallel
+        Run the estimator stages (telemetry, battery state, planner) in a second process
+        on a machine with two or more cores (:class:`_Remote`); same results either way.
     """
     if window_s <= 0:
         raise UsageError(f'window must be > 0 s, got {window_s}')
     stage_list = list(stages) if stages is not None else make_stages()
-    wanted = {t for s in stage_list for t in s.topics}
     window_ns = round(window_s * _NS)
     derived: dict[str, int] = {}
-    undecodable: dict[str, int] = {}
-    unknown: set[str] = set()
-    wrong_type: dict[str, str] = {}
+    decoder = _Decoder({t for s in stage_list for t in s.topics}, window_ns)
     with bags.BagReader(log) as reader:
-        writer = bags.BagWriter(out, overwrite=overwrite) if out is not None else None
-        pending: list[tuple[str, Any, int]] = []
-
-        def emit(topic: str, msg: Any, log_time_ns: int) -> None:
-            pending.append((topic, msg, log_time_ns))
-            derived[topic] = derived.get(topic, 0) + 1
-
-        def flush(start: int, raw: dict[str, list[bags.RawMessage]]) -> None:
-            series = {}
-            for topic, msgs in raw.items():
-                msgtype = msgs[0].msgtype
-                if topic in wanted and bags.INPUT_TOPICS.get(topic) == msgtype:
-                    series[topic], bad = bags.decode_series(msgtype, msgs)
-                    if bad:
-                        undecodable[topic] = undecodable.get(topic, 0) + bad
-                elif topic in bags.INPUT_TOPICS and bags.INPUT_TOPICS[topic] != msgtype:
-                    wrong_type[topic] = msgtype
-                elif topic not in bags.INPUT_TOPICS:
-                    unknown.add(topic)
-            window = Window(start_ns=start, end_ns=start + window_ns, raw=raw, series=series)
-            for stage in stage_list:
-                stage.process(window, emit)
-            write_pending()
-
-        def write_pending() -> None:
-            if writer is not None:
-                writer.write_many(
-                    bags.serialized(topic, msg, t)
-                    for topic, msg, t in sorted(pending, key=lambda item: item[2])
-                )
-            pending.clear()
-
-        def copy(batch: list[bags.RawMessage]) -> None:
-            """The input messages into the output bag, before the window's derived ones."""
-            if writer is not None:
-                writer.write_many(batch)
-
         bus = Bus()
         for stage in stage_list:
             if hasattr(stage, 'start'):
                 stage.start(dict(reader.topics), bus)
+        remote = _Remote.split(stage_list, Path(log), window_ns, report) if parallel else None
+        writer = bags.BagWriter(out, overwrite=overwrite) if out is not None else None
+
+        def run(start: int | None, call: Callable[[Stage, Emit], None]) -> None:
+            """One window (or the finish) through every stage; write its derived messages."""
+            emitted: list[_Emitted] = [[] for _ in stage_list]
+            got = None
+            for i, stage in enumerate(stage_list):
+                if remote is not None and i in remote.remote:
+                    got = remote.step(start) if got is None else got
+                    emitted[i] = got[i]
+                else:
+                    call(stage, _collect(emitted[i]))
+            for topic, _, _ in itertools.chain(*emitted):
+                derived[topic] = derived.get(topic, 0) + 1
+            pending = sorted(itertools.chain(*emitted), key=lambda e: e[2])
+            if writer is not None:
+                writer.write_many(bags.serialized(*e) for e in pending)
+
+        n = 0
         try:
             bar = _progress(reader.message_count, progress)
-            start, raw, batch, n, done = None, {}, [], 0, 0
-            for m in reader.raw_messages():
-                if start is None:
-                    start = m.log_time_ns
-                elif m.log_time_ns >= start + window_ns:
-                    copy(batch)
-                    flush(start, raw)
-                    bar.update(n - done)
-                    done = n
-                    start += (m.log_time_ns - start) // window_ns * window_ns
-                    raw, batch = {}, []
-                raw.setdefault(m.topic, []).append(m)
-                batch.append(m)
-                n += 1
-            copy(batch)
-            if raw:
-                flush(start, raw)
-            for stage in stage_list:
-                if hasattr(stage, 'finish'):
-                    stage.finish(emit)
-            write_pending()
-            bar.update(n - done)
+            for start, raw, batch in _windows(reader, window_ns):
+                if writer is not None:  # the inputs first, then the window's derived topics
+                    writer.write_many(batch)
+                run(start, _processor(decoder.window(start, raw)))
+                n += len(batch)
+                bar.update(len(batch))
+            run(None, _finish)
             bar.close()
+            if remote is not None:
+                remote.results()
+        except BaseException:
+            if remote is not None:
+                remote.close()
+            raise
         finally:
             if writer is not None:
                 writer.close()
@@ -529,24 +727,35 @@ def replay(
             'messages_read': n,
             'duration_s': (reader.end_ns - reader.start_ns) / _NS if n else 0.0,
             'damage': reader.damage,
-            'bad_messages': {'undecodable': undecodable, 'wrong_type': wrong_type},
-            'unknown_topics': sorted(unknown),
+            'bad_messages': {
+                'undecodable': decoder.undecodable,
+                'wrong_type': decoder.wrong_type,
+            },
+            'unknown_topics': sorted(decoder.unknown),
             'derived_topics': derived,
             'out': str(out) if out is not None else None,
         }
-    for stage in stage_list:
-        summary[stage.name] = stage.summary()
-    summary['laps'] = lap_table(stage_list)
-    inputs = summary.get('inputs', {})
-    summary['bad_messages'] |= {
-        'nan_or_invalid': {
-            t: s['nan_or_invalid'] for t, s in inputs.items() if isinstance(s, dict)
-        },
-        'gps_dropouts': inputs.get('/gps/fix', {}).get('dropouts', 0),
-    }
-    summary = _plain(summary)
-    if report is not None:
-        write_report(report, summary, stage_list)
+    shown = list(stage_list)
+    if remote is not None:
+        for i in remote.remote:
+            shown[i] = _RemoteStage(stage_list[i], i, remote)
+    try:
+        for stage in shown:
+            summary[stage.name] = stage.summary()
+        summary['laps'] = remote.laps if remote is not None else lap_table(stage_list)
+        inputs = summary.get('inputs', {})
+        summary['bad_messages'] |= {
+            'nan_or_invalid': {
+                t: s['nan_or_invalid'] for t, s in inputs.items() if isinstance(s, dict)
+            },
+            'gps_dropouts': inputs.get('/gps/fix', {}).get('dropouts', 0),
+        }
+        summary = _plain(summary)
+        if report is not None:
+            write_report(report, summary, shown)
+    finally:
+        if remote is not None:
+            remote.close()
     return summary
 
 

@@ -177,6 +177,42 @@ def test_recorded_derived_topics_give_the_same_report(assen, tmp_path):
 
 
 @pytest.mark.slow
+def test_one_process_gives_the_same_bag_and_report(assen, tmp_path):
+    """The estimators in a worker process (the default) or in the replay's own: same output."""
+    out, report = tmp_path / 'serial.mcap', tmp_path / 'serial'
+    stages = replay.make_stages(setup=assen['setup'])
+    serial = replay.replay(
+        assen['log'], out=out, report=report, stages=stages, progress=False, parallel=False
+    )
+
+    def plain(summary):
+        out = {k: v for k, v in summary.items() if k not in ('out', 'report')}
+        out['planner'] = {k: v for k, v in out['planner'].items() if k != 'plan_from_cache'}
+        return out
+
+    assert plain(serial) == plain(assen['summary'])
+    with bags.BagReader(out) as a, bags.BagReader(assen['out']) as b:
+        assert list(a.raw_messages()) == list(b.raw_messages())  # same messages, same order
+    assert sorted(p.name for p in report.iterdir()) == sorted(
+        p.name for p in assen['report'].iterdir()
+    )
+
+
+def test_a_failing_estimator_in_the_worker_is_raised(assen, tmp_path, monkeypatch):
+    """An error in the worker process reaches the caller (not a hang or a silent gap)."""
+    from motorace.errors import ModelError
+    from motorace.replay_stages import BatteryStateStage
+
+    def broken(self, window, emit):
+        raise ModelError('battery EKF exploded')
+
+    monkeypatch.setattr(BatteryStateStage, 'process', broken)
+    stages = replay.make_stages(['battery_state'], setup=assen['setup'])
+    with pytest.raises(ModelError, match='battery EKF exploded'):
+        replay.replay(assen['log'], out=tmp_path / 'o.mcap', stages=stages, progress=False)
+
+
+@pytest.mark.slow
 def test_cli_replay_lap_stages(assen, tmp_path, capsys):
     """The CLI on the derived bag (its lap topics reported, not recomputed)."""
     args = ['replay', str(assen['out']), '--track', 'assen', '--report', str(tmp_path / 'r')]

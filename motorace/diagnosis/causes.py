@@ -117,7 +117,19 @@ class _Radius(Cause):
         return dataclasses.replace(vehicle, tyres=tyres)
 
 
-_RESOLUTION = {'tyre_grip': 0.05}  # rider pace and path curvature: a few % of a_y at an apex
+# What the forward models' own approximations fit on logs without any effect (largest
+# departure over 20 null virtual-bike rides of 2-12 laps, x1.5, rounded up): rider pace and
+# path curvature at the apexes; static-load rolling resistance and held torque on the
+# straights; the steady-turn lean against the bike's finite roll rate; the temperature's
+# start value.
+_RESOLUTION = {
+    'tyre_grip': 0.05,
+    'aero_drag': 0.02,
+    'headwind_mps': 0.1,
+    'road_gradient': 0.1,
+    'imu_lever_arm_m': 0.05,
+    'battery_entropic_heat': 0.15,
+}
 
 _CHANNEL_OF = {
     'tyre_grip': ('apex_lateral', ('grip',), _Grip),

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from motorace.diagnosis.causes import CATALOGUE, by_name
-from motorace.diagnosis.hidden import Ride, resolvable, ride_of, synth_log, unresolved_bands
+from motorace.diagnosis.hidden import RIDES, Ride, resolvable, ride_of, synth_log, unresolved_bands
 from motorace.diagnosis.log import on_grid
 from motorace.diagnosis.select import correlation_length, diagnose, fit_mask
 from motorace.io.params import load_vehicle
@@ -217,9 +217,12 @@ def test_unresolvable_magnitudes_name_no_other_cause():
 
 
 @pytest.mark.slow
-def test_null_logs_report_nothing(tt, assen):
-    reported = sum(bool(_diagnose(tt, assen, {}, seed).selected) for seed in range(100, 110))
-    assert reported <= 1  # nothing in >= 90 % of 10 seeds
+def test_null_logs_report_nothing():
+    """10 seeds of 2 laps of Assen and 2 of every longer test ride: nothing in >= 90 %."""
+    rides = [(Ride(), seed) for seed in range(100, 110)]
+    rides += [(ride, seed) for ride in set(RIDES.values()) for seed in (110, 111)]
+    reported = [ride for ride, seed in rides if _diagnose_on(ride, {}, seed).selected]
+    assert len(reported) <= 0.1 * len(rides), reported
 
 
 @pytest.mark.slow

@@ -25,6 +25,7 @@ import itertools
 import json
 import math
 import os
+import pickle
 import sys
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -508,15 +509,15 @@ class _Remote:
 
         self.remote = remote
         self.buses = list({id(stages[i].bus): stages[i].bus for i in remote}.values())
-        self._conn, child = multiprocessing.Pipe(duplex=False)
+        fork = multiprocessing.get_context('fork')
+        self._queue = fork.Queue()  # unbounded: the worker runs ahead, never waits for us
         work = {i: stages[i] for i in remote}
-        self._proc = multiprocessing.get_context('fork').Process(
+        self._proc = fork.Process(
             target=_remote_main,
-            args=(child, work, self.buses, log, window_ns, report),
+            args=(self._queue, work, self.buses, log, window_ns, report),
             daemon=True,
         )
         self._proc.start()
-        child.close()
         self.summaries: dict[int, dict[str, Any]] = {}
         self.laps: list[dict[str, Any]] = []
         self._names: dict[int, list[str]] | None = None
@@ -534,10 +535,16 @@ class _Remote:
         return cls(stages, remote, log, window_ns, report)
 
     def _receive(self, kind: str) -> tuple:
-        try:
-            msg = self._conn.recv()
-        except EOFError:
-            raise ModelError(f'replay worker ended (exit code {self._proc.exitcode})') from None
+        import queue
+
+        while True:
+            try:
+                msg = self._queue.get(timeout=1.0)
+                break
+            except queue.Empty:
+                if not self._proc.is_alive() and self._queue.empty():
+                    code = self._proc.exitcode
+                    raise ModelError(f'replay worker ended (exit code {code})') from None
         if msg[0] == 'error':
             raise msg[1]
         if msg[0] != kind:
@@ -571,7 +578,7 @@ class _Remote:
         if self._names is None:
             self._proc.terminate()
         self._proc.join(timeout=10)
-        self._conn.close()
+        self._queue.close()
 
 
 class _RemoteStage:
@@ -591,7 +598,7 @@ class _RemoteStage:
 
 
 def _remote_main(
-    conn: Any,
+    queue: Any,
     stages: dict[int, Stage],
     buses: list[Bus],
     log: Path,
@@ -615,7 +622,7 @@ def _remote_main(
                 call(stage, _collect(out := []))
                 raws = (bags.serialized(*e) for e in out)
                 emitted[i] = [(r.topic, bags.Cdr(r.msgtype, r.data), r.log_time_ns) for r in raws]
-            conn.send(('step', start, emitted, new_records()))
+            queue.put(('step', start, emitted, new_records()))
 
         with bags.BagReader(log) as reader:
             decoder = _Decoder({t for s in stages.values() for t in s.topics}, window_ns)
@@ -624,19 +631,21 @@ def _remote_main(
         send(None, _finish)
         summaries = {i: stage.summary() for i, stage in stages.items()}
         laps = lap_table(list(stages.values()))
-        conn.send(('summary', summaries, laps, [b.lap_rows() for b in buses]))
+        queue.put(('summary', summaries, laps, [b.lap_rows() for b in buses]))
         names = {}
         if report is not None:
             Path(report).mkdir(parents=True, exist_ok=True)
             names = {i: stage.figures(Path(report)) for i, stage in stages.items()}
-        conn.send(('figures', names))
+        queue.put(('figures', names))
     except BaseException as exc:  # the main process raises it
         try:
-            conn.send(('error', exc))
+            pickle.dumps(exc)
         except Exception:  # not picklable: its text
-            conn.send(('error', ModelError(f'replay worker: {exc!r}')))
+            exc = ModelError(f'replay worker: {exc!r}')
+        queue.put(('error', exc))
     finally:
-        conn.close()
+        queue.close()
+        queue.join_thread()
 
 
 def replay(

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import bisect
 import dataclasses
+import functools
 import hashlib
 import math
 import pickle
@@ -253,52 +254,104 @@ def _quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, fl
     )
 
 
-def _odometry_msg(o: dict[str, float]) -> Any:
+_XYZ, _XYZW = ('x', 'y', 'z'), ('x', 'y', 'z', 'w')
+_STAMP = ('header.stamp.sec', 'header.stamp.nanosec')
+
+
+@functools.cache
+def _encoder(topic: str) -> bags.CdrEncoder:
+    """The serialiser of a derived topic (frame ids and field labels as the nodes')."""
+    if topic == COG:
+        template = bags.imu_msg(
+            0,
+            frame_id='base_link',
+            angular_velocity_rad_s=(0, 0, 0),
+            linear_acceleration_m_s2=(0, 0, 0),
+            orientation_xyzw=(0, 0, 0, 1),
+        )
+        paths = (
+            *_STAMP,
+            *(f'orientation.{c}' for c in _XYZW),
+            'orientation_covariance',
+            *(f'angular_velocity.{c}' for c in _XYZ),
+            'angular_velocity_covariance',
+            *(f'linear_acceleration.{c}' for c in _XYZ),
+            'linear_acceleration_covariance',
+        )
+    elif topic == ODOM:
+        t = bags.typestore().types
+        template = t['nav_msgs/msg/Odometry'](
+            header=t['std_msgs/msg/Header'](
+                stamp=t['builtin_interfaces/msg/Time'](sec=0, nanosec=0), frame_id='map'
+            ),
+            child_frame_id='base_link',
+            pose=t['geometry_msgs/msg/PoseWithCovariance'](
+                pose=t['geometry_msgs/msg/Pose'](
+                    position=t['geometry_msgs/msg/Point'](x=0.0, y=0.0, z=0.0),
+                    orientation=t['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0),
+                ),
+                covariance=np.zeros(36),
+            ),
+            twist=t['geometry_msgs/msg/TwistWithCovariance'](
+                twist=t['geometry_msgs/msg/Twist'](
+                    linear=t['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0),
+                    angular=t['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0),
+                ),
+                covariance=np.zeros(36),
+            ),
+        )
+        paths = (
+            *_STAMP,
+            *(f'pose.pose.position.{c}' for c in _XYZ),
+            *(f'pose.pose.orientation.{c}' for c in _XYZW),
+            'pose.covariance',
+            *(f'twist.twist.linear.{c}' for c in _XYZ),
+            *(f'twist.twist.angular.{c}' for c in _XYZ),
+            'twist.covariance',
+        )
+    elif topic == PROGRESS:
+        template = bags.labelled_array_msg(PROGRESS_FIELDS, [0.0] * len(PROGRESS_FIELDS))
+        paths = ('data',)
+    else:
+        template = bags.battery_msg(0, voltage_v=0.0, current_a=0.0)
+        floats = ('voltage', 'temperature', 'current', 'charge', 'capacity', 'design_capacity')
+        paths = (*_STAMP, *floats, 'percentage', 'power_supply_status')
+    return bags.CdrEncoder(template, paths)
+
+
+def _odometry_cdr(o: dict[str, float]) -> bags.Cdr:
     """``nav_msgs/Odometry`` as the telemetry node publishes it (``map`` → ``base_link``)."""
-    t = bags.typestore().types
     pose_cov = np.diag([o['position_std_m'] ** 2] * 2 + [_UNKNOWN_VAR] * 4).ravel()
     twist_cov = np.diag([o['speed_std_mps'] ** 2] + [_UNKNOWN_VAR] * 5).ravel()
-    x, y, z, w = _quaternion(o['roll_rad'], o['pitch_rad'], o['yaw_rad'])
-    vec = t['geometry_msgs/msg/Vector3']
+    q = _quaternion(o['roll_rad'], o['pitch_rad'], o['yaw_rad'])
     stamp = o['t_ns']
-    return t['nav_msgs/msg/Odometry'](
-        header=t['std_msgs/msg/Header'](
-            stamp=t['builtin_interfaces/msg/Time'](sec=stamp // _NS, nanosec=stamp % _NS),
-            frame_id='map',
-        ),
-        child_frame_id='base_link',
-        pose=t['geometry_msgs/msg/PoseWithCovariance'](
-            pose=t['geometry_msgs/msg/Pose'](
-                position=t['geometry_msgs/msg/Point'](x=o['east_m'], y=o['north_m'], z=0.0),
-                orientation=t['geometry_msgs/msg/Quaternion'](x=x, y=y, z=z, w=w),
-            ),
-            covariance=pose_cov,
-        ),
-        twist=t['geometry_msgs/msg/TwistWithCovariance'](
-            twist=t['geometry_msgs/msg/Twist'](
-                linear=vec(x=o['speed_mps'], y=0.0, z=0.0),
-                angular=vec(x=0.0, y=0.0, z=o['yaw_rate_radps']),
-            ),
-            covariance=twist_cov,
-        ),
-    )
+    return _encoder(ODOM).encode(
+        stamp // _NS, stamp % _NS, o['east_m'], o['north_m'], 0.0, *q, pose_cov,
+        o['speed_mps'], 0.0, 0.0, 0.0, 0.0, o['yaw_rate_radps'], twist_cov,
+    )  # fmt: skip
 
 
-def _cog_msg(c: dict[str, Any]) -> Any:
+def _cog_cdr(c: dict[str, Any]) -> bags.Cdr:
     """``/imu/cog`` as the telemetry node publishes it (roll/pitch in ``orientation``)."""
     cov = np.zeros((3, 3))
     cov[:2, :2] = c['roll_pitch_cov']
     cov[2, 2] = _UNKNOWN_VAR
-    return bags.imu_msg(
-        c['t_ns'],
-        frame_id='base_link',
-        angular_velocity_rad_s=c['gyro_radps'],
-        linear_acceleration_m_s2=c['accel_mps2'],
-        orientation_xyzw=_quaternion(c['roll_rad'], c['pitch_rad'], 0.0),
-        orientation_covariance=cov.ravel(),
-        angular_velocity_covariance=(np.eye(3) * c['gyro_std_radps'] ** 2).ravel(),
-        linear_acceleration_covariance=np.diag(np.asarray(c['accel_std_mps2']) ** 2).ravel(),
-    )
+    stamp = c['t_ns']
+    return _encoder(COG).encode(
+        stamp // _NS, stamp % _NS, *_quaternion(c['roll_rad'], c['pitch_rad'], 0.0),
+        cov.ravel(), *c['gyro_radps'], (np.eye(3) * c['gyro_std_radps'] ** 2).ravel(),
+        *c['accel_mps2'], np.diag(np.asarray(c['accel_std_mps2']) ** 2).ravel(),
+    )  # fmt: skip
+
+
+def _state_cdr(t_ns: int, voltage_v: float, current_a: float, est: dict, capacity_ah: float):
+    """``/battery/state`` as the battery node publishes it (SOC clipped to [0, 1])."""
+    soc = min(max(est['soc'], 0.0), 1.0)
+    status = 2 if current_a < 0 else (1 if current_a > 0 else 0)  # as bags.battery_msg
+    return _encoder(STATE).encode(
+        t_ns // _NS, t_ns % _NS, voltage_v, est['cell_temp_c'], current_a, soc * capacity_ah,
+        capacity_ah, capacity_ah, soc, status,
+    )  # fmt: skip
 
 
 def _plot(path: Path, title: str, xlabel: str, panels: Sequence[tuple]) -> None:
@@ -492,7 +545,7 @@ class TelemetryStage(_LapStage):
                 if kind == 0:
                     out = core.lean(ev[2], ev[3], ev[4], ev[5])
                     if out is not None:
-                        emit(COG, _cog_msg(out), out['t_ns'])
+                        emit(COG, _cog_cdr(out), out['t_ns'])
                         std = math.sqrt(out['roll_pitch_cov'][0, 0])
                         self.bus.publish('roll', out['t_ns'], (out['roll_rad'], std))
                 elif kind == 1:
@@ -502,12 +555,8 @@ class TelemetryStage(_LapStage):
                 else:
                     progress, odom, status = core.fix(t_ns, ev[2], ev[3])
                     self.fix_status[status] = self.fix_status.get(status, 0) + 1
-                    emit(ODOM, _odometry_msg(odom), t_ns)
-                    emit(
-                        PROGRESS,
-                        bags.labelled_array_msg(PROGRESS_FIELDS, list(progress.values())),
-                        t_ns,
-                    )
+                    emit(ODOM, _odometry_cdr(odom), t_ns)
+                    emit(PROGRESS, _encoder(PROGRESS).encode(list(progress.values())), t_ns)
                     self.emitted += 3
                     self.bus.publish('progress', t_ns, progress)
                     for c in core.crossings_s[self._crossings :]:
@@ -714,16 +763,7 @@ class BatteryStateStage(_LapStage):
                 self._error(type(exc).__name__)
                 continue
             self.bus.publish('battery', t_ns, est)
-            emit(
-                STATE,
-                bags.battery_msg(
-                    t_ns, voltage_v=v, current_a=-i, temperature_c=est['cell_temp_c'],
-                    percentage=min(max(est['soc'], 0.0), 1.0),
-                    charge_ah=min(max(est['soc'], 0.0), 1.0) * self.core.capacity_ah,
-                    capacity_ah=self.core.capacity_ah,
-                ),
-                t_ns,
-            )  # fmt: skip
+            emit(STATE, _state_cdr(t_ns, v, -i, est, self.core.capacity_ah), t_ns)
             self.emitted += 1
 
     def finish(self, emit: Callable) -> None:

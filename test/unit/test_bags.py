@@ -332,3 +332,27 @@ def test_bulk_copy_writes_the_bytes_of_the_rosbags_writer(tmp_path):
         assert reader._index is not None
         assert reader.damage is None
         assert list(reader.raw_messages()) == raws
+
+
+def test_float64_cdr_and_the_encoder_write_the_bytes_of_rosbags():
+    store = bags.typestore()
+    for v in (1.5, -0.0, np.nan, 1e300):
+        assert bags.float64_cdr(v).data == bytes(
+            store.serialize_cdr(bags.float64_msg(v), bags._FLOAT64)
+        )
+    rng = np.random.default_rng(4)
+    paths = ('header.stamp.sec', 'header.stamp.nanosec', 'voltage', 'percentage', 'cell_voltage')
+    template = bags.battery_msg(
+        0, voltage_v=0.0, current_a=0.0, cell_voltage_v=[0.0] * 3, location='pit'
+    )
+    enc = bags.CdrEncoder(template, paths)
+    for _ in range(20):
+        stamp, v, soc = int(rng.integers(0, 10**12)), rng.uniform(90, 130), rng.uniform()
+        cells = rng.uniform(3, 4.2, 3)
+        want = bags.battery_msg(
+            stamp, voltage_v=v, current_a=0.0, percentage=soc, cell_voltage_v=cells, location='pit'
+        )
+        got = enc.encode(stamp // NS, stamp % NS, v, soc, cells)
+        assert got.data == bytes(store.serialize_cdr(want, bags.BATTERY))
+    with pytest.raises(BagError, match='no numeric field'):
+        bags.CdrEncoder(template, ['location'])

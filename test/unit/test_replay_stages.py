@@ -17,6 +17,7 @@ from motorace.synth.effects import apply_effects
 from motorace.synth.session import synth_session
 
 NS = 1_000_000_000
+ODOM = '/vehicle/odom'
 LAP_TOPICS = {
     '/imu/cog',
     '/vehicle/odom',
@@ -267,3 +268,56 @@ def test_cog_chunks_equal_the_live_step():
     assert len(np.unique(t_out)) == len(t_out) == 300
     for k, a in live.items():
         np.testing.assert_allclose(a_out[k], a, atol=1e-9)
+
+
+def test_derived_serialisers_match_the_message_builders():
+    """The template encoders of /imu/cog, /vehicle/odom, /battery/state: rosbags' bytes."""
+    from motorace.replay_stages import _cog_cdr, _odometry_cdr, _quaternion, _state_cdr
+
+    store = bags.typestore()
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        t = int(rng.integers(0, 10**12))
+        cov = rng.normal(size=(2, 2))
+        c = {
+            't_ns': t, 'roll_rad': rng.normal(), 'pitch_rad': rng.normal(0, 0.1),
+            'roll_pitch_cov': cov @ cov.T, 'gyro_radps': rng.normal(size=3),
+            'accel_mps2': rng.normal(size=3), 'gyro_std_radps': 0.01,
+            'accel_std_mps2': rng.uniform(0.1, 1, 3),
+        }  # fmt: skip
+        full = np.zeros((3, 3))
+        full[:2, :2], full[2, 2] = c['roll_pitch_cov'], 1e6
+        imu = bags.imu_msg(
+            t, frame_id='base_link', angular_velocity_rad_s=c['gyro_radps'],
+            linear_acceleration_m_s2=c['accel_mps2'],
+            orientation_xyzw=_quaternion(c['roll_rad'], c['pitch_rad'], 0.0),
+            orientation_covariance=full.ravel(),
+            angular_velocity_covariance=(np.eye(3) * 0.01**2).ravel(),
+            linear_acceleration_covariance=np.diag(c['accel_std_mps2'] ** 2).ravel(),
+        )  # fmt: skip
+        assert _cog_cdr(c).data == bytes(store.serialize_cdr(imu, bags.IMU))
+        est = {'soc': rng.uniform(-0.1, 1.1), 'cell_temp_c': rng.uniform(20, 60)}
+        v, i = rng.uniform(90, 130), rng.normal(0, 200)
+        soc = min(max(est['soc'], 0.0), 1.0)
+        want = bags.battery_msg(
+            t, voltage_v=v, current_a=i, temperature_c=est['cell_temp_c'], percentage=soc,
+            charge_ah=soc * 10.0, capacity_ah=10.0,
+        )  # fmt: skip
+        assert _state_cdr(t, v, i, est, 10.0).data == bytes(
+            store.serialize_cdr(want, bags.BATTERY)
+        )
+        o = {
+            't_ns': t, 'east_m': rng.normal(), 'north_m': rng.normal(), 'roll_rad': 0.3,
+            'pitch_rad': 0.01, 'yaw_rad': 2.0, 'speed_mps': 50.0, 'speed_std_mps': 0.2,
+            'yaw_rate_radps': 0.1, 'position_std_m': 1.5,
+        }  # fmt: skip
+        odom = bags.RawMessage(ODOM, 'nav_msgs/msg/Odometry', t, _odometry_cdr(o).data).decode()
+        assert (odom.header.stamp.sec, odom.header.stamp.nanosec) == (t // NS, t % NS)
+        assert (odom.header.frame_id, odom.child_frame_id) == ('map', 'base_link')
+        pos = odom.pose.pose.position
+        assert (pos.x, pos.y, pos.z) == (o['east_m'], o['north_m'], 0.0)
+        q = odom.pose.pose.orientation
+        assert (q.x, q.y, q.z, q.w) == _quaternion(0.3, 0.01, 2.0)
+        assert odom.pose.covariance[0] == 1.5**2
+        assert odom.twist.covariance[35] == 1e6
+        assert (odom.twist.twist.linear.x, odom.twist.twist.angular.z) == (50.0, 0.1)

@@ -34,6 +34,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--dt', type=float, default=0.1, help='grid step of the log, s')
     parser.add_argument('--causes', help='comma-separated candidate names (default: all)')
     parser.add_argument('--min-gain', type=float, default=10.0, help='held-out gain, %%')
+    parser.add_argument(
+        '--resolve-gain',
+        type=float,
+        default=50.0,
+        help='held-out gain that sets the unresolved band of every candidate, %%',
+    )
     parser.add_argument('--report', metavar='DIR', help='residual plots before/after + JSON')
     parser.add_argument('--extend', metavar='YAML', help='write the extended vehicle file')
     parser.add_argument(
@@ -81,6 +87,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         block_s=args.block,
         causes=causes,
         min_gain_pct=args.min_gain,
+        resolve_gain_pct=args.resolve_gain,
     )
     out = {'log': str(args.log), 'vehicle': vehicle.name, **result.as_dict()}
     if args.track:

@@ -15,8 +15,10 @@ On the held-out part the cause is **significant** when both
   sampled at 10 Hz is not 10 independent samples a second).
 
 Selection is greedy: the best significant cause joins the model, all joined parameters are
-refitted together (bounded Powell), the rest are refitted on top; it stops when nothing else
-is significant ("no significant cause" when nothing is at the first round).
+refitted together (bounded Powell), the rest are refitted on top. When no single cause is
+significant, pairs of the causes that improve the fit part most are refitted jointly
+(effects on one channel can mask each other on part of the log); it stops when neither
+finds anything ("no significant cause" when nothing is found at the first round).
 
 Every candidate also reports the band of its prior range this log cannot resolve
 (:func:`unresolved_band`): values there would shift its channel by too little against the
@@ -26,6 +28,7 @@ log without the effect, the smallest departure the diagnosis could name.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -54,6 +57,7 @@ __all__ = [
 
 Array = NDArray[np.float64]
 _GRID = 13
+_PAIR_POOL = 4  # causes refitted in pairs when no single one is significant
 
 
 def correlation_length(residual: Array) -> float:
@@ -244,6 +248,7 @@ class _Fit:
     value: float
     grid: Array
     signature_ms: Array  # held-out mean square of pred(grid) − pred(start), gain channel
+    objective_ratio: float  # fit-part objective at the value over that at the start
 
 
 def _fit_one(problem: _Problem, base: Mapping[str, float], cause: Cause) -> _Fit:
@@ -280,8 +285,10 @@ def _fit_one(problem: _Problem, base: Mapping[str, float], cause: Cause) -> _Fit
     res = minimize_scalar(
         f, bounds=(lo, hi), method='bounded', options={'xatol': 1e-4 * (cause.high - cause.low)}
     )
-    value = float(res.x) if res.fun < values[k] * (1.0 - 1e-9) else float(grid[k])
-    return _Fit(value=value, grid=grid, signature_ms=signature)
+    better = res.fun < values[k] * (1.0 - 1e-9)
+    value, best = (float(res.x), float(res.fun)) if better else (float(grid[k]), values[k])
+    ratio = best / values[at_start] if values[at_start] > 0.0 else 1.0
+    return _Fit(value=value, grid=grid, signature_ms=signature, objective_ratio=float(ratio))
 
 
 def unresolved_band(
@@ -391,6 +398,44 @@ def _score(
     )
 
 
+def _pair(
+    problem: _Problem,
+    current: Mapping[str, float],
+    chosen: Sequence[Cause],
+    pool: Sequence[Cause],
+    ratios: Mapping[str, float],
+    opts: Mapping[str, float],
+) -> tuple[dict[str, float], list[tuple[Cause, CandidateFit]]] | None:
+    """Two causes that explain the held-out part only together, when no single one does.
+
+    Effects on one channel can mask each other part of the time (a drag increase and a
+    wind that blows from behind on the held-out laps); each alone then fits the fit part
+    and fails the held-out one. The :data:`_PAIR_POOL` causes that improve the fit part
+    most are refitted in pairs sharing a channel group; a pair is taken when each member is
+    significant on top of the other (its score: the sum of both).
+    """
+    ranked = sorted(
+        (c for c in pool if ratios.get(c.name, 1.0) < 0.95), key=lambda c: ratios[c.name]
+    )
+    best = None
+    for a, b in itertools.combinations(ranked[:_PAIR_POOL], 2):
+        if not set(a.groups) & set(b.groups):
+            continue  # independent channels: the single-cause rounds would have found them
+        trial = _fit_joint(problem, current, [*chosen, a, b])
+        fits = [
+            (c, _score(
+                problem, {**trial, c.name: current[c.name]}, trial, c,
+                parameters={c.name: trial[c.name]}, **opts,
+            ))
+            for c in (a, b)
+        ]  # fmt: skip
+        if all(f.significant for _, f in fits):
+            score = sum(f.score for _, f in fits)
+            if best is None or score > best[0]:
+                best = (score, trial, fits)
+    return None if best is None else (best[1], best[2])
+
+
 def _round(x: float) -> float:
     return float(f'{x:.5g}') if np.isfinite(x) else float('nan')
 
@@ -452,10 +497,13 @@ def diagnose(
         'resolve_gain_pct': resolve_gain_pct,
     }
 
+    ratios: dict[str, float] = {}
+
     def round_of(base: Mapping[str, float], pool: Sequence[Cause]) -> list[CandidateFit]:
         fits = []
         for cause in pool:
             fit = _fit_one(problem, base, cause)
+            ratios[cause.name] = fit.objective_ratio
             trial = {**base, cause.name: fit.value}
             fits.append(
                 _score(
@@ -470,17 +518,24 @@ def diagnose(
     chosen: list[Cause] = []
     current = dict(effects)
     fits = candidates
-    while fits and fits[0].significant and len(chosen) < max_causes:
-        best = next(c for c in pool if c.name == fits[0].cause)
-        trial = _fit_joint(problem, {**current, **fits[0].parameters}, [*chosen, best])
-        chosen.append(best)
+    while len(chosen) < max_causes:
+        if fits and fits[0].significant:
+            best = next(c for c in pool if c.name == fits[0].cause)
+            trial = _fit_joint(problem, {**current, **fits[0].parameters}, [*chosen, best])
+            pa = {best.name: trial[best.name]}
+            added = [(best, _score(problem, current, trial, best, parameters=pa, **opts))]
+        else:
+            rescue = None
+            if len(chosen) + 2 <= max_causes:
+                rescue = _pair(problem, current, chosen, pool, ratios, opts)
+            if rescue is None:
+                break
+            trial, added = rescue
+        chosen.extend(c for c, _ in added)
         params = {c.name: trial[c.name] for c in chosen}
-        selected.append(
-            _score(problem, current, trial, best, parameters={best.name: trial[best.name]}, **opts)
-        )
         selected = [
             CandidateFit(**{**s.__dict__, 'parameters': {s.cause: _round(params[s.cause])}})
-            for s in selected
+            for s in [*selected, *(f for _, f in added)]
         ]
         current = trial
         pool = [c for c in pool if c not in chosen]

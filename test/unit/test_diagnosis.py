@@ -241,3 +241,31 @@ def test_two_hidden_effects_over_seeds():
         result = _diagnose_on(ride, effects, seed)
         both += set(pair) <= {c.cause for c in result.selected}
     assert both >= 0.8 * len(pairs)
+
+
+@pytest.mark.slow
+def test_two_effects_on_one_channel():
+    """Causes sharing a channel: both named, also where neither alone explains the rest."""
+    rng = np.random.default_rng(5)
+    pairs = [('battery_resistance', 'battery_hysteresis'), ('aero_drag', 'road_gradient'),
+             ('aero_drag', 'headwind_mps'), ('battery_resistance', 'battery_entropic_heat'),
+             ('gps_latency_s', 'rolling_radius')]  # fmt: skip
+    both = 0
+    for seed, pair in enumerate(pairs, start=20):
+        ride = ride_of(pair)
+        effects = {n: _draw(n, rng, ride) for n in pair}
+        both += set(pair) <= {c.cause for c in _diagnose_on(ride, effects, seed).selected}
+    assert both >= 0.8 * len(pairs)
+
+
+@pytest.mark.slow
+def test_masking_pair_found_jointly():
+    """More drag and a wind that is a tailwind on the held-out lap: each alone fails there."""
+    effects = {'aero_drag': 1.045, 'headwind_mps': 1.681}
+    result = _diagnose_on(Ride(), effects, 27)
+    singles = {c.cause: c for c in result.candidates}
+    assert singles['aero_drag'].gain_pct < 0
+    assert singles['headwind_mps'].gain_pct < 0
+    fitted = {c.cause: c.parameters[c.cause] for c in result.selected}
+    assert fitted['aero_drag'] == pytest.approx(1.045, abs=0.02)
+    assert fitted['headwind_mps'] == pytest.approx(1.681, rel=0.2)

@@ -171,15 +171,23 @@ def _report(vehicle, log, result, folder: Path, out: dict[str, Any]) -> dict[str
     before = predict(ctx, nominal_effects(vehicle))
     after = predict(ctx, result.effects)
     files = []
+    lap = ctx.lap_position if result.track is not None else None
     for name, pred in before.items():
-        fig, ax = plt.subplots(figsize=(10, 3.5))
+        rows = 1 if lap is None else 2
+        fig, axes = plt.subplots(rows, 1, figsize=(10, 3.5 * rows), squeeze=False)
+        ax = axes[0, 0]
         for label, p in (('nominal', pred), ('extended', after[name])):
             m = p.mask
             ax.plot(log.t_s[m], p.residual[m], '.', ms=2, label=label)
+            if lap is not None:
+                axes[1, 0].plot(lap[m], p.residual[m], '.', ms=2, label=label)
         ax.axvline(result.split_s, color='k', lw=1, ls='--', label='fit | held-out')
         ax.set_xlabel('time, s')
-        ax.set_ylabel(f'{name} residual, {CHANNELS[name].unit}')
         ax.legend(loc='upper right')
+        if lap is not None:
+            axes[1, 0].set_xlabel('distance along the lap, m (all laps)')
+        for a in axes[:, 0]:
+            a.set_ylabel(f'{name} residual, {CHANNELS[name].unit}')
         fig.tight_layout()
         path = folder / f'residual_{name}.png'
         fig.savefig(path, dpi=100)

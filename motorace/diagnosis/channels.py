@@ -318,6 +318,12 @@ class Context:
         return idx
 
     @functools.cached_property
+    def lap_position(self) -> Array | None:
+        """Distance along the course of every grid sample, m (None without a track or GPS)."""
+        idx = self.track_index
+        return None if idx is None else np.asarray(self.track.s_m, dtype=float)[idx]
+
+    @functools.cached_property
     def gradients(self) -> tuple[Array, Array]:
         """Course-file gradient and the reference profile of ``road_gradient`` along the log."""
         idx, n = self.track_index, self.log.t_s.size

@@ -74,26 +74,50 @@ def correlation_length(residual: Array) -> float:
     return float(max(1, 2 * (below[0] if below.size else r.size)))
 
 
-def channel_stats(pred: Prediction, t_s: Array, parts: int = 10) -> dict[str, Any]:
-    """RMSE, bias, samples, and where the residual lives (RMS per tenth of the log, worst)."""
-    mask = pred.mask
-    r = pred.residual[mask]
-    if r.size == 0:
-        return {'rmse': None, 'bias': None, 'samples': 0}
-    edges = np.linspace(t_s[0], t_s[-1], parts + 1)
-    tt = t_s[mask]
-    part = np.clip(np.searchsorted(edges, tt, side='right') - 1, 0, parts - 1)
+def _binned_rms(x: Array, r: Array, edges: Array) -> tuple[list[float | None], list[float]]:
+    """RMS of ``r`` in the bins of ``x`` between ``edges``, and the worst bin's span."""
+    parts = edges.size - 1
+    part = np.clip(np.searchsorted(edges, x, side='right') - 1, 0, parts - 1)
     sums = np.bincount(part, r * r, minlength=parts)
     counts = np.bincount(part, minlength=parts)
     rms = np.sqrt(np.divide(sums, counts, out=np.full(parts, np.nan), where=counts > 0))
     worst = int(np.nanargmax(rms))
-    return {
+    return (
+        [None if not np.isfinite(v) else round(float(v), 6) for v in rms],
+        [round(float(edges[worst]), 1), round(float(edges[worst + 1]), 1)],
+    )
+
+
+def channel_stats(
+    pred: Prediction,
+    t_s: Array,
+    parts: int = 10,
+    *,
+    lap_m: Array | None = None,
+    lap_length_m: float = 0.0,
+) -> dict[str, Any]:
+    """RMSE, bias, samples, and where the residual lives.
+
+    Per tenth of the log (``rmse_by_tenth``, ``worst_span_s``) and, with the position along
+    the course ``lap_m``, per twentieth of the lap over all laps (``rmse_by_lap_twentieth``,
+    ``worst_lap_span_m``: a corner or a straight the model gets wrong every lap).
+    """
+    mask = pred.mask
+    r = pred.residual[mask]
+    if r.size == 0:
+        return {'rmse': None, 'bias': None, 'samples': 0}
+    by_tenth, worst_s = _binned_rms(t_s[mask], r, np.linspace(t_s[0], t_s[-1], parts + 1))
+    out: dict[str, Any] = {
         'rmse': float(np.sqrt(np.mean(r * r))),
         'bias': float(np.mean(r)),
         'samples': int(r.size),
-        'rmse_by_tenth': [None if not np.isfinite(x) else round(float(x), 6) for x in rms],
-        'worst_span_s': [round(float(edges[worst]), 1), round(float(edges[worst + 1]), 1)],
+        'rmse_by_tenth': by_tenth,
+        'worst_span_s': worst_s,
     }
+    if lap_m is not None and lap_length_m > 0.0:
+        edges = np.linspace(0.0, lap_length_m, 21)
+        out['rmse_by_lap_twentieth'], out['worst_lap_span_m'] = _binned_rms(lap_m[mask], r, edges)
+    return out
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -489,7 +513,10 @@ def diagnose(
     effects = nominal_effects(vehicle)
     nominal = problem.predictions(effects, groups)
     problem.set_reference(nominal)
-    baseline = {k: channel_stats(p, log.t_s) for k, p in nominal.items()}
+    where = {}
+    if track is not None and ctx.lap_position is not None:
+        where = {'lap_m': ctx.lap_position, 'lap_length_m': float(track.length_m)}
+    baseline = {k: channel_stats(p, log.t_s, **where) for k, p in nominal.items()}
     pool = usable_causes(log, CATALOGUE if causes is None else causes, has_track=track is not None)
     opts = {
         'min_gain_pct': min_gain_pct,

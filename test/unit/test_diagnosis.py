@@ -15,9 +15,10 @@ import numpy as np
 import pytest
 
 from motorace.diagnosis.causes import CATALOGUE, by_name
+from motorace.diagnosis.channels import Prediction
 from motorace.diagnosis.hidden import RIDES, Ride, resolvable, ride_of, synth_log, unresolved_bands
 from motorace.diagnosis.log import on_grid
-from motorace.diagnosis.select import correlation_length, diagnose, fit_mask
+from motorace.diagnosis.select import channel_stats, correlation_length, diagnose, fit_mask
 from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
 from motorace.synth.effects import EFFECTS
@@ -72,6 +73,22 @@ def test_fit_mask_time_and_blocks():
     assert blocks[0]
     assert not blocks[60]
     assert blocks[100]
+
+
+def test_channel_stats_place_the_residual_in_time_and_along_the_lap():
+    t = np.arange(0.0, 300.0, 0.1)
+    lap = np.mod(50.0 * t, 1000.0)  # 20 s laps of 1 km
+    rng = np.random.default_rng(2)
+    measured = rng.normal(0.0, 0.1, t.size) + np.where((lap > 620) & (lap < 660), 2.0, 0.0)
+    measured[t > 270.0] += 5.0  # the last tenth is off too
+    stats = channel_stats(
+        Prediction(measured=measured, predicted=np.zeros(t.size)), t, lap_m=lap,
+        lap_length_m=1000.0,
+    )  # fmt: skip
+    assert stats['worst_span_s'] == pytest.approx([269.9, 299.9])
+    assert stats['worst_lap_span_m'] == [600.0, 650.0]
+    assert len(stats['rmse_by_lap_twentieth']) == 20
+    assert stats['bias'] == pytest.approx(np.mean(measured))
 
 
 def test_catalogue_is_the_synth_effect_catalogue(tt):

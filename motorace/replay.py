@@ -19,7 +19,6 @@ vehicle/track setup and one record bus). Damage (truncated/corrupt bag) and bad 
 
 from __future__ import annotations
 
-import functools
 import html
 import itertools
 import json
@@ -38,9 +37,7 @@ from motorace.errors import ModelError, UsageError
 from motorace.io import bags
 from motorace.replay_stages import (
     LAP_STAGES,
-    BatteryStateStage,
     Bus,
-    PlannerStage,
     ReplaySetup,
     TelemetryStage,
     lap_table,
@@ -473,7 +470,7 @@ def _windows(
 
 
 _Emitted = list[tuple[str, Any, int]]
-_REMOTE = (TelemetryStage, BatteryStateStage)  # the estimators: the heavy part
+_REMOTE = (TelemetryStage,)  # the estimators of the lean angle and track position
 
 
 def _collect(out: _Emitted) -> Emit:
@@ -493,13 +490,14 @@ def _processor(window: Window) -> Callable[[Stage, Emit], None]:
 
 
 class _Remote:
-    """The estimator stages in a forked process, in step with the main replay loop.
+    """The telemetry stage in a forked process, in step with the main replay loop.
 
     The worker reads the bag itself, cuts the same windows and runs its stages on them; for
     every window it sends their derived messages (serialised) and the records they put on
     their buses, which the main process adds to its copies of those buses before the later
-    stages (the lap prediction) read them. Messages, records and summaries are those of a
-    single process; the worker also draws its stages' figures while the main one draws.
+    stages (battery state, planner, lap prediction) read them. Messages, records, laps and
+    summaries are those of a single process; the worker draws its stages' figures while the
+    main one draws the others.
     """
 
     def __init__(
@@ -519,7 +517,6 @@ class _Remote:
         )
         self._proc.start()
         self.summaries: dict[int, dict[str, Any]] = {}
-        self.laps: list[dict[str, Any]] = []
         self._names: dict[int, list[str]] | None = None
 
     @classmethod
@@ -562,10 +559,8 @@ class _Remote:
         return emitted
 
     def results(self) -> None:
-        """Summaries, laps and lap rows of the remote stages (the worker then draws)."""
-        self.summaries, self.laps, lap_rows = self._receive('summary')
-        for bus, rows in zip(self.buses, lap_rows, strict=True):
-            bus.lap_rows = functools.partial(list, rows)
+        """The summaries of the remote stages (the worker then draws their figures)."""
+        (self.summaries,) = self._receive('summary')
 
     def figures(self, i: int) -> list[str]:
         """File names of the PNGs of remote stage ``i`` (drawn by the worker)."""
@@ -630,8 +625,7 @@ def _remote_main(
                 send(start, _processor(decoder.window(start, raw)))
         send(None, _finish)
         summaries = {i: stage.summary() for i, stage in stages.items()}
-        laps = lap_table(list(stages.values()))
-        queue.put(('summary', summaries, laps, [b.lap_rows() for b in buses]))
+        queue.put(('summary', summaries))
         names = {}
         if report is not None:
             Path(report).mkdir(parents=True, exist_ok=True)
@@ -751,7 +745,7 @@ def replay(
     try:
         for stage in shown:
             summary[stage.name] = stage.summary()
-        summary['laps'] = remote.laps if remote is not None else lap_table(stage_list)
+        summary['laps'] = lap_table(stage_list)  # from the bus records: the same in both
         inputs = summary.get('inputs', {})
         summary['bad_messages'] |= {
             'nan_or_invalid': {
@@ -761,18 +755,58 @@ def replay(
         }
         summary = _plain(summary)
         if report is not None:
-            write_report(report, summary, shown)
+            write_report(report, summary, shown, parallel=parallel)
     finally:
         if remote is not None:
             remote.close()
     return summary
 
 
-def write_report(directory: str | Path, summary: dict[str, Any], stages: Sequence[Stage]) -> Path:
-    """Write ``summary.json``, the stages' PNGs and ``index.html`` into ``directory``."""
+_DRAWING: list = []  # the stages and directory a drawing process draws from (forked copy)
+
+
+def _draw(i: int) -> list[str]:
+    stages, directory = _DRAWING[0]
+    return stages[i].figures(directory)
+
+
+def _figures(stages: Sequence[Stage], directory: Path, parallel: bool) -> list[list[str]]:
+    """Each stage's PNGs, drawn by forked processes (one per core) when ``parallel``."""
+    import multiprocessing
+
+    mine = [i for i, s in enumerate(stages) if not isinstance(s, _RemoteStage)]
+    cores = len(os.sched_getaffinity(0))
+    fork = 'fork' in multiprocessing.get_all_start_methods()
+    names: dict[int, list[str]] = {}
+    if parallel and fork and cores > 1 and len(mine) > 1:
+        import matplotlib
+
+        matplotlib.use('Agg')
+        import matplotlib.pyplot  # loaded once, before the fork
+
+        _DRAWING[:] = [(stages, directory)]
+        try:
+            with multiprocessing.get_context('fork').Pool(min(cores, len(mine))) as pool:
+                names = dict(zip(mine, pool.map(_draw, mine, chunksize=1), strict=True))
+        finally:
+            _DRAWING.clear()
+    return [names[i] if i in names else s.figures(directory) for i, s in enumerate(stages)]
+
+
+def write_report(
+    directory: str | Path,
+    summary: dict[str, Any],
+    stages: Sequence[Stage],
+    *,
+    parallel: bool = True,
+) -> Path:
+    """Write ``summary.json``, the stages' PNGs and ``index.html`` into ``directory``.
+
+    With ``parallel`` the figures are drawn by one forked process per core.
+    """
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    images = [name for stage in stages for name in stage.figures(directory)]
+    images = [name for names in _figures(stages, directory, parallel) for name in names]
     summary['report'] = {'directory': str(directory), 'images': images}
     (directory / 'summary.json').write_text(json.dumps(_plain(summary), indent=2))
     esc = html.escape

@@ -1,9 +1,15 @@
 """rosbag2 I/O and replay: a 20-minute session (400 Hz IMU, 10 Hz GPS, 50 Hz battery and
 motor) through the framework stages; a synthetic TT lap (``motorace synth``) through every
-stage, lap stages included (plan cached, then cold); eMoto import."""
+stage, lap stages included (plan cached, then cold); eMoto import.
+
+The replay runs the telemetry stage in a second process and draws its figures with one
+process per core: CPU time is that of every process (main + workers), and the warm TT lap
+is replayed three times (best wall time; its CPU time) since the machine is shared.
+"""
 
 from __future__ import annotations
 
+import resource
 import shutil
 import tempfile
 import time
@@ -16,10 +22,16 @@ DURATION_S = 1200.0
 EMOTO = data_dir() / 'emoto' / 'kiro_4.txt'
 
 
+def _cpu() -> float:
+    """CPU time of this process and its finished children [s]."""
+    usage = [resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
+    return sum(u.ru_utime + u.ru_stime for u in usage)
+
+
 def _timed(func):
-    start, cpu = time.perf_counter(), time.process_time()
+    start, cpu = time.perf_counter(), _cpu()
     out = func()
-    return out, time.perf_counter() - start, time.process_time() - cpu
+    return out, time.perf_counter() - start, _cpu() - cpu
 
 
 def _tt_figures(tmp: Path) -> list[Figure]:
@@ -37,17 +49,22 @@ def _tt_figures(tmp: Path) -> list[Figure]:
     duration = ride['duration_s']
     setup = ReplaySetup.load('tt2018', 'isle_of_man_tt', plan_cache=tmp / 'plans')
 
-    def run(name: str):
+    def run(name: str, parallel: bool = True):
         return replay.replay(
             log,
             out=tmp / f'{name}.mcap',
             report=tmp / name,
             stages=replay.make_stages(setup=setup),
             progress=False,
+            overwrite=True,
+            parallel=parallel,
         )
 
     _, cold_s, cold_cpu = _timed(lambda: run('cold'))
-    warm, warm_s, warm_cpu = _timed(lambda: run('warm'))
+    warm, warm_s, warm_cpu = min(
+        (_timed(lambda: run('warm')) for _ in range(3)), key=lambda r: r[1]
+    )
+    _, serial_s, serial_cpu = _timed(lambda: run('serial', parallel=False))
     pred = warm['prediction']['laps'][0]
     return [
         Figure(
@@ -56,7 +73,9 @@ def _tt_figures(tmp: Path) -> list[Figure]:
             'x real time',
             '>= 100x',
         ),
-        Figure('  same, on CPU time (shared machine)', duration / warm_cpu, 'x real time', 'info'),
+        Figure('  same, on CPU time (all processes)', duration / warm_cpu, 'x real time', 'info'),
+        Figure('  one process (parallel=False)', duration / serial_s, 'x real time', 'info'),
+        Figure('  one process, on CPU time', duration / serial_cpu, 'x real time', 'info'),
         Figure('  re-plans on drift (flat-out ride)', warm['planner']['replans'], '', 'info'),
         Figure('  lap predictions', warm['prediction']['predictions'], '', 'info'),
         Figure(

@@ -420,8 +420,6 @@ def _start_temperature(t_s: Array, temp: Array, span_s: float = 3.0) -> float:
 
 def _initial_state(pack: Pack, log: DiagLog, current: Array, t0_c: float):
     """Rested state whose terminal voltage matches the first finite voltage sample."""
-    from scipy.optimize import brentq
-
     voltage = log['voltage_v']
     finite = np.isfinite(voltage)
     if not finite.any():
@@ -435,14 +433,7 @@ def _initial_state(pack: Pack, log: DiagLog, current: Array, t0_c: float):
     ):
         k += 1
     k = int(ok[k])
-
-    def gap(soc: float) -> float:
-        state = pack.initial_state(soc=soc, t_cell_c=t0_c)
-        return pack.terminal_voltage(state, float(current[k])) - float(voltage[k])
-
-    lo, hi = gap(0.0), gap(1.0)
-    soc = 0.0 if lo > 0 else 1.0 if hi < 0 else brentq(gap, 0.0, 1.0, xtol=1e-6)
-    return pack.initial_state(soc=float(soc), t_cell_c=t0_c)
+    return pack.rested_state_for(float(voltage[k]), float(current[k]), t0_c)
 
 
 def _refined_soc(pack: Pack, log: DiagLog, current: Array, sim, soc0: float) -> float:

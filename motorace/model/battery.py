@@ -391,6 +391,25 @@ class Pack:
         """Rested pack: RC currents zero."""
         return PackState(soc=float(soc), i_rc=(0.0, 0.0), h=float(h), t_cell_c=float(t_cell_c))
 
+    def rested_state_for(
+        self, voltage_v: float, current_a: float, t_cell_c: float = 25.0, h: float = 0.0
+    ) -> PackState:
+        """Rested state whose terminal voltage at ``current_a`` is ``voltage_v``.
+
+        The SOC the first measurement implies when the pack is already loaded: the OCV is
+        read through the R0 (and R_DC) drop at that current (5.27), not taken as the loaded
+        voltage. Clipped to 0 or 1 when the voltage is outside what the pack can show.
+        """
+        from scipy.optimize import brentq
+
+        def gap(soc: float) -> float:
+            state = self.initial_state(soc=soc, t_cell_c=t_cell_c, h=h)
+            return self.terminal_voltage(state, current_a) - voltage_v
+
+        lo, hi = gap(0.0), gap(1.0)
+        soc = 0.0 if lo >= 0.0 else 1.0 if hi <= 0.0 else brentq(gap, 0.0, 1.0, xtol=1e-6)
+        return self.initial_state(soc=float(soc), t_cell_c=t_cell_c, h=h)
+
     def terminal_voltage(self, state: PackState, current_a: float) -> float:
         """Pack terminal voltage at this state and pack current (5.27 plus R_DC)."""
         _, v, _ = self._cell_terminal(state.soc, *state.i_rc, state.h, state.t_cell_c, current_a)

@@ -71,6 +71,16 @@ def test_ripple_heat_of_an_averaged_current_matches_the_fine_current(pack):
     assert ripple.final.soc == pytest.approx(ref.final.soc, abs=1e-9)  # same charge
 
 
+def test_rested_state_for_a_loaded_voltage_reads_the_ocv_through_r0(pack):
+    state = pack.initial_state(soc=0.7, t_cell_c=30.0)
+    loaded = pack.terminal_voltage(state, 250.0)
+    assert pack.rested_state_for(loaded, 250.0, 30.0).soc == pytest.approx(0.7, abs=1e-5)
+    naive = float(pack.soc_from_ocv(loaded / pack.params.cells_series))
+    assert naive < 0.7 - 0.03  # the loaded voltage read as an OCV: several % low
+    assert pack.rested_state_for(1e4, 0.0).soc == 1.0
+    assert pack.rested_state_for(1.0, 0.0).soc == 0.0
+
+
 def test_pulse_response_is_r0_step_then_rc_exponential():
     p = cell_pack('RC-1', hysteresis=False, entropic=False)
     state = p.initial_state(soc=0.6, t_cell_c=25.0)

@@ -174,11 +174,29 @@ class RollEstimator:
         self.n_hist = int(np.ceil(self.latency_s * imu.rate_hz * 1.5)) + 3
 
     def initial(
-        self, t_s: float = 0.0, speed_mps: float = 0.0, speed_std: float = 30.0
+        self,
+        t_s: float = 0.0,
+        speed_mps: float = 0.0,
+        speed_std: float = 30.0,
+        gyro: ArrayLike | None = None,
     ) -> RollState:
-        """Upright ± 0.8 rad, level ± 0.1 rad, biases 0 ± 0.02 rad/s, speed ± ``speed_std``."""
-        P = np.diag([0.8**2, 0.1**2, speed_std**2, 0.02**2, 0.02**2, 0.02**2])
-        x = np.array([0.0, 0.0, speed_mps, 0.0, 0.0, 0.0])
+        """Level ± 0.1 rad, biases 0 ± 0.02 rad/s, speed ± ``speed_std``; the lean below.
+
+        Upright ± 0.8 rad; with the first gyro sample and a known speed (σ ≤ 5 m/s, above
+        3 m/s) at the steady-turn lean of that yaw rate (4.26 with the crown correction,
+        ``ψ̇ = sign(ω_z) |(ω_y, ω_z)|``) ± 0.15 rad, so a start mid-corner does not have to
+        find a 50° lean through gated updates.
+        """
+        phi, phi_var = 0.0, 0.8**2
+        if gyro is not None and speed_mps > 3.0 and speed_std <= 5.0:
+            w = np.asarray(gyro, dtype=float)
+            if np.all(np.isfinite(w)):
+                yaw_rate = float(np.copysign(np.hypot(w[1], w[2]), w[2]))
+                phi = float(kinematic_lean(speed_mps, yaw_rate, self.sensors.crown_radius_m,
+                                           self.h_cg_m))  # fmt: skip
+                phi_var = 0.15**2
+        P = np.diag([phi_var, 0.1**2, speed_std**2, 0.02**2, 0.02**2, 0.02**2])
+        x = np.array([phi, 0.0, speed_mps, 0.0, 0.0, 0.0])
         return RollState(
             t_s=t_s,
             filt=Gaussian(x=x, P=P),
@@ -332,7 +350,8 @@ class RollEstimator:
         (fed from ``ImuToCog``, whose output lags by half its window, the filter time
         is the CoG sample time).
 
-        The filter starts upright at the median of the first five GPS speeds (at rest if none).
+        The filter starts at the median of the first five GPS speeds (at rest if none), at
+        the steady-turn lean of the first gyro sample (:meth:`initial`).
         """
         t = np.asarray(t_s, dtype=float)
         gyro = np.asarray(gyro, dtype=float)
@@ -341,7 +360,7 @@ class RollEstimator:
         gv = np.asarray(gps_speed_mps, dtype=float)
         first = gv[np.isfinite(gv)][:5]
         v0 = float(np.median(first)) if first.size else 0.0
-        state = self.initial(t[0], speed_mps=v0, speed_std=3.0)
+        state = self.initial(t[0], speed_mps=v0, speed_std=3.0, gyro=gyro[0] if t.size else None)
         xs, stds, status = np.empty((t.size, 6)), np.empty((t.size, 6)), []
         j = 0
         for k in range(t.size):

@@ -116,7 +116,8 @@ def test_live_steps_match_replay(data):
     est = RollEstimator(SENSORS, H_CG)
     n = 200
     replay = est.replay(lap.t[:n], gyro[:n], accel[:n], gps.t, gps.speed)
-    state = est.initial(lap.t[0], speed_mps=np.median(gps.speed[:5]), speed_std=3.0)
+    v0 = np.median(gps.speed[:5])
+    state = est.initial(lap.t[0], speed_mps=v0, speed_std=3.0, gyro=gyro[0])
     j = 0
     for k in range(1, n):
         state = est.step(state, lap.t[k] - lap.t[k - 1], gyro[k], accel[k])
@@ -143,3 +144,20 @@ def test_full_chain_from_an_offset_rotated_imu(data):
     est = RollEstimator(SENSORS, H_CG)
     track = est.replay(lap.t, cog.gyro_radps, cog.accel_mps2, gps.t, gps.speed)
     assert _rms_deg(track, lap) < 1.0
+
+
+def test_a_start_mid_corner_finds_the_lean_at_once(data):
+    """Started at 50° of lean, the filter begins at the steady-turn lean of the first gyro."""
+    lap, gyro, accel, fixes = data
+    est = RollEstimator(SENSORS, H_CG)
+    starts = np.flatnonzero(np.abs(lap.roll) > np.radians(40.0))[::400][:8]
+    assert len(starts) == 8
+    for k0 in starts:
+        g = fixes.t >= lap.t[k0]
+        track = est.replay(lap.t[k0:], gyro[k0:], accel[k0:], fixes.t[g], fixes.speed[g])
+        err = np.degrees(track.roll_rad - lap.roll[k0:])
+        t = lap.t[k0:] - lap.t[k0]
+        assert abs(err[t <= 0.5][-1]) < 3.0
+        assert np.sqrt(np.mean(err[t > 2.0] ** 2)) < 1.0
+    upright = est.initial(0.0, speed_mps=40.0, speed_std=30.0, gyro=gyro[starts[0]])
+    assert upright.roll_rad == 0.0  # speed unknown: no lean can be read from the yaw rate

@@ -15,6 +15,12 @@ battery power and energy, motor, and the lap stages of :mod:`motorace.replay_sta
 (telemetry, battery state, planner, lap prediction; :func:`make_stages` builds them on one
 vehicle/track setup and one record bus). Damage (truncated/corrupt bag) and bad messages
 (undecodable, NaN, header stamps going backwards, gaps) are counted, never fatal.
+
+Speed (``--rate 0``): the input messages are copied into the output bag in bulk and
+decoded straight from their CDR bytes (:mod:`motorace.io.bags`); on two or more cores the
+telemetry stage (the lean and track-position filters, the costliest stage) runs in a
+forked worker that reads the bag itself, in step with the main loop, and the report's
+figures are drawn in parallel (``parallel=False``: everything in one process).
 """
 
 from __future__ import annotations
@@ -671,8 +677,9 @@ def replay(
     context
         Extra entries for the summary (vehicle, track, ...).
     parallel
-        Run the estimator stages (telemetry, battery state, planner) in a second process
-        on a machine with two or more cores (:class:`_Remote`); same results either way.
+        On a machine with two or more cores, run the telemetry stage in a second process
+        (:class:`_Remote`) and draw the report with one process per core; the bag, summary
+        and report are the same either way.
     """
     if window_s <= 0:
         raise UsageError(f'window must be > 0 s, got {window_s}')

@@ -8,9 +8,16 @@ types, its **header stamp** (``stamp_ns``).
 
 Damaged files: a bag that the indexed reader cannot open (truncated MCAP without summary
 or footer, truncated sqlite3) is read record by record up to the damage; a record that
-fails mid-stream stops the read there. :attr:`BagReader.damage` then names the file and
-the problem, and every intact message before it is still delivered. A file with nothing
-readable raises :class:`~motorace.errors.BagError` naming the file.
+fails mid-stream stops the read there (a damaged chunk of a sound indexed MCAP loses only
+its rest: the chunks after it are read from the index). :attr:`BagReader.damage` then
+names the file and the problem, and every intact message before it is still delivered. A
+file with nothing readable raises :class:`~motorace.errors.BagError` naming the file.
+
+Bulk paths (what a replay at ``--rate 0`` needs): an indexed MCAP file whose chunks follow
+in time is read chunk by chunk with its records parsed directly; :meth:`BagWriter.write_many`
+puts records straight into the ``rosbags`` MCAP writer's chunks (its very bytes); messages
+that share a CDR layout (:func:`_layout`, from the typestore) are decoded from their bytes
+at once, and :class:`CdrEncoder` serialises derived messages by template.
 
 The input topics of the node suite (issue 9) have typed, vectorised readers returning
 frozen dataclasses of numpy arrays (:func:`read_series`), and message builders for

@@ -201,16 +201,19 @@ def test_one_process_gives_the_same_bag_and_report(assen, tmp_path):
 
 def test_a_failing_estimator_in_the_worker_is_raised(assen, tmp_path, monkeypatch):
     """An error in the worker process reaches the caller (not a hang or a silent gap)."""
+    import os
+
     from motorace.errors import ModelError
-    from motorace.replay_stages import BatteryStateStage
+    from motorace.replay_stages import TelemetryStage
 
     def broken(self, window, emit):
-        raise ModelError('battery EKF exploded')
+        raise ModelError(f'lean filter exploded in process {os.getpid()}')
 
-    monkeypatch.setattr(BatteryStateStage, 'process', broken)
-    stages = replay.make_stages(['battery_state'], setup=assen['setup'])
-    with pytest.raises(ModelError, match='battery EKF exploded'):
+    monkeypatch.setattr(TelemetryStage, 'process', broken)
+    stages = replay.make_stages(['inputs', 'telemetry'], setup=assen['setup'])
+    with pytest.raises(ModelError, match='lean filter exploded') as err:
         replay.replay(assen['log'], out=tmp_path / 'o.mcap', stages=stages, progress=False)
+    assert str(os.getpid()) not in str(err.value)  # raised in the worker
 
 
 @pytest.mark.slow

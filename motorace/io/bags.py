@@ -160,20 +160,27 @@ def stamp_ns(msg: Any) -> int:
 def timing_stats(log_time_ns: np.ndarray, gap_factor: float = 5.0) -> dict[str, Any]:
     """Rate statistics of one topic's receive times, as ``ros2 bag info`` with rates.
 
-    A gap is an interval longer than ``gap_factor`` times the median interval.
+    The rate is one over the median interval; a gap is an interval longer than
+    ``gap_factor`` times the median of the intervals that are not zero. Messages received in
+    batches (a recorder on a coarse ``/clock``: most intervals zero) get the mean rate and
+    gaps against the batch interval.
     """
     t = np.sort(np.asarray(log_time_ns, dtype=np.int64))
     stats: dict[str, Any] = {'count': len(t)}
     if len(t) < 2:
         return stats | {'rate_hz': None, 'gaps': 0, 'longest_gap_s': None}
     dt = np.diff(t) / _NS
+    span = (t[-1] - t[0]) / _NS
     median = float(np.median(dt))
-    gaps = dt > gap_factor * median if median > 0 else np.zeros(len(dt), dtype=bool)
+    moving = dt[dt > 0]
+    typical = float(np.median(moving)) if moving.size else 0.0
+    gaps = dt > gap_factor * typical if typical > 0 else np.zeros(len(dt), dtype=bool)
+    rate = 1 / median if median > 0 else len(dt) / span if span > 0 else None
     return stats | {
         'first_s': t[0] / _NS,
         'last_s': t[-1] / _NS,
-        'rate_hz': round(1 / median, 3) if median > 0 else None,
-        'mean_rate_hz': round((len(t) - 1) / ((t[-1] - t[0]) / _NS), 3) if t[-1] > t[0] else None,
+        'rate_hz': None if rate is None else round(rate, 3),
+        'mean_rate_hz': round(len(dt) / span, 3) if span > 0 else None,
         'min_interval_s': float(dt.min()),
         'max_interval_s': float(dt.max()),
         'gaps': int(gaps.sum()),

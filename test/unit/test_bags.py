@@ -257,6 +257,16 @@ def test_timing_stats_known_answer():
     assert stats['mean_rate_hz'] == pytest.approx(199 / 49.9, abs=1e-3)
 
 
+def test_timing_stats_of_messages_received_in_batches():
+    """400 Hz delivered 20 at a time every 50 ms (a recorder on a 20 Hz /clock)."""
+    t = np.repeat(np.arange(0.0, 10.0, 0.05), 20)
+    t = np.concatenate((t, 20.0 + t)) * NS
+    stats = bags.timing_stats(t.astype(np.int64))
+    assert stats['rate_hz'] == pytest.approx(7999 / 29.95, abs=1e-3)  # the mean: no median
+    assert stats['gaps'] == 1
+    assert stats['longest_gap_s'] == pytest.approx(10.05)
+
+
 def test_unknown_message_types_are_registered_from_the_bag(tmp_path):
     import struct
 

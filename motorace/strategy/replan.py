@@ -5,6 +5,9 @@ whole lap) is kept; only the straights still ahead are re-allocated, and the bud
 the previous plan's budget on them corrected by how far the bike is off the prediction (energy
 or temperature). The rest of the lap is then simulated from the measured state — speed, SOC,
 cell temperature — and the budget corrected by secant steps, at most ``max_laps`` partial laps.
+If the steps end short of the constraint (all infeasible, or only the lower bound feasible), a
+bracketed search (at most five more partial laps) finds the largest deployment that meets it,
+rather than returning the lower bound, which on the TT parks the bike.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ __all__ = ['replan']
 
 _TEMP_SCALE_C = 100.0
 _GLOBAL_STEP_MPS = 2.0
+_BRACKET_LAPS = 5  # partial laps of the bracketed search when the secant steps miss
 
 
 def _predicted(plan: Plan, distance_m: float) -> tuple[float, float, float]:
@@ -36,6 +40,40 @@ def _predicted(plan: Plan, distance_m: float) -> tuple[float, float, float]:
         float(np.interp(distance_m, s, r.soc)),
         float(np.interp(distance_m, s, r.t_cell_c)),
     )
+
+
+def _bracket(run, seen: dict, lo: float, tol: float, budget: int) -> None:
+    """Close in on the constraint between the best feasible and the nearest infeasible trial.
+
+    The secant steps can stay on the infeasible side or overshoot to the lower bound (a
+    hotter pack than predicted, a plan at its limit); taking the lower bound would park the
+    bike. When the best feasible trial is the lower bound (or none is feasible) or more than
+    ten tolerances inside the constraint, regula falsi (Illinois) between it (or the lower
+    bound) and the smallest infeasible trial above it, at most ``budget`` more partial laps,
+    finds the largest deployment that meets the constraint.
+    """
+    feasible = [x for x, (m, _) in seen.items() if m <= 0.0]
+    a = max(feasible) if feasible else run(lo)
+    ma = seen[a][0]
+    above = [x for x, (m, _) in seen.items() if m > 0.0 and x > a]
+    far = a == lo or ma < -10.0 * tol  # parked, or wasting ten tolerances of the budget
+    if ma > 0.0 or ma >= -tol or not above or not far:
+        return  # nothing is feasible, or the best is close enough
+    b = min(above)
+    mb = seen[b][0]
+    side = 0
+    for _ in range(budget):
+        nxt = a + (b - a) * (-0.5 * tol - ma) / (mb - ma)
+        x = run(float(np.clip(nxt, a + 0.02 * (b - a), b - 0.02 * (b - a))))
+        m = seen[x][0]
+        if -tol <= m <= 0.0:
+            return
+        if m <= 0.0:
+            a, ma = x, m
+            mb, side = (0.5 * mb if side == -1 else mb), -1
+        else:
+            b, mb = x, m
+            ma, side = (0.5 * ma if side == 1 else ma), 1
 
 
 def replan(
@@ -136,6 +174,7 @@ def replan(
         if x_new == x:
             break
         x = x_new
+    _bracket(run, seen, fam.lo, tol, _BRACKET_LAPS)
     feasible = [x for x, (m, _) in seen.items() if m <= 0.0]
     ok = bool(feasible)
     x = max(feasible) if ok else run(fam.lo)

@@ -180,6 +180,26 @@ def test_replan_on_prediction_keeps_the_plan(energy_plan):
     assert before == [g for g in new.limits.segments if g.end_m <= state.distance_m]
 
 
+def test_replan_that_misses_the_limit_searches_down_not_to_the_floor(hot_plans):
+    """3-4 °C hotter than planned: the secant steps miss; the answer is not the floor.
+
+    The lower bound (no deployment on the straights ahead) would coast the rest of the lap
+    in 1500 s; the bracketed search deploys as much as the limit allows.
+    """
+    plan = hot_plans['combined']
+    i, on_plan = _state(plan, 2000.0)
+    rest = plan.result.lap_time_s - plan.result.t_s[i]
+    for d_temp in (3.0, 4.0):
+        _, hot_state = _state(plan, 2000.0, d_temp=d_temp)
+        new = replan(plan, hot_state, max_laps=1)
+        assert new.feasible
+        assert new.result.max_cell_temp_c <= T_MAX + 0.05
+        assert new.x > plan.family.lo
+        assert new.result.lap_time_s < 1.3 * rest
+        assert new.evaluations <= 1 + 1 + 5  # warm start, lower bound, bracketing laps
+    assert replan(plan, on_plan, max_laps=1).evaluations == 1  # on the prediction: no search
+
+
 def test_replan_when_hotter_deploys_less(hot_plans):
     plan = hot_plans['temperature']
     _, state = _state(plan, 2000.0)

@@ -32,6 +32,7 @@ import math
 import os
 import pickle
 import sys
+import threading
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -479,6 +480,24 @@ _Emitted = list[tuple[str, Any, int]]
 _REMOTE = (TelemetryStage,)  # the estimators of the lean angle and track position
 
 
+def _can_fork() -> bool:
+    """Whether work can go to forked processes.
+
+    Needs the fork start method, two or more cores and no other thread: a fork copies the
+    locks other threads hold but not the threads. That covers Python threads; ROS loaded in
+    this process (``replay_live``, the nodes) means DDS threads, which a fork must not copy
+    either (a child waiting forever on a lock), so then everything stays in this process.
+    """
+    import multiprocessing
+
+    return (
+        'fork' in multiprocessing.get_all_start_methods()
+        and len(os.sched_getaffinity(0)) > 1
+        and threading.active_count() == 1
+        and 'rclpy' not in sys.modules
+    )
+
+
 def _collect(out: _Emitted) -> Emit:
     def emit(topic: str, msg: Any, log_time_ns: int) -> None:
         out.append((topic, msg, log_time_ns))
@@ -527,15 +546,9 @@ class _Remote:
 
     @classmethod
     def split(cls, stages: list[Stage], log: Path, window_ns: int, report: Any) -> _Remote | None:
-        """Start the worker for the active estimator stages, or None (nothing to gain)."""
-        import multiprocessing
-
+        """Start the worker for the active telemetry stage, or None (none, or no fork)."""
         remote = [i for i, s in enumerate(stages) if isinstance(s, _REMOTE) and s.active]
-        if not remote or len(os.sched_getaffinity(0)) < 2:
-            return None
-        if 'fork' not in multiprocessing.get_all_start_methods():
-            return None
-        return cls(stages, remote, log, window_ns, report)
+        return cls(stages, remote, log, window_ns, report) if remote and _can_fork() else None
 
     def _receive(self, kind: str) -> tuple:
         import queue
@@ -782,10 +795,8 @@ def _figures(stages: Sequence[Stage], directory: Path, parallel: bool) -> list[l
     import multiprocessing
 
     mine = [i for i, s in enumerate(stages) if not isinstance(s, _RemoteStage)]
-    cores = len(os.sched_getaffinity(0))
-    fork = 'fork' in multiprocessing.get_all_start_methods()
     names: dict[int, list[str]] = {}
-    if parallel and fork and cores > 1 and len(mine) > 1:
+    if parallel and len(mine) > 1 and _can_fork():
         import matplotlib
 
         matplotlib.use('Agg')
@@ -793,6 +804,7 @@ def _figures(stages: Sequence[Stage], directory: Path, parallel: bool) -> list[l
 
         _DRAWING[:] = [(stages, directory)]
         try:
+            cores = len(os.sched_getaffinity(0))
             with multiprocessing.get_context('fork').Pool(min(cores, len(mine))) as pool:
                 names = dict(zip(mine, pool.map(_draw, mine, chunksize=1), strict=True))
         finally:

@@ -213,7 +213,8 @@ def test_a_failing_estimator_in_the_worker_is_raised(assen, tmp_path, monkeypatc
     stages = replay.make_stages(['inputs', 'telemetry'], setup=assen['setup'])
     with pytest.raises(ModelError, match='lean filter exploded') as err:
         replay.replay(assen['log'], out=tmp_path / 'o.mcap', stages=stages, progress=False)
-    assert str(os.getpid()) not in str(err.value)  # raised in the worker
+    # raised in the worker, unless this test process cannot fork (ROS loaded by other tests)
+    assert (str(os.getpid()) in str(err.value)) != replay._can_fork()
 
 
 @pytest.mark.slow

@@ -422,7 +422,10 @@ def make_stages(names: Iterable[str] | None = None, setup: ReplaySetup | None = 
 def _progress(total: int, enabled: bool) -> Any:
     from tqdm import tqdm
 
-    return tqdm(
+    class Bar(tqdm):
+        monitor_interval = 0  # no monitor thread: a thread would stop the forks of the replay
+
+    return Bar(
         total=total,
         unit='msg',
         unit_scale=True,

@@ -110,6 +110,18 @@ def test_battery_energy_is_the_integral_of_power(tmp_path):
     ]
 
 
+def test_a_replay_leaves_no_thread_behind(tmp_path):
+    """No progress-bar monitor or queue thread outlives a replay: the next one can fork."""
+    import threading
+
+    path = tmp_path / 's.mcap'
+    bags.write_bag(path, [('/gps/vel', bags.twist_msg(0, linear_m_s=(1, 0, 0)), 0)])
+    before = threading.active_count()
+    for progress in (False, True):
+        replay.replay(path, report=tmp_path / 'r', progress=progress, overwrite=True)
+    assert threading.active_count() == before
+
+
 def test_input_topic_with_another_type_is_reported(tmp_path):
     path = tmp_path / 's.mcap'
     bags.write_bag(

@@ -76,3 +76,26 @@ def test_battery_core_starts_at_the_ocv_soc():
         est = core.measured(k * 20_000_000, v, 0.0, 25.0)
     assert est['soc'] == pytest.approx(0.8, abs=0.01)
     assert est['energy_remaining_wh'] == pytest.approx(est['soc'] * pack.capacity_wh)
+
+
+def test_windowed_map_matching_equals_the_scan_of_every_segment():
+    """CoursePath.project near s bisects its candidates: the segments of the full scan."""
+    from motorace.estimation.trackpos import CoursePath
+
+    tr = load_track('isle_of_man_tt')
+    rng = np.random.default_rng(7)
+    for closed in (True, False):
+        path = CoursePath(tr.s_m, tr.east_m, tr.north_m, closed=closed)
+        for _ in range(500):
+            near = rng.uniform(-100.0, path.length_m + 100.0)
+            window = float(rng.choice([5.0, 100.0, 400.0]))
+            k = rng.integers(len(tr.s_m))
+            east, north = tr.east_m[k] + rng.normal(0, 20), tr.north_m[k] + rng.normal(0, 20)
+            gap = path._mid - float(path.wrap(near))
+            if closed:
+                gap = (gap + 0.5 * path.length_m) % path.length_m - 0.5 * path.length_m
+            seg = np.flatnonzero(np.abs(gap) <= window + path._ds)
+            scan = (
+                path._project_segments(seg, east, north) if seg.size else path.project(east, north)
+            )
+            assert path.project(east, north, near, window) == scan

@@ -465,6 +465,7 @@ class Pack:
         t_air_c: ArrayLike = 25.0,
         speed_mps: ArrayLike = 0.0,
         current_ms_a2: ArrayLike | None = None,
+        t_cell_guess_c: ArrayLike | None = None,
         tol_c: float = 1e-5,
         max_iter: int = 50,
     ) -> SimResult:
@@ -484,6 +485,10 @@ class Pack:
             Mean square pack current over each step (A², at least ``current_a²``), for a
             current averaged over the step (a logger's sample): the ripple it hides adds
             ``R0 (⟨i²⟩ − i²)`` of ohmic heat per cell (5.23). Default: no ripple.
+        t_cell_guess_c
+            Cell temperature per sample to start the thermal relaxation from (e.g. the
+            ``t_cell_c`` of a simulation of a nearly equal current); the same solution to
+            ``tol_c`` in fewer iterations. Default: the start temperature throughout.
         tol_c, max_iter
             Convergence of the thermal waveform relaxation.
         """
@@ -509,6 +514,10 @@ class Pack:
         ocv = self.ocv(soc[:-1])
         v_hyst = self._hyst_v(h[:-1], current)
         temp = np.full(n + 1, state0.t_cell_c)
+        if t_cell_guess_c is not None:
+            guess = np.asarray(t_cell_guess_c, dtype=float)
+            if guess.shape == (n,) and np.all(np.isfinite(guess)):
+                temp[1:] = np.append(guess[1:], guess[-1])
         for iteration in range(1, max_iter + 1):  # noqa: B007 (reported)
             r0, r1, tau1, r2, tau2 = self.parameters(temp[:-1], ocv)
             a1, a2 = np.exp(-dt / tau1), np.exp(-dt / tau2)

@@ -633,8 +633,12 @@ def battery_along_lap(
     dt = np.asarray(dt_s, dtype=float)
     par = pack.params
     current = p / pack.nominal_voltage_v if current_a is None else np.asarray(current_a, float)
+    guess = None
     for _ in range(max_iter):
-        sim = pack.simulate(state0, current, dt_s=dt, t_air_c=t_air_c, speed_mps=speed_mps)
+        sim = pack.simulate(
+            state0, current, dt_s=dt, t_air_c=t_air_c, speed_mps=speed_mps, t_cell_guess_c=guess
+        )
+        guess = sim.t_cell_c
         r0 = pack.parameters(sim.t_cell_c, sim.ocv_v)[0]
         r = par.cells_series * r0 / par.cells_parallel + par.r_dc_ohm
         emf = sim.voltage_v + r * current
@@ -645,7 +649,9 @@ def battery_along_lap(
         current = new
         if change < tol_a:
             break
-    sim = pack.simulate(state0, current, dt_s=dt, t_air_c=t_air_c, speed_mps=speed_mps)
+    sim = pack.simulate(
+        state0, current, dt_s=dt, t_air_c=t_air_c, speed_mps=speed_mps, t_cell_guess_c=guess
+    )
     return sim, current, clipped
 
 

@@ -71,6 +71,20 @@ def test_ripple_heat_of_an_averaged_current_matches_the_fine_current(pack):
     assert ripple.final.soc == pytest.approx(ref.final.soc, abs=1e-9)  # same charge
 
 
+def test_thermal_guess_gives_the_same_solution_in_fewer_iterations(pack):
+    _t, power, speed = tt_cycle(seed=2, duration_s=300.0, dt_s=0.1)
+    state = pack.initial_state(soc=0.9, t_cell_c=30.0)
+    first = pack.simulate(state, power / 640.0, dt_s=0.1, t_air_c=20.0, speed_mps=speed)
+    near = power / 640.0 * 1.01  # the next round of a lap/battery fixed point
+    cold = pack.simulate(state, near, dt_s=0.1, t_air_c=20.0, speed_mps=speed)
+    warm = pack.simulate(
+        state, near, dt_s=0.1, t_air_c=20.0, speed_mps=speed, t_cell_guess_c=first.t_cell_c
+    )
+    np.testing.assert_allclose(warm.t_cell_c, cold.t_cell_c, atol=1e-4)
+    np.testing.assert_allclose(warm.voltage_v, cold.voltage_v, atol=1e-3)
+    assert warm.iterations < cold.iterations
+
+
 def test_rested_state_for_a_loaded_voltage_reads_the_ocv_through_r0(pack):
     state = pack.initial_state(soc=0.7, t_cell_c=30.0)
     loaded = pack.terminal_voltage(state, 250.0)

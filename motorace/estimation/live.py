@@ -7,9 +7,10 @@ callbacks do (IMU → CoG → lean EKF; GPS speed into the lean and track filter
 as wheel speed; fixes map-matched into ``/lap/progress``). :class:`BatteryCore` is the
 ``battery_estimator`` callback on :class:`~motorace.estimation.battery_ekf.BatteryEKF`
 (previous current held over the interval, a longer gap than ``dropout_after_s`` is a current
-dropout, start SOC from the first voltage read as OCV). Both take plain values (int ns, SI,
-REP-103 ``base_link``, ENU track plane) and return plain dicts, so the nodes and the offline
-replay (:mod:`motorace.replay_stages`) publish the same fields.
+dropout, start SOC from the first voltage read through the R0 drop at its current). Both take
+plain values (int ns, SI, REP-103 ``base_link``, ENU track plane) and return plain dicts; the
+nodes run them in their callbacks and the offline replay (:mod:`motorace.replay_stages`)
+over a bag, so both publish the same fields from the same code.
 """
 
 from __future__ import annotations
@@ -105,7 +106,9 @@ class TelemetryCore:
         if self.roll is None:
             if self.gps_speed is None:  # the lean filter needs a first speed
                 return None
-            self.roll = self.roll_ekf.initial(t_s, speed_mps=self.gps_speed, speed_std=3.0)
+            self.roll = self.roll_ekf.initial(
+                t_s, speed_mps=self.gps_speed, speed_std=3.0, gyro=gyro_radps
+            )
         else:
             self.roll = self.roll_ekf.step(self.roll, t_s - self.roll.t_s, gyro_radps, accel_mps2)
         self.yaw_rate = float(gyro_radps[2])
@@ -202,7 +205,8 @@ class BatteryCore:
     air_temp_c
         Ambient air temperature.
     initial_soc
-        Start SOC; < 0: from the first voltage read as an OCV.
+        Start SOC; < 0: the SOC the first voltage implies at its current
+        (:meth:`~motorace.model.battery.Pack.rested_state_for`).
     initial_soc_std
         Start SOC 1σ.
     dropout_after_s
@@ -234,15 +238,17 @@ class BatteryCore:
     ) -> dict[str, float]:
         """One pack measurement (current **positive while discharging**); the estimate.
 
-        Returns SOC and cell temperature with their 1σ, energy remaining ± 1σ [Wh].
+        Returns SOC (clipped to [0, 1], the ``BatteryState.percentage`` range: the filter's
+        own state may stray past a full pack by its noise) and cell temperature with their
+        1σ, energy remaining ± 1σ [Wh].
         """
         if self.est is None:
+            t0 = temperature_c if math.isfinite(temperature_c) else self.air_c
             soc0 = (
                 self.soc0
                 if self.soc0 >= 0.0
-                else float(self.pack.soc_from_ocv(voltage_v / self.ekf.ns))
+                else self.pack.rested_state_for(voltage_v, current_a, t0).soc
             )
-            t0 = temperature_c if math.isfinite(temperature_c) else self.air_c
             self.est = self.ekf.initial(soc0, t0, soc_std=self.soc0_std)
         else:
             dt = (t_ns - self.t_ns) * 1e-9
@@ -256,7 +262,7 @@ class BatteryCore:
         x, P = self.est.filt.x, self.est.filt.P
         energy, energy_std = self.ekf.energy_remaining_wh(self.est)
         return {
-            'soc': float(x[SOC]),
+            'soc': min(max(float(x[SOC]), 0.0), 1.0),
             'soc_std': float(math.sqrt(P[SOC, SOC])),
             'cell_temp_c': float(x[TEMP]),
             'cell_temp_std_c': float(math.sqrt(P[TEMP, TEMP])),

@@ -47,7 +47,6 @@ __all__ = [
     'cog_imu_msg',
     'diagnostics_msg',
     'fix_in',
-    'heading_enu',
     'imu_in',
     'labelled_in',
     'labelled_msg',
@@ -127,11 +126,6 @@ def speed_in(msg: TwistStamped) -> tuple[int, float, np.ndarray]:
     if not np.isfinite(vel).all():
         raise RejectedError('nan', 'GPS velocity has NaN/inf')
     return stamp_ns(msg.header.stamp), float(math.hypot(v.x, v.y)), vel
-
-
-def heading_enu(v_enu: np.ndarray) -> float:
-    """Yaw [rad] of the velocity in ENU (from east, anticlockwise; REP-103)."""
-    return float(math.atan2(v_enu[1], v_enu[0]))
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -7,8 +7,8 @@ temperatures) and ``/vehicle/odom`` (STATE QoS: road speed for the duct cooling)
 Each measurement runs one predict (the previous current held over the interval; a gap longer
 than ``dropout_after_s`` is a current dropout) and the voltage and temperature updates of
 :class:`motorace.estimation.battery_ekf.BatteryEKF` on the vehicle's RC-1 + hysteresis +
-thermal pack. The filter starts at the SOC of the first voltage read as an OCV
-(``initial_soc`` < 0) or at ``initial_soc``, ± ``initial_soc_std``.
+thermal pack. The filter starts at the SOC the first voltage implies at its current (the OCV
+read through the R0 drop; ``initial_soc`` < 0) or at ``initial_soc``, ± ``initial_soc_std``.
 
 Publishes ``/battery/state`` ``sensor_msgs/BatteryState`` (STATE QoS) per measurement,
 stamped with it: ``percentage`` = SOC estimate on 0–1, ``voltage`` and ``current`` as
@@ -29,9 +29,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import BatteryState
 
 from motorace.errors import ConfigError
-from motorace.estimation.battery_ekf import SOC, TEMP, BatteryEKF
+from motorace.estimation.battery_ekf import SOC, TEMP
+from motorace.estimation.live import BatteryCore
 from motorace.io.params import load_vehicle
-from motorace.model.battery import Pack
 from motorace.nodes._msgs import battery_in, battery_state_msg, stamp_ns
 from motorace.nodes._qos import SENSOR, STATE
 from motorace.nodes._runtime import Health, NodeStatus, declare, declare_positive, spin_node
@@ -60,14 +60,13 @@ class BatteryEstimator(Node):
         stale = declare_positive(self, 'stale_after_s', 2.0, 'input silence that is STALE [s]')
         if self.soc0 > 1.0:
             raise ConfigError('battery_estimator', 'initial_soc', f'{self.soc0} is above 1')
-        self.pack = Pack.from_vehicle(vehicle)
-        self.ekf = BatteryEKF(self.pack)
-        self.capacity_ah = vehicle.battery.cell_capacity_ah * vehicle.battery.cells_parallel
-        self.est = None
-        self.t_ns = 0
-        self.current_a = 0.0
-        self.speed = 0.0
-        self.voltage_status: dict[str, int] = {}
+        self.core = BatteryCore(
+            vehicle,
+            air_temp_c=self.air_c,
+            initial_soc=self.soc0,
+            initial_soc_std=self.soc0_std,
+            dropout_after_s=self.dropout_s,
+        )
         self.pub = self.create_publisher(BatteryState, '/battery/state', STATE)
         self.health = Health(self, (_IN,), self._status, rate_hz=rate, stale_after_s=stale)
         self.create_subscription(
@@ -79,49 +78,35 @@ class BatteryEstimator(Node):
         """Road speed for the cooling model."""
         speed = float(msg.twist.twist.linear.x)
         if self.health.accept(_ODOM, stamp_ns(msg.header.stamp)) and math.isfinite(speed):
-            self.speed = speed
+            self.core.speed_mps = speed
 
     def on_measured(self, msg: BatteryState) -> None:
-        """Predict to this measurement, update with its voltage and temperature, publish."""
+        """Predict to this measurement, update with its voltage and temperature, publish.
+
+        The estimation is :class:`motorace.estimation.live.BatteryCore`, as in the replay.
+        """
         r = battery_in(msg)
         if not self.health.accept(_IN, r.t_ns):
             return
-        if self.est is None:
-            cells = self.ekf.ns
-            soc0 = (
-                self.soc0
-                if self.soc0 >= 0.0
-                else float(self.pack.soc_from_ocv(r.voltage_v / cells))
-            )
-            t0 = r.temperature_c if math.isfinite(r.temperature_c) else self.air_c
-            self.est = self.ekf.initial(soc0, t0, soc_std=self.soc0_std)
-        else:
-            dt = (r.t_ns - self.t_ns) * 1e-9
-            held = self.current_a if dt <= self.dropout_s else math.nan
-            self.est = self.ekf.predict(self.est, held, dt, self.air_c, self.speed)
-        self.t_ns, self.current_a = r.t_ns, r.current_a
-        self.est, info = self.ekf.update_voltage(self.est, r.voltage_v, r.current_a)
-        self.voltage_status[info.status] = self.voltage_status.get(info.status, 0) + 1
-        if math.isfinite(r.temperature_c):
-            self.est, _ = self.ekf.update_temperature(self.est, r.temperature_c)
-        x = self.est.filt.x
+        out = self.core.measured(r.t_ns, r.voltage_v, r.current_a, r.temperature_c)
         self.pub.publish(
             battery_state_msg(
                 r.t_ns,
-                soc=float(x[SOC]),
+                soc=out['soc'],
                 voltage_v=r.voltage_v,
                 current_a=r.current_a,
-                temperature_c=float(x[TEMP]),
-                capacity_ah=self.capacity_ah,
+                temperature_c=out['cell_temp_c'],
+                capacity_ah=self.core.capacity_ah,
             )
         )
 
     def _status(self) -> NodeStatus:
-        if self.est is None:
+        est, ekf = self.core.est, self.core.ekf
+        if est is None:
             return 'WARN', 'waiting for the first pack measurement', {}
-        x, P = self.est.filt.x, self.est.filt.P
-        energy, energy_std = self.ekf.energy_remaining_wh(self.est)
-        power = self.ekf.available_power(self.est, self.horizon_s, self.air_c)
+        x, P = est.filt.x, est.filt.P
+        energy, energy_std = ekf.energy_remaining_wh(est)
+        power = ekf.available_power(est, self.horizon_s, self.air_c)
         values = {
             'soc': float(x[SOC]),
             'soc_var': float(P[SOC, SOC]),
@@ -134,11 +119,11 @@ class BatteryEstimator(Node):
             'available_regen_w': power.regen_w,
             'power_horizon_s': self.horizon_s,
             'resistance_factor': float(x[-1]),
-            **{f'voltage_update.{k}': n for k, n in sorted(self.voltage_status.items())},
+            **{f'voltage_update.{k}': n for k, n in sorted(self.core.voltage_status.items())},
         }
-        if self.est.n_gated >= self.ekf.opt.max_gated:
+        if est.n_gated >= ekf.opt.max_gated:
             return 'ERROR', 'pack voltage disagrees with the model (SOC re-acquiring)', values
-        return 'OK', f'SOC {100 * x[SOC]:.1f} ± {100 * self.est.soc_std:.1f} %', values
+        return 'OK', f'SOC {100 * x[SOC]:.1f} ± {100 * est.soc_std:.1f} %', values
 
 
 def create_node() -> Node:

@@ -40,18 +40,15 @@ from sensor_msgs.msg import Imu, JointState, NavSatFix
 from std_msgs.msg import Float64MultiArray
 
 from motorace.config import build
-from motorace.estimation.imu import ImuToCog
-from motorace.estimation.live import PROGRESS_FIELDS
-from motorace.estimation.roll import PITCH, ROLL, SPEED, RollEstimator
+from motorace.estimation.live import TelemetryCore
+from motorace.estimation.roll import ROLL, SPEED
 from motorace.estimation.sensors import SensorParams
-from motorace.estimation.trackpos import CoursePath, TrackPosition
 from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
 from motorace.model.track import azimuthal_equidistant
 from motorace.nodes._msgs import (
     cog_imu_msg,
     fix_in,
-    heading_enu,
     imu_in,
     labelled_msg,
     motor_in,
@@ -64,7 +61,7 @@ from motorace.nodes._runtime import Health, NodeStatus, declare, declare_positiv
 __all__ = ['Telemetry', 'create_node', 'main']
 
 _IMU, _FIX, _VEL, _MOTOR = '/imu/data_raw', '/gps/fix', '/gps/vel', '/motor/state'
-_S, _V = 0, 1  # TrackPosition state indices
+_S = 0  # TrackPosition state index of the distance
 
 
 class Telemetry(Node):
@@ -78,18 +75,7 @@ class Telemetry(Node):
         sensors = build(SensorParams, self._sensor_params(), 'telemetry parameters')
         rate = declare_positive(self, 'diagnostics_rate_hz', 1.0, 'heartbeat on /diagnostics')
         stale = declare_positive(self, 'stale_after_s', 2.0, 'input silence that is STALE [s]')
-        self.cog = ImuToCog(sensors.imu)
-        self.roll_ekf = RollEstimator(sensors, vehicle.chassis.h_cg_m)
-        self.path = CoursePath.from_track(self.track)
-        self.trackpos = TrackPosition(self.path, sensors.gps)
-        self.wheel_m_per_rad = vehicle.tyres.rear_rolling_radius_m / vehicle.driveline.gear_ratio
-        self.gyro_std = sensors.imu.gyro_noise_radps
-        self.buf = self.cog.initial()
-        self.roll = None
-        self.pos = None
-        self.gps_speed: float | None = None
-        self.yaw = 0.0
-        self.yaw_rate = 0.0
+        self.core = TelemetryCore(sensors, vehicle, self.track)
         self.pub_cog = self.create_publisher(Imu, '/imu/cog', STATE)
         self.pub_odom = self.create_publisher(Odometry, '/vehicle/odom', STATE)
         self.pub_progress = self.create_publisher(Float64MultiArray, '/lap/progress', STATE)
@@ -138,60 +124,27 @@ class Telemetry(Node):
             ),
         }
 
-    # ---- callbacks ----------------------------------------------------------------------
+    # ---- callbacks (the estimation is :class:`TelemetryCore`, as in the offline replay) ----
     def on_imu(self, msg: Imu) -> None:
         """CoG transform, roll EKF step, ``/imu/cog``."""
         t_ns, gyro, accel = imu_in(msg)
         if not self.health.accept(_IMU, t_ns):
             return
-        self.buf, out = self.cog.step(self.buf, t_ns * 1e-9, gyro, accel)
-        if out is None:
-            return
-        t = float(out.t_s)
-        if self.roll is None:
-            if self.gps_speed is None:  # the lean filter needs a first speed
-                return
-            self.roll = self.roll_ekf.initial(t, speed_mps=self.gps_speed, speed_std=3.0)
-        else:
-            self.roll = self.roll_ekf.step(
-                self.roll, t - self.roll.t_s, out.gyro_radps, out.accel_mps2
-            )
-        self.yaw_rate = float(out.gyro_radps[2])
-        filt = self.roll.filt
-        self.pub_cog.publish(
-            cog_imu_msg(
-                round(t * 1e9),
-                gyro_radps=out.gyro_radps,
-                accel_mps2=out.accel_mps2,
-                accel_std_mps2=out.accel_std_mps2,
-                gyro_std_radps=self.gyro_std,
-                roll_rad=float(filt.x[ROLL]),
-                pitch_rad=float(filt.x[PITCH]),
-                roll_pitch_cov=filt.P[:2, :2],
-            )
-        )
+        out = self.core.imu(t_ns, gyro, accel)
+        if out is not None:
+            self.pub_cog.publish(cog_imu_msg(out.pop('t_ns'), **out))
 
     def on_vel(self, msg: TwistStamped) -> None:
         """GPS speed into the roll EKF and the track filter; heading for the odometry."""
         t_ns, speed, v_enu = speed_in(msg)
-        if not self.health.accept(_VEL, t_ns):
-            return
-        self.gps_speed = speed
-        if speed > 1.0:
-            self.yaw = heading_enu(v_enu)
-        if self.roll is not None:
-            self.roll, _ = self.roll_ekf.update_gps_speed(self.roll, speed)
-        if self.pos is not None:
-            self._predict(t_ns)
-            self.pos, _ = self.trackpos.update_gps_speed(self.pos, speed)
+        if self.health.accept(_VEL, t_ns):
+            self.core.gps_speed_update(t_ns, speed, v_enu)
 
     def on_motor(self, msg: JointState) -> None:
         """Motor speed as wheel speed into the track filter."""
         t_ns, omega, _ = motor_in(msg, self.joint)
-        if not self.health.accept(_MOTOR, t_ns) or self.pos is None:
-            return
-        self._predict(t_ns)
-        self.pos, _ = self.trackpos.update_wheel_speed(self.pos, omega * self.wheel_m_per_rad)
+        if self.health.accept(_MOTOR, t_ns):
+            self.core.wheel_update(t_ns, omega)
 
     def on_fix(self, msg: NavSatFix) -> None:
         """Map-match the fix; publish ``/vehicle/odom`` and ``/lap/progress``."""
@@ -201,72 +154,25 @@ class Telemetry(Node):
         east, north = azimuthal_equidistant(
             np.array(lat), np.array(lon), self.track.centre_lat_deg, self.track.centre_lon_deg
         )
-        east, north = float(east), float(north)
-        if self.pos is None:
-            self.pos = self.trackpos.initial(t_ns * 1e-9, east, north, self.gps_speed or 0.0)
-        else:
-            self._predict(t_ns)
-            self.pos, info = self.trackpos.update_gps_position(self.pos, east, north)
-            if info.status != 'ok':
-                self.health.reject(_FIX, f'gps_{info.status}')
-        self._publish_position(t_ns)
-
-    def _predict(self, t_ns: int) -> None:
-        self.pos = self.trackpos.predict(self.pos, t_ns * 1e-9 - self.pos.t_s)
-
-    def _publish_position(self, t_ns: int) -> None:
-        x, std = self.pos.filt.x, self.pos.filt.std()
-        s_lap = float(self.path.wrap(x[_S] - self.trackpos.opt.s_line_m))
-        east, north = self.path.position(x[_S])
-        roll, pitch = (0.0, 0.0) if self.roll is None else self.roll.filt.x[[ROLL, PITCH]]
-        self.pub_odom.publish(
-            odometry_msg(
-                t_ns,
-                east_m=float(east),
-                north_m=float(north),
-                yaw_rad=self.yaw,
-                roll_rad=float(roll),
-                pitch_rad=float(pitch),
-                speed_mps=float(x[_V]),
-                speed_std_mps=float(std[_V]),
-                yaw_rate_radps=self.yaw_rate,
-                position_std_m=float(std[_S]),
-            )
-        )
-        laps = self.pos.laps
-        self.pub_progress.publish(
-            labelled_msg(
-                dict(
-                    zip(
-                        PROGRESS_FIELDS,
-                        (
-                            float(len(laps)),
-                            s_lap,
-                            float(std[_S]),
-                            float(x[_V]),
-                            float(std[_V]),
-                            s_lap / self.path.length_m,
-                            t_ns * 1e-9 - laps[-1] if laps else math.nan,
-                            t_ns * 1e-9,
-                        ),
-                        strict=True,
-                    )
-                )
-            )
-        )
+        progress, odom, status = self.core.fix(t_ns, float(east), float(north))
+        if status != 'ok':
+            self.health.reject(_FIX, f'gps_{status}')
+        self.pub_odom.publish(odometry_msg(odom.pop('t_ns'), **odom))
+        self.pub_progress.publish(labelled_msg(progress))
 
     def _status(self) -> NodeStatus:
         values: dict[str, object] = {'track': self.track.name}
-        if self.roll is not None:
-            x, std = self.roll.filt.x, self.roll.filt.std()
+        roll, pos = self.core.roll, self.core.pos
+        if roll is not None:
+            x, std = roll.filt.x, roll.filt.std()
             values.update(
                 roll_deg=math.degrees(x[ROLL]),
                 roll_std_deg=math.degrees(std[ROLL]),
                 ekf_speed_mps=float(x[SPEED]),
             )
-        if self.pos is None:
+        if pos is None:
             return 'WARN', 'waiting for the first GPS fix on the course', values
-        values.update(laps=len(self.pos.laps), distance_m=float(self.pos.filt.x[_S]))
+        values.update(laps=len(pos.laps), distance_m=float(pos.filt.x[_S]))
         return 'OK', 'tracking', values
 
 

@@ -78,6 +78,19 @@ def test_battery_core_starts_at_the_ocv_soc():
     assert est['energy_remaining_wh'] == pytest.approx(est['soc'] * pack.capacity_wh)
 
 
+def test_battery_core_starts_loaded_at_the_true_soc_and_reports_full_as_one():
+    """A first measurement under 250 A reads through R0; a full pack reports SOC <= 1."""
+    vehicle = load_vehicle('tt2018')
+    pack = Pack.from_vehicle(vehicle)
+    loaded = pack.terminal_voltage(pack.initial_state(soc=0.7, t_cell_c=25.0), 250.0)
+    core = BatteryCore(vehicle)
+    assert core.measured(0, loaded, 250.0, 25.0)['soc'] == pytest.approx(0.7, abs=0.005)
+    full = BatteryCore(vehicle)
+    v_full = pack.terminal_voltage(pack.initial_state(soc=1.0, t_cell_c=25.0), 0.0) + 1.0
+    socs = [full.measured(k * 20_000_000, v_full, 0.0, 25.0)['soc'] for k in range(50)]
+    assert max(socs) == 1.0
+
+
 def test_windowed_map_matching_equals_the_scan_of_every_segment():
     """CoursePath.project near s bisects its candidates: the segments of the full scan."""
     from motorace.estimation.trackpos import CoursePath

@@ -40,17 +40,6 @@ HELP = 'closed-loop race rehearsal: virtual bike + node suite, bag and replay re
 
 __all__ = ['HELP', 'NAME', 'add_arguments', 'render', 'run']
 
-_OUTPUT_TOPICS = {
-    '/imu/cog': 'sensor_msgs/msg/Imu',
-    '/vehicle/odom': 'nav_msgs/msg/Odometry',
-    '/lap/progress': 'std_msgs/msg/Float64MultiArray',
-    '/battery/state': 'sensor_msgs/msg/BatteryState',
-    '/lap/prediction': 'std_msgs/msg/Float64MultiArray',
-    '/strategy/torque_limits': 'std_msgs/msg/Float64MultiArray',
-    '/strategy/torque_limit': 'std_msgs/msg/Float64',
-    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-}
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Register the options of ``motorace rehearse``."""
@@ -178,6 +167,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from motorace.io.bags import BagWriter
     from motorace.io.params import load_vehicle
     from motorace.io.tracks import load_track
+    from motorace.replay import LIVE_TOPICS
     from motorace.synth.sensors import TOPICS
 
     vehicle = load_vehicle(args.vehicle)
@@ -225,7 +215,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     rclpy.init(args=['motorace-rehearse'])
     procs: dict[str, subprocess.Popen] = {}
     writer = BagWriter(args.out, overwrite=args.force)
-    recorder = _recorder(writer, {**TOPICS, **_OUTPUT_TOPICS})
+    recorder = _recorder(writer, {**TOPICS, **LIVE_TOPICS})
     executor = SingleThreadedExecutor()
     executor.add_node(recorder)
     spinner = threading.Thread(target=executor.spin, daemon=True)

@@ -26,11 +26,10 @@ from std_msgs.msg import Float64, Float64MultiArray
 from test_nodes import FIELDS, PLAN_ARGS
 from test_pipeline_bag import NS, T0_NS, race_session
 
-from motorace.estimation.battery_ekf import SOC, BatteryEKF
+from motorace.estimation.live import BatteryCore
 from motorace.io.bags import write_bag
 from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
-from motorace.model.battery import Pack
 from motorace.nodes._msgs import labelled_in, stamp_ns, straights_in
 from motorace.nodes._qos import PLAN, STATE
 from motorace.strategy.strategies import make_plan
@@ -73,7 +72,7 @@ def test_chain_publishes_limits_live_and_survives_a_planner_restart(tmp_path):
         *common,
         f'plan_file:={tmp_path / "plan.yaml"}',
         'min_replan_interval_s:=1.0',
-        'soc_tolerance:=0.003',  # the estimator starts 3 % low: it re-plans as it converges
+        'soc_tolerance:=0.003',  # tight: it re-plans as the SOC estimate moves
         *(f'{k}:={v}' for k, v in PLAN_ARGS.items()),
     ]
     params = {
@@ -165,17 +164,16 @@ def test_chain_publishes_limits_live_and_survives_a_planner_restart(tmp_path):
     bat = [m for topic, m, _ in items if topic == '/battery/measured']
     f32 = [np.array([getattr(m, k) for m in bat], np.float32).astype(float) for k in FIELDS]
     current, voltage, temperature = f32
-    pack = Pack.from_vehicle(load_vehicle('tt2018'))
-    ekf = BatteryEKF(pack)
-    soc0 = float(pack.soc_from_ocv(voltage[0] / pack.params.cells_series))
-    t_bat = np.array([stamp_ns(m.header.stamp) for m in bat]) * 1e-9
-    offline = ekf.replay(
-        t_bat, -current, voltage, temperature, ekf.initial(soc0, temperature[0], soc_std=0.2)
-    )
-    live_t = np.array([stamp_ns(m.header.stamp) for _, m in got['battery']]) * 1e-9
+    core = BatteryCore(load_vehicle('tt2018'))  # the node's estimator, run offline
+    t_bat = np.array([stamp_ns(m.header.stamp) for m in bat])
+    offline = np.array([
+        core.measured(int(t), v, -i, c)['soc']
+        for t, v, i, c in zip(t_bat, voltage, current, temperature, strict=True)
+    ])  # fmt: skip
+    live_t = np.array([stamp_ns(m.header.stamp) for _, m in got['battery']])
     live_soc = np.array([m.percentage for _, m in got['battery']])
     assert len(live_soc) > 100
-    assert np.abs(live_soc - np.interp(live_t, t_bat, offline.x[:, SOC])).max() < 0.002
+    np.testing.assert_allclose(live_soc, np.interp(live_t, t_bat, offline), atol=1e-6)
     assert {m.header.frame_id for _, m in got['battery']} == {'battery'}
     # predictions made inside the lap (after the line the bag ends and the bike stops)
     preds = [labelled_in(m) for _, m in got['pred']]

@@ -86,7 +86,8 @@ class ReplaySetup:
     soc_tolerance, temperature_tolerance_c, min_replan_interval_s
         Re-plan policy (:class:`~motorace.strategy.live.ReplanPolicy`, log time).
     battery_initial_soc, air_temp_c, motor_joint
-        Battery EKF start (< 0: from the first OCV), ambient air, JointState motor name.
+        Battery EKF start (< 0: from the first voltage at its current), ambient air, JointState
+        motor name.
     plan_cache
         Directory of pickled start-up plans (``None``: plan every run).
     """

@@ -48,7 +48,9 @@ class BatteryEstimator(Node):
         super().__init__('battery_estimator', **kwargs)
         vehicle = load_vehicle(declare(self, 'vehicle', 'tt2018', 'vehicle name or YAML path'))
         self.air_c = declare(self, 'air_temp_c', 25.0, 'ambient air temperature [°C]')
-        self.soc0 = declare(self, 'initial_soc', -1.0, 'start SOC (< 0: from the first OCV)')
+        self.soc0 = declare(
+            self, 'initial_soc', -1.0, 'start SOC (< 0: the first voltage at its current)'
+        )
         self.soc0_std = declare_positive(self, 'initial_soc_std', 0.2, 'start SOC 1σ')
         self.horizon_s = declare_positive(
             self, 'power_horizon_s', 10.0, 'horizon of the available power [s]'

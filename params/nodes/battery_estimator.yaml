@@ -3,7 +3,7 @@ battery_estimator:
   ros__parameters:
     vehicle: tt2018
     air_temp_c: 25.0
-    initial_soc: -1.0          # < 0: from the first pack voltage read as an OCV
+    initial_soc: -1.0          # < 0: from the first pack voltage, through R0 at its current
     initial_soc_std: 0.2
     power_horizon_s: 10.0      # available discharge/regen power over this horizon
     dropout_after_s: 0.5       # a longer gap between measurements is a current dropout

@@ -7,12 +7,14 @@ in groups that share one computation (:data:`GROUPS`):
 
 ``battery``
     ``pack_voltage`` and ``cell_temperature`` from the measured pack current (5.22–5.29,
-    RC-1 with hysteresis and entropic heat, :class:`~motorace.model.battery.Pack`).
+    RC-1 with hysteresis and entropic heat, :class:`~motorace.model.battery.Pack`); the ohmic
+    heat uses the current's mean square over each grid step (a step's mean hides the ripple).
 ``longitudinal``
     ``acceleration``: road acceleration of the wheel speed ``ω r / G`` against the
     quasi-steady balance ``m_eq a = F(T) − ½ρC_dA (v + w cos β)|…| − F_rr − m g (θ + s θ_ref)``
     (4.37–4.41, 6.15) on driven samples (torque > 5 % of its peak, v > 5 m/s, no brakes,
-    drive force clear of the GGV traction limit);
+    drive force clear of the GGV traction limit), both sides smoothed over 1.5 s and the
+    driven spans eroded by 1 s at each end (the filter's reach);
     ``w`` blows from the course's start direction (β: heading − that bearing), θ is the
     course file's gradient and ``θ_ref`` the reference profile of ``road_gradient`` at the
     bike's place on the course (both need ``--track``; zero without).

@@ -126,7 +126,7 @@ class PointCache:
         path = self.path(key)
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix='.tmp-', suffix='.json')
+            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix='.tmp-', suffix='.part')
         except OSError as exc:
             raise DataError(
                 f'{path}: cannot write the sweep cache: {exc.strerror or exc}'
@@ -140,4 +140,5 @@ class PointCache:
             raise
 
     def __len__(self) -> int:
-        return sum(1 for _ in self.root.glob('??/*.json')) if self.root.is_dir() else 0
+        """Stored records (a write killed before its rename leaves only a ``.part`` file)."""
+        return sum(1 for _ in self.root.glob('??/[!.]*.json')) if self.root.is_dir() else 0

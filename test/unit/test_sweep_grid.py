@@ -168,6 +168,8 @@ def test_point_cache_round_trip_and_bad_files(tmp_path):
     assert cache.get('ab' * 32) == {**record, 'key': 'ab' * 32}
     assert len(cache) == 1
     assert not list((tmp_path / 'c').rglob('.tmp-*'))
+    (cache.path('ab' * 32).parent / '.tmp-x1y2.part').write_text('{"val')  # a killed put
+    assert len(cache) == 1  # what a rerun can use
     cache.path('cd' * 32).parent.mkdir(parents=True)
     cache.path('cd' * 32).write_text('{"value": ')  # torn file: recomputed, not trusted
     assert cache.get('cd' * 32) is None

@@ -18,6 +18,8 @@ body to world in both conventions)
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -29,6 +31,7 @@ __all__ = [
     'euler_rep103_to_sae',
     'euler_sae_to_rep103',
     'ned_to_enu',
+    'quaternion_rpy',
     'rotation_rep103_to_sae',
     'rotation_rpy',
     'rotation_sae_to_rep103',
@@ -97,6 +100,19 @@ def euler_rep103_to_sae(
         np.asarray(roll, dtype=float),
         -np.asarray(pitch, dtype=float),
         np.pi / 2 - np.asarray(yaw, dtype=float),
+    )
+
+
+def quaternion_rpy(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """Quaternion ``(x, y, z, w)`` of ``Rz(yaw) Ry(pitch) Rx(roll)`` (:func:`rotation_rpy`)."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
     )
 
 

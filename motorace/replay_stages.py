@@ -38,6 +38,7 @@ import numpy as np
 
 from motorace.errors import MotoraceError, UsageError
 from motorace.estimation.live import PREDICTION_FIELDS, PROGRESS_FIELDS, BatteryCore, TelemetryCore
+from motorace.frames import quaternion_rpy
 from motorace.io import bags
 from motorace.model.track import Track, azimuthal_equidistant
 from motorace.model.vehicle import Vehicle
@@ -242,19 +243,6 @@ def _labelled(raw: bags.RawMessage) -> dict[str, float] | None:
     return dict(zip(labels, (float(v) for v in msg.data), strict=True))
 
 
-def _quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    """``(x, y, z, w)`` of ``Rz(yaw) Ry(pitch) Rx(roll)`` (as the nodes' messages)."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-        cr * cp * cy + sr * sp * sy,
-    )
-
-
 _XYZ, _XYZW = ('x', 'y', 'z'), ('x', 'y', 'z', 'w')
 _STAMP = ('header.stamp.sec', 'header.stamp.nanosec')
 
@@ -324,7 +312,7 @@ def _odometry_cdr(o: dict[str, float]) -> bags.Cdr:
     """``nav_msgs/Odometry`` as the telemetry node publishes it (``map`` → ``base_link``)."""
     pose_cov = np.diag([o['position_std_m'] ** 2] * 2 + [_UNKNOWN_VAR] * 4).ravel()
     twist_cov = np.diag([o['speed_std_mps'] ** 2] + [_UNKNOWN_VAR] * 5).ravel()
-    q = _quaternion(o['roll_rad'], o['pitch_rad'], o['yaw_rad'])
+    q = quaternion_rpy(o['roll_rad'], o['pitch_rad'], o['yaw_rad'])
     stamp = o['t_ns']
     return _encoder(ODOM).encode(
         stamp // _NS, stamp % _NS, o['east_m'], o['north_m'], 0.0, *q, pose_cov,
@@ -339,7 +327,7 @@ def _cog_cdr(c: dict[str, Any]) -> bags.Cdr:
     cov[2, 2] = _UNKNOWN_VAR
     stamp = c['t_ns']
     return _encoder(COG).encode(
-        stamp // _NS, stamp % _NS, *_quaternion(c['roll_rad'], c['pitch_rad'], 0.0),
+        stamp // _NS, stamp % _NS, *quaternion_rpy(c['roll_rad'], c['pitch_rad'], 0.0),
         cov.ravel(), *c['gyro_radps'], (np.eye(3) * c['gyro_std_radps'] ** 2).ravel(),
         *c['accel_mps2'], np.diag(np.asarray(c['accel_std_mps2']) ** 2).ravel(),
     )  # fmt: skip

@@ -37,6 +37,7 @@ from sensor_msgs.msg import BatteryState, Imu, JointState, NavSatFix
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from motorace.errors import DataError
+from motorace.frames import quaternion_rpy
 
 __all__ = [
     'LEVELS',
@@ -52,7 +53,6 @@ __all__ = [
     'labelled_msg',
     'motor_in',
     'odometry_msg',
-    'quaternion_rpy',
     'speed_in',
     'stamp_ns',
     'straights_in',
@@ -194,19 +194,6 @@ def straights_in(msg: Float64MultiArray) -> list[tuple[float, float, float]]:
 
 
 # ---- outputs ------------------------------------------------------------------------------
-def quaternion_rpy(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    """``(x, y, z, w)`` of the z-y-x rotation ``Rz(yaw) Ry(pitch) Rx(roll)``."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-        cr * cp * cy + sr * sp * sy,
-    )
-
-
 def _set_quaternion(target, roll: float, pitch: float, yaw: float) -> None:
     target.x, target.y, target.z, target.w = quaternion_rpy(roll, pitch, yaw)
 

@@ -367,8 +367,8 @@ def test_bad_parameter_is_a_config_error_naming_it(name, cls, param, value, matc
 
 
 def test_message_conversions_known_answers():
-    from motorace.frames import rotation_rpy
-    from motorace.nodes._msgs import RejectedError, battery_in, quaternion_rpy
+    from motorace.frames import quaternion_rpy, rotation_rpy
+    from motorace.nodes._msgs import RejectedError, battery_in
 
     # the quaternion is the same rotation as frames.rotation_rpy (z-y-x)
     roll, pitch, yaw = 0.4, -0.2, 1.1

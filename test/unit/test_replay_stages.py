@@ -276,7 +276,8 @@ def test_cog_chunks_equal_the_live_step():
 
 def test_derived_serialisers_match_the_message_builders():
     """The template encoders of /imu/cog, /vehicle/odom, /battery/state: rosbags' bytes."""
-    from motorace.replay_stages import _cog_cdr, _odometry_cdr, _quaternion, _state_cdr
+    from motorace.frames import quaternion_rpy
+    from motorace.replay_stages import _cog_cdr, _odometry_cdr, _state_cdr
 
     store = bags.typestore()
     rng = np.random.default_rng(5)
@@ -294,7 +295,7 @@ def test_derived_serialisers_match_the_message_builders():
         imu = bags.imu_msg(
             t, frame_id='base_link', angular_velocity_rad_s=c['gyro_radps'],
             linear_acceleration_m_s2=c['accel_mps2'],
-            orientation_xyzw=_quaternion(c['roll_rad'], c['pitch_rad'], 0.0),
+            orientation_xyzw=quaternion_rpy(c['roll_rad'], c['pitch_rad'], 0.0),
             orientation_covariance=full.ravel(),
             angular_velocity_covariance=(np.eye(3) * 0.01**2).ravel(),
             linear_acceleration_covariance=np.diag(c['accel_std_mps2'] ** 2).ravel(),
@@ -321,7 +322,7 @@ def test_derived_serialisers_match_the_message_builders():
         pos = odom.pose.pose.position
         assert (pos.x, pos.y, pos.z) == (o['east_m'], o['north_m'], 0.0)
         q = odom.pose.pose.orientation
-        assert (q.x, q.y, q.z, q.w) == _quaternion(0.3, 0.01, 2.0)
+        assert (q.x, q.y, q.z, q.w) == quaternion_rpy(0.3, 0.01, 2.0)
         assert odom.pose.covariance[0] == 1.5**2
         assert odom.twist.covariance[35] == 1e6
         assert (odom.twist.twist.linear.x, odom.twist.twist.angular.z) == (50.0, 0.1)

@@ -408,6 +408,24 @@ class _LapStage:
         """``'recorded'``, ``'computed'`` or ``'off'`` (no setup and nothing recorded)."""
         return 'recorded' if self.recorded else 'computed' if self.active else 'off'
 
+    @property
+    def computing(self) -> bool:
+        """Whether this stage computes its topic (active, and the log does not hold it)."""
+        return self.active and not self.recorded
+
+    def process(self, window: Any, emit: Callable) -> None:
+        """One window: decode the recorded derived topic, or compute it."""
+        if self.recorded:
+            self._process_recorded(window)
+        elif self.active:
+            self._compute(window, emit)
+
+    def _process_recorded(self, window: Any) -> None:
+        raise NotImplementedError
+
+    def _compute(self, window: Any, emit: Callable) -> None:
+        raise NotImplementedError
+
     def _error(self, what: str) -> None:
         self.errors[what] = self.errors.get(what, 0) + 1
 
@@ -511,13 +529,8 @@ class TelemetryStage(_LapStage):
         ev.sort(key=lambda e: (e[0], e[1]))
         return ev
 
-    def process(self, window: Any, emit: Callable) -> None:
-        """Run the telemetry core over this window's inputs (or decode the recorded topics)."""
-        if not self.active:
-            return
-        if self.recorded:
-            self._process_recorded(window)
-            return
+    def _compute(self, window: Any, emit: Callable) -> None:
+        """Run the telemetry core over this window's inputs."""
         self._run(self._events(window, final=False), emit)
 
     def _run(self, events: list[tuple], emit: Callable) -> None:
@@ -580,9 +593,7 @@ class TelemetryStage(_LapStage):
 
     def finish(self, emit: Callable) -> None:
         """Flush the open IMU bin at the end of the log."""
-        if not self.active:
-            return
-        if not self.recorded:
+        if self.computing:
             self._run(self._events(None, final=True), emit)
 
     def crossings_s(self) -> np.ndarray:
@@ -707,24 +718,28 @@ class BatteryStateStage(_LapStage):
         self._measured_temp.append(np.column_stack([s.log_time_ns / _NS, s.temperature_c]))
 
     def process(self, window: Any, emit: Callable) -> None:
-        """Battery EKF over the window's pack measurements (or decode ``/battery/state``)."""
-        if not self.active:
-            return
+        """The measured energy in both modes, then the recorded or computed pack state."""
         s = window.series.get(BAT)
-        if s is not None and len(s):
+        if self.active and s is not None and len(s):
             self._accumulate_energy(s)
-        if self.recorded:
-            raws = window.raw.get(STATE, [])
-            if raws:
-                st, _ = bags.decode_series(bags.BATTERY, raws)
-                for t, soc, temp in zip(
-                    st.stamp_ns.tolist(),
-                    st.percentage.tolist(),
-                    st.temperature_c.tolist(),
-                    strict=True,
-                ):
-                    self.bus.publish('battery', t, {'soc': soc, 'cell_temp_c': temp})
-            return
+        super().process(window, emit)
+
+    def _process_recorded(self, window: Any) -> None:
+        """Decode ``/battery/state`` onto the bus."""
+        raws = window.raw.get(STATE, [])
+        if raws:
+            st, _ = bags.decode_series(bags.BATTERY, raws)
+            for t, soc, temp in zip(
+                st.stamp_ns.tolist(),
+                st.percentage.tolist(),
+                st.temperature_c.tolist(),
+                strict=True,
+            ):
+                self.bus.publish('battery', t, {'soc': soc, 'cell_temp_c': temp})
+
+    def _compute(self, window: Any, emit: Callable) -> None:
+        """Battery EKF over the window's pack measurements."""
+        s = window.series.get(BAT)
         if s is None or not len(s):
             return
         self._run(
@@ -757,9 +772,7 @@ class BatteryStateStage(_LapStage):
 
     def finish(self, emit: Callable) -> None:
         """Flush the open measurement bin."""
-        if not self.active:
-            return
-        if not self.recorded:
+        if self.computing:
             e = np.empty(0)
             self._run(self._dec.push(np.empty(0, np.int64), e, e, e, final=True), emit)
 
@@ -890,13 +903,8 @@ class PlannerStage(_LapStage):
             tmp.replace(path)
         return plan
 
-    def process(self, window: Any, emit: Callable) -> None:
+    def _compute(self, window: Any, emit: Callable) -> None:
         """Re-plan on the window's progress and battery records; current limit changes."""
-        if not self.active:
-            return
-        if self.recorded:
-            self._process_recorded(window)
-            return
         rows = [(t, 0, f) for t, f in self.bus.new('progress', self)]
         if self.policy is None:  # plan once the bike is on the course
             if not rows:
@@ -1108,18 +1116,17 @@ class PredictionStage(_LapStage):
             )
             self._plan_stale = False
 
-    def process(self, window: Any, emit: Callable) -> None:
-        """Predict at each ``prediction_every_m`` step of the lap (or decode the recorded)."""
-        if not self.active:
-            return
-        if self.recorded:
-            for raw in window.raw.get(PREDICTION, []):
-                fields = _labelled(raw)
-                if fields is None:
-                    self._error('bad_prediction')
-                    continue
-                self.rows.append((raw.log_time_ns, fields))
-            return
+    def _process_recorded(self, window: Any) -> None:
+        """Decode the recorded ``/lap/prediction``."""
+        for raw in window.raw.get(PREDICTION, []):
+            fields = _labelled(raw)
+            if fields is None:
+                self._error('bad_prediction')
+                continue
+            self.rows.append((raw.log_time_ns, fields))
+
+    def _compute(self, window: Any, emit: Callable) -> None:
+        """Predict at each ``prediction_every_m`` step of the lap."""
         from motorace.strategy.live import lap_start
 
         rows = [(t, 0, f) for t, f in self.bus.new('progress', self)]

@@ -933,15 +933,11 @@ def replay_live(
     import shutil
     import subprocess
     import tempfile
-    import threading
     import time
 
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-
-    from motorace.commands.rehearse import _recorder
     from motorace.commands.run import PIPELINE
     from motorace.errors import DataError
+    from motorace.nodes._recorder import recording
     from motorace.processes import stop_processes
 
     if not rate > 0:
@@ -974,28 +970,19 @@ def replay_live(
     ]  # fmt: skip
     bindir = Path(sys.executable).parent
     timeout = timeout_s or 3.0 * duration_s / rate + 120.0
-    rclpy.init(args=['motorace-replay'])
-    writer = bags.BagWriter(recorded)
-    recorder = _recorder(writer, LIVE_TOPICS)
-    executor = SingleThreadedExecutor()
-    executor.add_node(recorder)
-    threading.Thread(target=executor.spin, daemon=True).start()
     procs: dict[str, subprocess.Popen] = {}
-    try:
-        for name in PIPELINE:
-            procs[name] = subprocess.Popen([str(bindir / name), *params])
-        procs['bag_player'] = subprocess.Popen([str(bindir / 'bag_player'), *params, *player])
-        end = time.monotonic() + timeout
-        while procs['bag_player'].poll() is None and time.monotonic() < end:
-            time.sleep(0.2)
-        time.sleep(1.0)  # the last derived messages
-    finally:
-        stop_processes(procs)
-        executor.shutdown()
-        recorder.destroy_node()
-        rclpy.try_shutdown()
-        with recorder.lock:
-            writer.close()
+    with recording(recorded, LIVE_TOPICS, name='replay') as recorder:
+        try:
+            for name in PIPELINE:
+                procs[name] = subprocess.Popen([str(bindir / name), *params])
+            player_cmd = [str(bindir / 'bag_player'), *params, *player]
+            procs['bag_player'] = subprocess.Popen(player_cmd)
+            end = time.monotonic() + timeout
+            while procs['bag_player'].poll() is None and time.monotonic() < end:
+                time.sleep(0.2)
+            time.sleep(1.0)  # the last derived messages
+        finally:
+            stop_processes(procs)
     codes = {name: p.returncode for name, p in procs.items()}
     try:
         if not recorder.count:

@@ -27,7 +27,6 @@ import math
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -101,43 +100,6 @@ def _check(args: argparse.Namespace) -> None:
     parse_effects(args.effect)
 
 
-def _recorder(writer: Any, topics: dict[str, str]) -> Any:
-    """An rclpy node on sim time writing every message of ``topics`` (CDR) to ``writer``."""
-    from rclpy.node import Node
-    from rclpy.parameter import Parameter
-
-    from motorace.io.bags import RawMessage
-    from motorace.nodes._qos import PLAN, SENSOR, STATE, message_class
-    from motorace.synth.sensors import TOPICS
-
-    class Recorder(Node):
-        def __init__(self) -> None:
-            super().__init__(
-                'rehearsal_recorder',
-                parameter_overrides=[Parameter('use_sim_time', value=True)],
-            )
-            self.lock = threading.Lock()
-            self.count = 0
-            for topic, kind in topics.items():
-                qos = (
-                    SENSOR if topic in TOPICS else PLAN if topic.startswith('/strategy') else STATE
-                )
-                self.create_subscription(
-                    message_class(kind), topic, self._make(topic, kind), qos, raw=True
-                )
-
-        def _make(self, topic: str, kind: str) -> Any:
-            def on(data: bytes) -> None:
-                t = self.get_clock().now().nanoseconds
-                with self.lock:
-                    writer.write_raw(RawMessage(topic, kind, t, bytes(data)))
-                    self.count += 1
-
-            return on
-
-    return Recorder()
-
-
 def _energy_target(args: argparse.Namespace, vehicle: Any, track: Any) -> float:
     """Terminal energy per lap that leaves ``reserve`` of the start energy in the pack.
 
@@ -161,12 +123,9 @@ def _energy_target(args: argparse.Namespace, vehicle: Any, track: Any) -> float:
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Start the suite and the bike, record, wait for the race to end, report."""
     _check(args)
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-
-    from motorace.io.bags import BagWriter
     from motorace.io.params import load_vehicle
     from motorace.io.tracks import load_track
+    from motorace.nodes._recorder import recording
     from motorace.replay import LIVE_TOPICS
     from motorace.synth.sensors import TOPICS
 
@@ -212,35 +171,25 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     bindir = Path(sys.executable).parent
     race_wall = args.laps * track.length_m / 40.0 / args.rate
     timeout = args.timeout or 3.0 * race_wall + 300.0
-    rclpy.init(args=['motorace-rehearse'])
     procs: dict[str, subprocess.Popen] = {}
-    writer = BagWriter(args.out, overwrite=args.force)
-    recorder = _recorder(writer, {**TOPICS, **LIVE_TOPICS})
-    executor = SingleThreadedExecutor()
-    executor.add_node(recorder)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
     timed_out = False
-    try:
-        for name in nodes:
-            procs[name] = subprocess.Popen([str(bindir / name), *node_args])
-        time.sleep(1.0)
-        procs['virtual_bike'] = subprocess.Popen([str(bindir / 'virtual_bike'), *bike_args])
-        end = time.monotonic() + timeout
-        while procs['virtual_bike'].poll() is None:
-            if time.monotonic() > end:
-                timed_out = True
-                break
-            time.sleep(0.2)
-    except KeyboardInterrupt:
-        timed_out = True
-    finally:
-        stop_processes(procs)
-        executor.shutdown()
-        recorder.destroy_node()
-        rclpy.try_shutdown()
-        with recorder.lock:
-            writer.close()
+    topics = {**TOPICS, **LIVE_TOPICS}
+    with recording(args.out, topics, name='rehearsal', overwrite=args.force) as recorder:
+        try:
+            for name in nodes:
+                procs[name] = subprocess.Popen([str(bindir / name), *node_args])
+            time.sleep(1.0)
+            procs['virtual_bike'] = subprocess.Popen([str(bindir / 'virtual_bike'), *bike_args])
+            end = time.monotonic() + timeout
+            while procs['virtual_bike'].poll() is None:
+                if time.monotonic() > end:
+                    timed_out = True
+                    break
+                time.sleep(0.2)
+        except KeyboardInterrupt:
+            timed_out = True
+        finally:
+            stop_processes(procs)
     return _result(args, vehicle, track, summary_path, procs, recorder.count, timed_out)
 
 

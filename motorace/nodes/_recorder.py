@@ -1,0 +1,85 @@
+"""Recording the node suite's topics into a rosbag2 while it runs (rehearse, live replay).
+
+:func:`recording` starts rclpy, a sim-time node that writes every message of the given
+topics as received (CDR bytes, log time = its ``/clock``), spun on a daemon thread, and on
+exit shuts it all down and closes the bag. Stop the processes being recorded inside the
+``with`` block, before it ends.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+__all__ = ['recording']
+
+
+def _recorder(writer: Any, topics: Mapping[str, str], name: str) -> Any:
+    """An rclpy node on sim time writing every message of ``topics`` (CDR) to ``writer``."""
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from motorace.io.bags import RawMessage
+    from motorace.nodes._qos import PLAN, SENSOR, STATE, message_class
+    from motorace.synth.sensors import TOPICS
+
+    class Recorder(Node):
+        def __init__(self) -> None:
+            super().__init__(
+                f'{name}_recorder',
+                parameter_overrides=[Parameter('use_sim_time', value=True)],
+            )
+            self.lock = threading.Lock()
+            self.count = 0
+            for topic, kind in topics.items():
+                qos = (
+                    SENSOR if topic in TOPICS else PLAN if topic.startswith('/strategy') else STATE
+                )
+                self.create_subscription(
+                    message_class(kind), topic, self._make(topic, kind), qos, raw=True
+                )
+
+        def _make(self, topic: str, kind: str) -> Any:
+            def on(data: bytes) -> None:
+                t = self.get_clock().now().nanoseconds
+                with self.lock:
+                    writer.write_raw(RawMessage(topic, kind, t, bytes(data)))
+                    self.count += 1
+
+            return on
+
+    return Recorder()
+
+
+@contextmanager
+def recording(
+    path: str | Path, topics: Mapping[str, str], *, name: str, overwrite: bool = False
+) -> Iterator[Any]:
+    """Record ``topics`` (name → type) into the bag ``path``; yields the recorder node.
+
+    The node is ``<name>_recorder``; its ``count`` is the number of messages written.
+    """
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from motorace.io.bags import BagWriter
+
+    rclpy.init(args=[f'motorace-{name}'])
+    try:
+        writer = BagWriter(path, overwrite=overwrite)
+        recorder = _recorder(writer, topics, name)
+        executor = SingleThreadedExecutor()
+        executor.add_node(recorder)
+        threading.Thread(target=executor.spin, daemon=True).start()
+        try:
+            yield recorder
+        finally:
+            executor.shutdown()
+            recorder.destroy_node()
+            with recorder.lock:
+                writer.close()
+    finally:
+        rclpy.try_shutdown()

@@ -1,10 +1,10 @@
 """Replay framework: damaged input, NaN, GPS dropout, report, pluggable stages, CLI."""
 
 import json
-from html.parser import HTMLParser
 
 import numpy as np
 import pytest
+from report_html import PNG_MAGIC, image_sources
 
 from motorace import replay
 from motorace.cli import main
@@ -34,16 +34,6 @@ def _damaged_session(tmp_path):
     cut = tmp_path / 'cut.mcap'
     cut.write_bytes(data[: int(len(data) * 0.85)])
     return path, cut
-
-
-class _ImgSources(HTMLParser):
-    def __init__(self):
-        super().__init__()
-        self.images = []
-
-    def handle_starttag(self, tag, attrs):
-        if tag == 'img':
-            self.images.append(dict(attrs)['src'])
 
 
 def test_damaged_log_replays_and_the_report_counts_the_damage(tmp_path):
@@ -80,12 +70,11 @@ def test_damaged_log_replays_and_the_report_counts_the_damage(tmp_path):
     assert all(15 - 1e-6 <= msg.data <= 45 + 1e-6 for _, msg in speeds)  # 30 +- 15 m/s
 
     # the report renders and every image exists as a PNG
-    parser = _ImgSources()
-    parser.feed((report / 'index.html').read_text())
-    assert sorted(parser.images) == sorted(summary['report']['images'])
-    assert {'speed.png', 'battery.png', 'motor.png', 'input_rates.png'} <= set(parser.images)
-    for name in parser.images:
-        assert (report / name).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    images = image_sources(report)
+    assert sorted(images) == sorted(summary['report']['images'])
+    assert {'speed.png', 'battery.png', 'motor.png', 'input_rates.png'} <= set(images)
+    for name in images:
+        assert (report / name).read_bytes()[:8] == PNG_MAGIC
     assert 'Damaged bag' in (report / 'index.html').read_text()
     saved = json.loads((report / 'summary.json').read_text())
     assert saved['bad_messages']['gps_dropouts'] == 1

@@ -2,10 +2,10 @@
 
 import json
 import re
-from html.parser import HTMLParser
 
 import numpy as np
 import pytest
+from report_html import PNG_MAGIC, image_sources
 
 from motorace import replay
 from motorace.cli import main
@@ -134,24 +134,13 @@ def limits_values(msgs):
     return {float(v) for m in msgs for v in m.data}
 
 
-class _Img(HTMLParser):
-    def __init__(self):
-        super().__init__()
-        self.images = []
-
-    def handle_starttag(self, tag, attrs):
-        if tag == 'img':
-            self.images.append(dict(attrs)['src'])
-
-
 @pytest.mark.slow
 def test_report_has_every_lap_figure(assen):
-    parser = _Img()
-    parser.feed((assen['report'] / 'index.html').read_text())
+    images = image_sources(assen['report'])
     wanted = {'roll.png', 'soc_temperature.png', 'speed_torque_limit.png', 'lap_prediction.png'}
-    assert wanted <= set(parser.images)
-    for name in parser.images:
-        assert (assen['report'] / name).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    assert wanted <= set(images)
+    for name in images:
+        assert (assen['report'] / name).read_bytes()[:8] == PNG_MAGIC
     saved = json.loads((assen['report'] / 'summary.json').read_text())
     assert [r['lap_time_s'] for r in saved['laps']] == pytest.approx(
         [r['lap_time_s'] for r in assen['summary']['laps']]

@@ -13,22 +13,19 @@ from bench import Figure
 
 
 def _resolvable_shares() -> list[Figure]:
-    from motorace.diagnosis.hidden import RIDES, Ride, resolvable, unresolved_bands
+    from motorace.diagnosis.hidden import resolvable_share, ride_of, unresolved_bands
     from motorace.synth.effects import EFFECTS
 
     out = []
     for name, e in EFFECTS.items():
-        ride = RIDES.get(name, Ride())
-        shares = []
-        for gain in (50.0, 65.0):
-            band = unresolved_bands(ride, gain)[name]
-            shares.append(sum(b - a for a, b in resolvable(name, band)) / (e.high - e.low))
+        ride = ride_of([name])
         lo, hi = unresolved_bands(ride, 50.0)[name]
         out.append(
             Figure(
                 f'{name}: resolvable share at 50 % gain ({ride.track} {ride.laps} laps; '
-                f'unresolved {lo:.3g}..{hi:.3g} {e.unit}; at 65 %: {shares[1]:.0%})',
-                100.0 * shares[0],
+                f'unresolved {lo:.3g}..{hi:.3g} {e.unit}; '
+                f'at 65 %: {resolvable_share(name, ride, 65.0):.0%})',
+                100.0 * resolvable_share(name, ride, 50.0),
                 '%',
                 'info',
             )

@@ -21,7 +21,15 @@ from motorace.diagnosis.log import DiagLog, log_from_messages
 from motorace.model.track import Track
 from motorace.model.vehicle import Vehicle
 
-__all__ = ['RIDES', 'Ride', 'resolvable', 'ride_of', 'synth_log', 'unresolved_bands']
+__all__ = [
+    'RIDES',
+    'Ride',
+    'resolvable',
+    'resolvable_share',
+    'ride_of',
+    'synth_log',
+    'unresolved_bands',
+]
 
 
 @dataclass(frozen=True)
@@ -110,3 +118,12 @@ def synth_log(
     )
     messages = synth.messages(traj, traj.t_start_s, traj.t_end_s)
     return log_from_messages(messages, f'synth(seed={seed}, effects={dict(effects or {})})', dt_s)
+
+
+def resolvable_share(name: str, ride: Ride, gain_pct: float = 50.0) -> float:
+    """Share of ``name``'s documented range that ``ride`` resolves at ``gain_pct``."""
+    from motorace.synth.effects import EFFECTS
+
+    e = EFFECTS[name]
+    pieces = resolvable(name, unresolved_bands(ride, gain_pct)[name])
+    return sum(b - a for a, b in pieces) / (e.high - e.low)

@@ -16,7 +16,15 @@ import pytest
 
 from motorace.diagnosis.causes import CATALOGUE, by_name
 from motorace.diagnosis.channels import Prediction
-from motorace.diagnosis.hidden import RIDES, Ride, resolvable, ride_of, synth_log, unresolved_bands
+from motorace.diagnosis.hidden import (
+    RIDES,
+    Ride,
+    resolvable,
+    resolvable_share,
+    ride_of,
+    synth_log,
+    unresolved_bands,
+)
 from motorace.diagnosis.log import on_grid
 from motorace.diagnosis.select import channel_stats, correlation_length, diagnose, fit_mask
 from motorace.io.params import load_vehicle
@@ -171,12 +179,6 @@ _MIN_SHARE = {'tyre_grip': 0.25, 'imu_lever_arm_m': 0.3, 'road_gradient': 0.45,
               'motor_derate_c': 0.65}  # fmt: skip
 
 
-def _share(name: str, ride: Ride) -> float:
-    e = EFFECTS[name]
-    band = unresolved_bands(ride, _DRAW_GAIN_PCT)[name]
-    return sum(b - a for a, b in resolvable(name, band)) / (e.high - e.low)
-
-
 def _draw(name: str, rng: np.random.Generator, ride: Ride) -> float:
     """A magnitude uniform over the documented range the ride can resolve."""
     pieces = resolvable(name, unresolved_bands(ride, _DRAW_GAIN_PCT)[name])
@@ -206,7 +208,7 @@ def test_hidden_effect_named_recovered_gain(tt, name):
     """
     ride = ride_of([name])
     width = EFFECTS[name].high - EFFECTS[name].low
-    assert _share(name, ride) >= _MIN_SHARE.get(name, 0.8)
+    assert resolvable_share(name, ride, _DRAW_GAIN_PCT) >= _MIN_SHARE.get(name, 0.8)
     rng = np.random.default_rng(list(EFFECTS).index(name))
     named = recovered = gained = 0
     for seed in range(_SEEDS):

@@ -290,14 +290,16 @@ def _fit_one(problem: _Problem, base: Mapping[str, float], cause: Cause) -> _Fit
     def gain_channel(x: float) -> Prediction | None:
         return problem.predictions({**base, cause.name: x}, groups).get(channel)
 
-    def f(x: float) -> float:
-        pred = gain_channel(x)
+    def cost(pred: Prediction | None) -> float:
         return problem.objective({} if pred is None else {channel: pred})
+
+    def f(x: float) -> float:
+        return cost(gain_channel(x))
 
     start = float(base[cause.name])
     grid = np.union1d(np.linspace(cause.low, cause.high, _GRID), [start])
     preds = [gain_channel(x) for x in grid]
-    values = np.array([problem.objective({} if q is None else {channel: q}) for q in preds])
+    values = np.array([cost(q) for q in preds])
     at_start = int(np.searchsorted(grid, start))
     signature = np.array([problem.signature_ms(q, preds[at_start], channel) for q in preds])
     if values.min() >= values[at_start] * (1.0 - 1e-9):

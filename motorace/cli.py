@@ -6,8 +6,20 @@ new command is one new file. Each module defines ``NAME``, ``HELP``,
 str`` for human text); heavy imports stay inside ``run`` so ``--help`` is fast. A
 sub-subcommand sets its own ``run``/``render`` with ``parser.set_defaults``.
 
-Exit codes: 0 success, 1 an internal error, 2 bad usage or bad input (one line on stderr
-naming the file, key or value; no traceback).
+``--json`` is accepted before the subcommand and after it (``motorace params show
+--vehicle tt2018 --json``).
+
+Exit codes:
+
+- 0: success;
+- 1: an internal error (a bug: traceback);
+- 2: bad usage or bad input: one line on stderr naming the file, key, option or value, no
+  traceback, nothing written;
+- 3: the command ran and wrote its outputs, but its result violates a limit: a lap that ran
+  the pack empty or over its cell temperature limit, an infeasible plan (``feasible: false``
+  in the limits file), a replay whose track matched no GPS fix. The result mapping carries
+  ``valid: false`` and ``violations`` (one line each, also printed on stderr);
+- 130: interrupted (Ctrl-C).
 """
 
 from __future__ import annotations
@@ -19,12 +31,15 @@ import os
 import pkgutil
 import sys
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NoReturn
 
 from motorace import __version__, commands
 from motorace.errors import MotoraceError
 
-__all__ = ['build_parser', 'main', 'render_default']
+__all__ = ['EXIT_BAD_INPUT', 'EXIT_VIOLATED', 'build_parser', 'main', 'render_default']
+
+EXIT_BAD_INPUT = 2
+EXIT_VIOLATED = 3
 
 
 def render_default(result: Any, indent: int = 0) -> str:
@@ -42,16 +57,35 @@ def render_default(result: Any, indent: int = 0) -> str:
     return f'{pad}{result}'
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (the usage is one ``--help`` away)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_BAD_INPUT, f'{self.prog}: error: {message} (see {self.prog} --help)\n')
+
+
+def _json_everywhere(parser: argparse.ArgumentParser) -> None:
+    """Accept ``--json`` on every (sub-)subcommand too: users type it last."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                sub.add_argument(
+                    '--json', action='store_true', default=argparse.SUPPRESS, help=_JSON_HELP
+                )
+                _json_everywhere(sub)
+
+
+_JSON_HELP = 'print one JSON object on stdout (for scripts)'
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with one subparser per module in :mod:`motorace.commands`."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog='motorace',
         description='Electric race-motorcycle lap simulation and battery deployment.',
     )
     parser.add_argument('--version', action='version', version=f'motorace {__version__}')
-    parser.add_argument(
-        '--json', action='store_true', help='print one JSON object on stdout (for scripts)'
-    )
+    parser.add_argument('--json', action='store_true', help=_JSON_HELP)
     sub = parser.add_subparsers(title='subcommands', metavar='<subcommand>')
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
         if info.name.startswith('_'):
@@ -62,22 +96,26 @@ def build_parser() -> argparse.ArgumentParser:
             _run=getattr(module, 'run', None), _render=getattr(module, 'render', None)
         )
         module.add_arguments(cmd)
+    _json_everywhere(parser)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the process exit code."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version or a usage error (its line is printed)
+        return int(exc.code or 0)
     run = getattr(args, '_run', None)
     if run is None:
         parser.print_help()
-        return 2
+        return EXIT_BAD_INPUT
     try:
         result = run(args)
     except MotoraceError as exc:
         print(f'motorace: error: {exc}', file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print('motorace: interrupted', file=sys.stderr)
         return 130
@@ -91,4 +129,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stdout.flush()
     except BrokenPipeError:  # output piped into `head` etc.: not an error
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-    return 0
+    return _verdict(result)
+
+
+def _verdict(result: Any) -> int:
+    """0, or :data:`EXIT_VIOLATED` (each violation on stderr) for a ``valid: false`` result."""
+    if not isinstance(result, dict) or result.get('valid', True):
+        return 0
+    for line in result.get('violations') or ['result flagged invalid']:
+        print(f'motorace: warning: {line}', file=sys.stderr)
+    return EXIT_VIOLATED

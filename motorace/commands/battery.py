@@ -13,6 +13,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from motorace.commands._args import number
+
 NAME = 'battery'
 HELP = 'fit cell parameters from pulse tests, simulate a cycle, compare cell models'
 
@@ -38,8 +40,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     ent = sub.add_parser('entropic', help='dOCV/dT(SOC) and cooling from a thermal cycle test')
     ent.add_argument('--test', required=True, help='cycle-test CSV (one cell), pulse columns')
     ent.add_argument('--vehicle', default='tt2018', help='cell OCV table and m·c_p from here')
-    ent.add_argument('--soc0', type=float, default=1.0, help='energy SOC at the start')
-    ent.add_argument('--t-air', type=float, default=25.0, help='chamber air temperature, °C')
+    ent.add_argument(
+        '--soc0', type=number(ge=0.0, le=1.0), default=1.0, help='energy SOC at the start'
+    )
+    ent.add_argument(
+        '--t-air', type=number(ge=-40.0, le=80.0), default=25.0, help='chamber air temperature, °C'
+    )
     ent.set_defaults(_run=_entropic, _render=None)
     for name, helptext, run, render in (
         ('simulate', 'simulate the pack over a current cycle', _simulate, None),
@@ -50,13 +56,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         cmd.add_argument('--vehicle', default='tt2018', help='shipped name or YAML path')
         cmd.add_argument('--cell', help='fitted coefficients YAML (from battery fit --out)')
         cmd.add_argument('--duct', action='store_true', help='fit the cell-edge cooling duct')
-        cmd.add_argument('--t-air', type=float, default=20.0, help='air temperature, °C')
-        cmd.add_argument('--h0', type=float, default=-1.0, help='initial hysteresis state')
+        cmd.add_argument(
+            '--t-air', type=number(ge=-40.0, le=80.0), default=20.0, help='air temperature, °C'
+        )
+        cmd.add_argument(
+            '--h0', type=number(ge=-1.0, le=1.0), default=-1.0, help='initial hysteresis state'
+        )
         cmd.set_defaults(_run=run, _render=render)
         if name == 'simulate':
             cmd.add_argument('--model', default='RC-1', help='0RC-fixed, RC-0, RC-1, RC-2')
-            cmd.add_argument('--soc0', type=float, default=1.0, help='initial energy SOC')
-            cmd.add_argument('--t0', type=float, default=25.0, help='initial cell temperature')
+            cmd.add_argument(
+                '--soc0', type=number(ge=0.0, le=1.0), default=1.0, help='initial energy SOC'
+            )
+            cmd.add_argument(
+                '--t0',
+                type=number(ge=-40.0, le=100.0),
+                default=25.0,
+                help='initial cell temperature',
+            )
         else:
             cmd.add_argument('--plot', help='PNG overlaying measured and modelled voltage')
 

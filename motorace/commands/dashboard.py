@@ -6,6 +6,8 @@ import argparse
 import threading
 from typing import Any
 
+from motorace.commands._args import integer, number
+
 NAME = 'dashboard'
 HELP = 'serve the pit-wall web page: live from the node suite, or a finished session (--bag)'
 
@@ -14,21 +16,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Register the dashboard options."""
     parser.add_argument('--bag', help='show a finished session from this rosbag2 (.mcap, .db3)')
     parser.add_argument(
-        '--rate', type=float, help='with --bag: replay at this multiple of real time'
+        '--rate',
+        type=number(gt=0.0, le=1000.0),
+        help='with --bag: replay at this multiple of real time',
     )
     parser.add_argument('--host', default='127.0.0.1', help='bind address (default 127.0.0.1)')
-    parser.add_argument('--port', type=int, default=8080, help='HTTP port (0: any free port)')
+    parser.add_argument(
+        '--port', type=integer(ge=0, le=65535), default=8080, help='HTTP port (0: any free port)'
+    )
     parser.add_argument('--track', default='', help='track name or file for the map')
     parser.add_argument('--plan', default='', help='plan file with the straights (start_m, end_m)')
-    parser.add_argument('--stale-after', type=float, default=1.5, help='staleness threshold [s]')
-    parser.add_argument('--update-rate', type=float, default=10.0, help='push rate [Hz]')
+    parser.add_argument(
+        '--stale-after',
+        type=number(gt=0.0, le=3600.0),
+        default=1.5,
+        help='staleness threshold [s]',
+    )
+    parser.add_argument(
+        '--update-rate', type=number(gt=0.0, le=100.0), default=10.0, help='push rate [Hz]'
+    )
     parser.add_argument(
         '--foxglove', action='store_true', help='also stream the topics to the Foxglove app'
     )
-    parser.add_argument('--foxglove-port', type=int, default=8765, help='Foxglove port')
+    parser.add_argument(
+        '--foxglove-port', type=integer(ge=0, le=65535), default=8765, help='Foxglove port'
+    )
     parser.add_argument(
         '--duration',
-        type=float,
+        type=number(gt=0.0),
         help='with --bag: stop after this many seconds (default: until Ctrl-C)',
     )
 

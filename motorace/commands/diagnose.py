@@ -12,6 +12,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from motorace.commands._args import number
+
 NAME = 'diagnose'
 HELP = 'residuals of the model against a log, candidate causes, held-out gain'
 
@@ -23,20 +25,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--log', required=True, help='rosbag2 (directory, .mcap or .db3)')
     parser.add_argument('--vehicle', default='tt2018', help='shipped name or YAML path')
     parser.add_argument('--track', help='course name or file: adds the lap-time comparison')
-    parser.add_argument('--fit-fraction', type=float, default=0.6, help='share used to fit')
+    parser.add_argument(
+        '--fit-fraction', type=number(gt=0.0, lt=1.0), default=0.6, help='share used to fit'
+    )
     parser.add_argument(
         '--split',
         choices=('time', 'blocks'),
         default='time',
         help='fit on the first part (time) or on the first part of every --block (blocks)',
     )
-    parser.add_argument('--block', type=float, default=100.0, help='block length, s')
-    parser.add_argument('--dt', type=float, default=0.1, help='grid step of the log, s')
+    parser.add_argument(
+        '--block', type=number(gt=0.0, le=1e5), default=100.0, help='block length, s'
+    )
+    parser.add_argument(
+        '--dt', type=number(gt=0.0, le=10.0), default=0.1, help='grid step of the log, s'
+    )
     parser.add_argument('--causes', help='comma-separated candidate names (default: all)')
-    parser.add_argument('--min-gain', type=float, default=10.0, help='held-out gain, %%')
+    parser.add_argument(
+        '--min-gain', type=number(ge=0.0, le=100.0), default=10.0, help='held-out gain, %%'
+    )
     parser.add_argument(
         '--resolve-gain',
-        type=float,
+        type=number(ge=0.0, le=100.0),
         default=50.0,
         help='held-out gain that sets the unresolved band of every candidate, %%',
     )

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from motorace.errors import UsageError
+from motorace.commands._args import integer, number
 
 NAME = 'envelope'
 HELP = 'tyre/wheelie/stoppie performance envelope (g-g diagram) at a speed'
@@ -19,10 +19,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """``--vehicle``, ``--speed-mps``, ``--points``, ``--plot``."""
     parser.add_argument('--vehicle', required=True, help='shipped name (tt2018) or YAML path')
     parser.add_argument(
-        '--speed-mps', type=float, default=40.0, help='road speed, m/s (default 40)'
+        '--speed-mps',
+        type=number(ge=0.0, le=150.0),
+        default=40.0,
+        help='road speed, m/s (default 40)',
     )
     parser.add_argument(
-        '--points', type=int, default=11, help='boundary points per side (default 11)'
+        '--points',
+        type=integer(ge=2, le=1000),
+        default=11,
+        help='boundary points per side (default 11)',
     )
     parser.add_argument('--plot', metavar='PNG', help='write g-g slices at several speeds')
 
@@ -90,8 +96,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from motorace.io.params import load_vehicle
     from motorace.model.chassis import aero_forces
 
-    if args.points < 2:
-        raise UsageError(f'--points must be at least 2, got {args.points}')
     vehicle = load_vehicle(args.vehicle)
     ay_max, rows = _boundary(vehicle, args.speed_mps, args.points)
     result = {

@@ -7,6 +7,7 @@ import re
 from pathlib import Path
 from typing import Any
 
+from motorace.commands._args import integer, number
 from motorace.commands.track import add_track_arguments, track_from_args
 from motorace.errors import UsageError
 
@@ -36,11 +37,13 @@ def add_plan_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--strategy', choices=STRATEGIES, default='energy', help='default energy')
     parser.add_argument(
         '--energy-kwh',
-        type=float,
+        type=number(gt=0.0, le=1000.0),
         help='energy target of the lap (default: none, only the pack must not run empty)',
     )
     parser.add_argument(
-        '--max-cell-temp-c', type=float, help="cell temperature limit (default: the vehicle's)"
+        '--max-cell-temp-c',
+        type=number(ge=-40.0, le=150.0),
+        help="cell temperature limit (default: the vehicle's)",
     )
     parser.add_argument(
         '--duct',
@@ -49,20 +52,28 @@ def add_plan_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         '--power-limit-kw',
-        type=float,
+        type=number(ge=0.0, le=1000.0),
         help='global motor power cap (default '
         '120 for global/temperature, none for energy/combined; 0 = none)',
     )
-    parser.add_argument('--soc', type=float, default=1.0, help='initial SOC (0–1)')
-    parser.add_argument('--cell-temp', type=float, default=25.0, help='initial cell °C')
-    parser.add_argument('--samples', type=int, default=8, help='settings sampled per straight')
+    parser.add_argument(
+        '--soc', type=number(gt=0.0, le=1.0), default=1.0, help='initial SOC (0–1)'
+    )
+    parser.add_argument(
+        '--cell-temp', type=number(ge=-40.0, le=100.0), default=25.0, help='initial cell °C'
+    )
+    parser.add_argument(
+        '--samples', type=integer(ge=3, le=100), default=8, help='settings sampled per straight'
+    )
     parser.add_argument(
         '--max-apex-speed',
-        type=float,
+        type=number(gt=0.0, le=150.0),
         default=60.0,
         help='m/s: faster apexes are kinks inside a straight (thesis: 60 TT, 50 Pikes Peak)',
     )
-    parser.add_argument('--workers', type=int, default=2, help='processes (default 2)')
+    parser.add_argument(
+        '--workers', type=integer(ge=1, le=256), default=2, help='processes (default 2)'
+    )
     parser.add_argument('--full', action='store_true', help='full powertrain solver (slower)')
 
 
@@ -103,14 +114,6 @@ def plan_from_args(args: argparse.Namespace, vehicle: Any = None, track: Any = N
     """Run the planner with the options of :func:`add_plan_arguments`."""
     from motorace.strategy.strategies import PlanSettings, make_plan
 
-    if not 0.0 < args.soc <= 1.0:
-        raise UsageError(f'--soc {args.soc}: must be in (0, 1]')
-    if args.workers < 1 or args.samples < 3 or not args.max_apex_speed > 0.0:
-        raise UsageError('--workers must be >= 1, --samples >= 3, --max-apex-speed > 0')
-    for name in ('energy_kwh', 'max_cell_temp_c', 'power_limit_kw'):
-        value = getattr(args, name)
-        if value is not None and not value >= 0.0:
-            raise UsageError(f'--{name.replace("_", "-")} {value}: must be >= 0')
     power: float | str | None = 'default'
     if args.power_limit_kw is not None:
         power = args.power_limit_kw * 1e3 if args.power_limit_kw > 0.0 else None

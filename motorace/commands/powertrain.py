@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from motorace.commands._args import number
+
 NAME = 'powertrain'
 HELP = 'full-load torque and wheel power vs motor speed, field-weakening knee, efficiency map'
 
@@ -17,17 +19,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Register the options of ``motorace powertrain``."""
     parser.add_argument('--vehicle', required=True, help='shipped name (tt2018) or YAML path')
     parser.add_argument(
-        '--vdc-v', type=float, default=None, help='DC-link voltage (default 3.85 V per cell)'
+        '--vdc-v',
+        type=number(gt=0.0, le=2000.0),
+        default=None,
+        help='DC-link voltage (default 3.85 V per cell)',
     )
     parser.add_argument(
-        '--winding-c', type=float, default=40.0, help='winding temperature (default 40 °C)'
+        '--winding-c',
+        type=number(ge=-40.0, le=250.0),
+        default=40.0,
+        help='winding temperature (default 40 °C)',
     )
     parser.add_argument(
         '--demand-map',
         action='store_true',
         help='apply the vehicle torque demand map (default: hardware limits only)',
     )
-    parser.add_argument('--torque-limit-nm', type=float, default=None, help='motor torque cap')
+    parser.add_argument(
+        '--torque-limit-nm', type=number(gt=0.0, le=10000.0), default=None, help='motor torque cap'
+    )
     parser.add_argument('--plot', metavar='PNG', help='draw torque/power and efficiency map')
 
 
@@ -35,12 +45,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     """Evaluate the drive map of a vehicle at one bus voltage."""
     import numpy as np
 
-    from motorace.errors import UsageError
     from motorace.io.params import load_vehicle
     from motorace.model.powertrain import build_drive_map
 
-    if args.torque_limit_nm is not None and args.torque_limit_nm <= 0.0:
-        raise UsageError(f'--torque-limit-nm must be > 0, got {args.torque_limit_nm}')
     drive = build_drive_map(load_vehicle(args.vehicle))
     v_dc = drive.v_dc_nominal_v if args.vdc_v is None else args.vdc_v
     max_rpm = drive.vehicle.motor.max_speed_rpm

@@ -31,6 +31,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from motorace.commands._args import integer, number
 from motorace.commands.run import PIPELINE
 from motorace.processes import stop_processes
 
@@ -44,23 +45,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Register the options of ``motorace rehearse``."""
     parser.add_argument('--vehicle', default='tt2018', help='vehicle name or YAML path')
     parser.add_argument('--track', default='isle_of_man_tt', help='closed course name or file')
-    parser.add_argument('--laps', type=int, default=1, help='race distance in laps')
-    parser.add_argument('--rate', type=float, default=20.0, help='sim time × real time')
-    parser.add_argument('--seed', type=int, default=0, help='rider and sensor seed')
+    parser.add_argument(
+        '--laps', type=integer(ge=1, le=100), default=1, help='race distance in laps'
+    )
+    parser.add_argument(
+        '--rate', type=number(gt=0.0, le=1000.0), default=20.0, help='sim time × real time'
+    )
+    parser.add_argument('--seed', type=integer(ge=0), default=0, help='rider and sensor seed')
     parser.add_argument(
         '--effect', action='append', default=[], metavar='NAME=VALUE', help='hidden effect'
     )
     parser.add_argument(
         '--strategy', default='combined', help='planner strategy (combined: energy and heat)'
     )
-    parser.add_argument('--soc', type=float, default=1.0, help='SOC at the start (0–1)')
-    parser.add_argument('--cell-temp', type=float, default=25.0, help='cell °C at the start')
     parser.add_argument(
-        '--reserve', type=float, default=0.05, help='energy kept back (fraction of the start)'
+        '--soc', type=number(gt=0.0, le=1.0), default=1.0, help='SOC at the start (0–1)'
+    )
+    parser.add_argument(
+        '--cell-temp', type=number(ge=-40.0, le=100.0), default=25.0, help='cell °C at the start'
+    )
+    parser.add_argument(
+        '--reserve',
+        type=number(ge=0.0, lt=0.5),
+        default=0.05,
+        help='energy kept back (fraction of the start)',
     )
     parser.add_argument(
         '--imu-rate',
-        type=float,
+        type=number(ge=10.0, le=1000.0),
         help='IMU rate [Hz] (default 400 up to --rate 2, then 800/rate, at least 50: the '
         'Python nodes keep up with about 1000 IMU messages per wall second)',
     )
@@ -77,7 +89,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--report', default='rehearsal-report', help='replay report directory')
     parser.add_argument('--force', action='store_true', help='overwrite an existing --out')
     parser.add_argument(
-        '--timeout', type=float, help='wall seconds before giving up (default: 3 × race + 300)'
+        '--timeout',
+        type=number(gt=0.0),
+        help='wall seconds before giving up (default: 3 × race + 300)',
     )
 
 
@@ -85,16 +99,6 @@ def _check(args: argparse.Namespace) -> None:
     from motorace.errors import UsageError
     from motorace.synth.effects import parse_effects
 
-    if args.laps < 1:
-        raise UsageError(f'--laps {args.laps}: must be >= 1')
-    if not args.rate > 0.0:
-        raise UsageError(f'--rate {args.rate}: must be > 0')
-    if not 0.0 < args.soc <= 1.0:
-        raise UsageError(f'--soc {args.soc}: must be in (0, 1]')
-    if args.imu_rate is not None and not 10.0 <= args.imu_rate <= 1000.0:
-        raise UsageError(f'--imu-rate {args.imu_rate}: must be in [10, 1000] Hz')
-    if not 0.0 <= args.reserve < 0.5:
-        raise UsageError(f'--reserve {args.reserve}: must be in [0, 0.5)')
     if Path(args.out).exists() and not args.force:
         raise UsageError(f'--out {args.out}: exists already (use --force)')
     parse_effects(args.effect)

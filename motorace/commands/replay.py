@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from motorace.commands._args import number
+
 NAME = 'replay'
 HELP = 'replay a bag through the analysis stages; derived bag + HTML/PNG/JSON report'
 
@@ -25,17 +27,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--report', help='report directory (index.html, PNGs, summary.json)')
     parser.add_argument(
         '--rate',
-        type=float,
+        type=number(ge=0.0, le=1000.0),
         default=0.0,
         help='0: in-process, as fast as possible (default); R > 0: the node suite on sim '
         'time at R × real time',
     )
     parser.add_argument('--stages', help='comma list of stages (default: all built-in)')
-    parser.add_argument('--window', type=float, default=1.0, help='stage window [s] (1.0)')
+    parser.add_argument(
+        '--window', type=number(gt=0.0, le=3600.0), default=1.0, help='stage window [s] (1.0)'
+    )
     parser.add_argument('--strategy', default='energy', help='planner strategy (energy)')
-    parser.add_argument('--energy', type=float, help='planner energy target per lap [kWh]')
-    parser.add_argument('--soc', type=float, default=1.0, help='SOC at the line of the plan')
-    parser.add_argument('--cell-temp', type=float, default=25.0, help='cell °C then')
+    parser.add_argument(
+        '--energy', type=number(gt=0.0, le=1000.0), help='planner energy target per lap [kWh]'
+    )
+    parser.add_argument(
+        '--soc', type=number(gt=0.0, le=1.0), default=1.0, help='SOC at the line of the plan'
+    )
+    parser.add_argument(
+        '--cell-temp', type=number(ge=-40.0, le=100.0), default=25.0, help='cell °C then'
+    )
     parser.add_argument(
         '--derived',
         choices=('auto', 'compute', 'recorded'),
@@ -60,8 +70,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from motorace.replay import make_stages, replay, replay_live
     from motorace.replay_stages import ReplaySetup
 
-    if not args.rate >= 0:
-        raise UsageError(f'--rate {args.rate}: must be >= 0 (0: in-process)')
     if not Path(args.log).exists():
         raise UsageError(f'{args.log}: no such file or directory')
     names = args.stages.split(',') if args.stages else None

@@ -7,6 +7,7 @@ import csv
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from motorace.commands._args import integer, number
 from motorace.commands.track import add_track_arguments, track_from_args
 
 if TYPE_CHECKING:
@@ -24,7 +25,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Register the options of ``motorace simulate``."""
     parser.add_argument('--vehicle', required=True, help='shipped name (tt2018) or YAML path')
     add_track_arguments(parser)
-    parser.add_argument('--laps', type=int, default=1, help='laps of a closed course')
+    parser.add_argument(
+        '--laps', type=integer(ge=1, le=1000), default=1, help='laps of a closed course'
+    )
     parser.add_argument(
         '--torque-limits',
         metavar='FILE',
@@ -38,12 +41,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action='store_true',
         help='pack empty or over temperature: power off and coast (default: only report)',
     )
-    parser.add_argument('--start-speed', type=float, help='m/s (default: flying / standing)')
-    parser.add_argument('--soc', type=float, default=1.0, help='initial SOC (0–1)')
-    parser.add_argument('--cell-temp', type=float, default=25.0, help='initial cell °C')
-    parser.add_argument('--air-temp', type=float, default=25.0, help='ambient air °C')
-    parser.add_argument('--wind', type=float, default=0.0, help='wind speed, m/s')
-    parser.add_argument('--wind-from', type=float, default=0.0, help='wind bearing, degrees')
+    parser.add_argument(
+        '--start-speed', type=number(ge=0.0, lt=100.0), help='m/s (default: flying / standing)'
+    )
+    parser.add_argument(
+        '--soc', type=number(ge=0.0, le=1.0), default=1.0, help='initial SOC (0–1)'
+    )
+    parser.add_argument(
+        '--cell-temp', type=number(ge=-40.0, le=100.0), default=25.0, help='initial cell °C'
+    )
+    parser.add_argument(
+        '--air-temp', type=number(ge=-40.0, le=60.0), default=25.0, help='ambient air °C'
+    )
+    parser.add_argument(
+        '--wind', type=number(ge=0.0, le=60.0), default=0.0, help='wind speed, m/s'
+    )
+    parser.add_argument(
+        '--wind-from', type=number(ge=-360.0, le=360.0), default=0.0, help='wind bearing, degrees'
+    )
     parser.add_argument('--out', metavar='FILE', help='write the trace (.csv or .json)')
     parser.add_argument('--plot', metavar='PNG', help='speed/torque/SOC/temperature plot + map')
 
@@ -159,8 +174,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
     vehicle = load_vehicle(args.vehicle)
     track = track_from_args(args)
-    if args.laps < 1:
-        raise UsageError(f'--laps {args.laps}: must be at least 1')
     if args.out and Path(args.out).suffix.lower() not in ('.csv', '.json'):
         raise UsageError(f'--out {args.out}: use a .csv or .json file name')
     limits: dict[str, np.ndarray] = {}

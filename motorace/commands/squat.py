@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from motorace.commands._args import integer, number
+
 NAME = 'squat'
 HELP = 'squat ratio of the chain drive (Cossalter, thesis 3.3) vs travel and sprockets'
 
@@ -15,11 +17,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         '--geometry', help='stability set holding the drive geometry (default: vehicle name)'
     )
-    parser.add_argument('--travel', type=float, default=0.06, help='± pivot travel range, m')
-    parser.add_argument('--points', type=int, default=13, help='travel points')
+    parser.add_argument(
+        '--travel', type=number(gt=0.0, le=0.5), default=0.06, help='± pivot travel range, m'
+    )
+    parser.add_argument('--points', type=integer(ge=2, le=1000), default=13, help='travel points')
     parser.add_argument(
         '--motor-teeth',
-        type=int,
+        type=integer(ge=3, le=100),
         nargs=2,
         default=(14, 22),
         metavar=('MIN', 'MAX'),
@@ -36,12 +40,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from motorace.io.params import load_vehicle
     from motorace.model.squat import squat_state, squat_sweep
 
-    if (
-        args.travel <= 0.0
-        or args.points < 2
-        or not 3 <= args.motor_teeth[0] <= args.motor_teeth[1]
-    ):
-        raise UsageError('need --travel > 0, --points >= 2 and 3 <= MIN <= MAX motor teeth')
+    if args.motor_teeth[0] > args.motor_teeth[1]:
+        raise UsageError(f'--motor-teeth {args.motor_teeth[0]} {args.motor_teeth[1]}: MIN > MAX')
     vehicle = load_vehicle(args.vehicle)
     path, chassis = load_set(args.geometry or vehicle.name, '--geometry')
     geom = chassis.squat

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from motorace.commands._args import integer, number
+
 NAME = 'stability'
 HELP = 'linear stability modes (capsize, weave, wobble) of the Sharp 1971 model vs speed'
 _SUMMARY_POINTS = 691  # key speeds are found on this grid (0.1 m/s over 1-70 m/s)
@@ -15,9 +17,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         '--vehicle', required=True, help='stability set name (tt2018, sharp1971) or YAML path'
     )
-    parser.add_argument('--min-speed', type=float, default=1.0, help='lowest speed, m/s')
-    parser.add_argument('--max-speed', type=float, default=70.0, help='highest speed, m/s')
-    parser.add_argument('--points', type=int, default=70, help='number of speeds')
+    parser.add_argument(
+        '--min-speed', type=number(gt=0.0, le=150.0), default=1.0, help='lowest speed, m/s'
+    )
+    parser.add_argument(
+        '--max-speed', type=number(gt=0.0, le=150.0), default=70.0, help='highest speed, m/s'
+    )
+    parser.add_argument(
+        '--points', type=integer(ge=5, le=10000), default=70, help='number of speeds'
+    )
     parser.add_argument(
         '--front-end', help='replace the front frame with that of another set (Fig. 3.14)'
     )
@@ -61,8 +69,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from motorace.errors import UsageError
     from motorace.model import stability as st
 
-    if not (0.0 < args.min_speed < args.max_speed) or args.points < 5:
-        raise UsageError('need 0 < --min-speed < --max-speed and --points >= 5')
+    if args.min_speed >= args.max_speed:
+        raise UsageError(f'--min-speed {args.min_speed:g} must be below --max-speed')
     path, params, lin, fine, table = _modes(args, args.vehicle, args.front_end)
     result: dict[str, Any] = {
         'file': path,

@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from motorace.commands._args import integer, number
+
 NAME = 'sweep'
 HELP = 'design study: plan + lap for every point of a parameter grid (local pool or Dask)'
 
@@ -32,7 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--study', metavar='YAML', help='study file (params/studies/*.yaml)')
     parser.add_argument('--vehicle', help='shipped name (tt2018) or YAML path')
     parser.add_argument('--track', help='shipped course name or a track file')
-    parser.add_argument('--step', type=float, help='track point spacing in m (default 5)')
+    parser.add_argument(
+        '--step', type=number(ge=0.5, le=50.0), help='track point spacing in m (default 5)'
+    )
     parser.add_argument(
         '--vary',
         action='append',
@@ -52,14 +56,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         '--strategy', choices=SWEEP_STRATEGIES, help='planner strategy, or none (default)'
     )
     parser.add_argument('--full', action='store_true', help='full powertrain solver (slower)')
-    parser.add_argument('--energy-kwh', type=float, help='energy target of the lap')
-    parser.add_argument('--max-cell-temp-c', type=float, help='cell temperature limit')
-    parser.add_argument('--power-limit-kw', type=float, help='global power cap (0 = none)')
-    parser.add_argument('--soc', type=float, help='initial SOC (0–1, default 1)')
-    parser.add_argument('--cell-temp', type=float, help='initial cell °C (default 25)')
-    parser.add_argument('--samples', type=int, help='planner settings per straight (default 8)')
     parser.add_argument(
-        '--workers', type=int, help='local processes (default: the CPU count; ignored with Dask)'
+        '--energy-kwh', type=number(gt=0.0, le=1000.0), help='energy target of the lap'
+    )
+    parser.add_argument(
+        '--max-cell-temp-c', type=number(ge=-40.0, le=150.0), help='cell temperature limit'
+    )
+    parser.add_argument(
+        '--power-limit-kw', type=number(ge=0.0, le=1000.0), help='global power cap (0 = none)'
+    )
+    parser.add_argument('--soc', type=number(gt=0.0, le=1.0), help='initial SOC (0–1, default 1)')
+    parser.add_argument(
+        '--cell-temp', type=number(ge=-40.0, le=100.0), help='initial cell °C (default 25)'
+    )
+    parser.add_argument(
+        '--samples', type=integer(ge=3, le=100), help='planner settings per straight (default 8)'
+    )
+    parser.add_argument(
+        '--workers',
+        type=integer(ge=1, le=256),
+        help='local processes (default: the CPU count; ignored with Dask)',
     )
     parser.add_argument('--scheduler', metavar='ADDRESS', help='Dask scheduler, tcp://HOST:8786')
     parser.add_argument('--out', metavar='FILE', help='result table (.csv, or .parquet)')
@@ -101,8 +117,6 @@ def study_from_args(args: argparse.Namespace):
         for k, v in (('vehicle', args.vehicle), ('track', args.track), ('step_m', args.step))
         if v is not None
     }
-    if args.step is not None and not 0.5 <= args.step <= 50.0:
-        raise UsageError(f'--step {args.step}: must be between 0.5 and 50 m')
     options = dataclasses.asdict(study.options)
     options.update(
         {f: getattr(args, a) for a, f in _OPTION_FLAGS.items() if getattr(args, a) is not None}

@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from motorace.commands._args import integer, number
+
 NAME = 'synth'
 HELP = 'synthesise a sensor log (rosbag2) of the virtual bike, with hidden effects and truth'
 
@@ -21,9 +23,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Register the options of ``motorace synth``."""
     parser.add_argument('--vehicle', default='tt2018', help='shipped name or YAML path')
     parser.add_argument('--track', help='shipped name (isle_of_man_tt, assen, ...) or file')
-    parser.add_argument('--step', type=float, default=5.0, help='track point spacing in m')
-    parser.add_argument('--laps', type=int, default=1, help='laps of a closed course')
-    parser.add_argument('--seed', type=int, default=0, help='seed of rider and sensor noise')
+    parser.add_argument(
+        '--step', type=number(ge=0.5, le=50.0), default=5.0, help='track point spacing in m'
+    )
+    parser.add_argument(
+        '--laps', type=integer(ge=1, le=1000), default=1, help='laps of a closed course'
+    )
+    parser.add_argument(
+        '--seed', type=integer(ge=0), default=0, help='seed of rider and sensor noise'
+    )
     parser.add_argument('--out', help='output bag (.mcap, .db3 or a directory)')
     parser.add_argument('--truth', metavar='JSON', help='write the true states here')
     parser.add_argument(
@@ -61,8 +69,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         return {'effects': describe_effects()}
     if not args.track or not args.out:
         raise UsageError('synth: --track and --out are required (or --list-effects)')
-    if args.laps < 1:
-        raise UsageError(f'--laps {args.laps}: must be >= 1')
     from motorace.commands.track import track_from_args
     from motorace.io.params import load_vehicle
     from motorace.synth.effects import apply_effects

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from motorace.commands._args import integer, number
+
 NAME = 'track'
 HELP = 'list courses and show a processed track (length, curvature, elevation, repairs)'
 
@@ -18,19 +20,18 @@ def add_track_arguments(parser: argparse.ArgumentParser) -> None:
         required=True,
         help='shipped name (isle_of_man_tt, pikes_peak, mugello, ...) or a .json/.csv/rosbag2',
     )
-    parser.add_argument('--step', type=float, default=5.0, help='point spacing in m')
+    parser.add_argument(
+        '--step', type=number(ge=0.5, le=50.0), default=5.0, help='point spacing in m'
+    )
     parser.add_argument('--topic', help='NavSatFix topic of a bag (default: the first)')
-    parser.add_argument('--lap', type=int, default=0, help='which lap to cut from a bag')
+    parser.add_argument('--lap', type=integer(ge=0), default=0, help='which lap to cut from a bag')
 
 
 def track_from_args(args: argparse.Namespace):
     """Load the track named by :func:`add_track_arguments` options."""
-    from motorace.errors import UsageError
     from motorace.io.tracks import load_track
     from motorace.model.track import TrackOptions
 
-    if not 0.5 <= args.step <= 50.0:
-        raise UsageError(f'--step {args.step}: must be between 0.5 and 50 m')
     return load_track(
         args.track,
         TrackOptions(step_m=args.step, fine_step_m=min(1.0, args.step)),

@@ -9,13 +9,9 @@ from motorace.cli import main
 
 
 def test_version_and_help(capsys):
-    with pytest.raises(SystemExit) as info:
-        main(['--version'])
-    assert info.value.code == 0
+    assert main(['--version']) == 0
     assert __version__ in capsys.readouterr().out
-    with pytest.raises(SystemExit) as info:
-        main(['--help'])
-    assert info.value.code == 0
+    assert main(['--help']) == 0
     assert 'params' in capsys.readouterr().out
 
 

@@ -216,7 +216,7 @@ def test_cli_replay_lap_stages(assen, tmp_path, capsys):
     for part in ('lap 1:', 'lap 2:', 'kWh'):
         assert part in text
     assert main([*args, '--rate', '-1']) == 2
-    assert '--rate -1.0: must be >= 0' in capsys.readouterr().err
+    assert 'argument --rate: -1 is out of range: must be >= 0' in capsys.readouterr().err
 
 
 def test_decimator_means_carry_over_between_pushes():

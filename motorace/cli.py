@@ -18,7 +18,9 @@ Exit codes:
 - 3: the command ran and wrote its outputs, but its result violates a limit: a lap that ran
   the pack empty or over its cell temperature limit, an infeasible plan (``feasible: false``
   in the limits file), a replay whose track matched no GPS fix. The result mapping carries
-  ``valid: false`` and ``violations`` (one line each, also printed on stderr);
+  ``valid: false`` and ``violations`` (one line each, also printed on stderr). A result's
+  ``warnings`` (e.g. ``simulate --torque-limits`` of a plan marked infeasible) are printed
+  on stderr whatever the exit code;
 - 130: interrupted (Ctrl-C).
 """
 
@@ -61,7 +63,9 @@ class _Parser(argparse.ArgumentParser):
     """argparse with a one-line error (the usage is one ``--help`` away)."""
 
     def error(self, message: str) -> NoReturn:
-        self.exit(EXIT_BAD_INPUT, f'{self.prog}: error: {message} (see {self.prog} --help)\n')
+        command = self.prog.removeprefix('motorace').strip()
+        where = f'{command}: ' if command else ''
+        self.exit(EXIT_BAD_INPUT, f'motorace: error: {where}{message} (see {self.prog} --help)\n')
 
 
 def _json_everywhere(parser: argparse.ArgumentParser) -> None:
@@ -133,8 +137,15 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _verdict(result: Any) -> int:
-    """0, or :data:`EXIT_VIOLATED` (each violation on stderr) for a ``valid: false`` result."""
-    if not isinstance(result, dict) or result.get('valid', True):
+    """0, or :data:`EXIT_VIOLATED` (each violation on stderr) for a ``valid: false`` result.
+
+    A result's ``warnings`` (e.g. an input marked infeasible) go to stderr in any case.
+    """
+    if not isinstance(result, dict):
+        return 0
+    for line in result.get('warnings') or []:
+        print(f'motorace: warning: {line}', file=sys.stderr)
+    if result.get('valid', True):
         return 0
     for line in result.get('violations') or ['result flagged invalid']:
         print(f'motorace: warning: {line}', file=sys.stderr)

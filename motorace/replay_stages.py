@@ -40,6 +40,7 @@ from motorace.errors import MotoraceError, UsageError
 from motorace.estimation.live import PREDICTION_FIELDS, PROGRESS_FIELDS, BatteryCore, TelemetryCore
 from motorace.frames import quaternion_rpy
 from motorace.io import bags
+from motorace.model.powertrain import peak_torque_nm
 from motorace.model.track import Track, azimuthal_equidistant
 from motorace.model.vehicle import Vehicle
 
@@ -857,7 +858,7 @@ class PlannerStage(_LapStage):
         super().__init__(setup, bus)
         self.policy = None
         self.plan_cached = False
-        self.no_limit_nm = float(max(self.setup.vehicle.motor.demand_torque_nm))
+        self.no_limit_nm = peak_torque_nm(self.setup.vehicle)
         self._current: float | None = None  # the torque limit last emitted
         self._limits: Any = None  # the active plan's strategy.limits.Limits
         self._starts: list[float] = []  # its segment starts
@@ -1101,7 +1102,7 @@ class PredictionStage(_LapStage):
         s = self.setup
         if self._sim is None:
             self._sim = LapSimulator(s.vehicle)
-            self.no_limit_nm = float(max(s.vehicle.motor.demand_torque_nm))
+            self.no_limit_nm = peak_torque_nm(s.vehicle)
         if self._predictor is None or self._plan_stale:
             torque = (
                 None

@@ -218,6 +218,8 @@ def render(result: dict[str, Any]) -> str:
         f'{result["evaluations"]} laps simulated',
         f'{"start m":>10} {"end m":>10} {"speed m/s":>10} {"torque N·m":>11}',
     ]
+    if not result['feasible']:
+        lines[2:2] = [f'INFEASIBLE PLAN: {v}' for v in result['violations']]
     for g in result['straights']:
         lines.append(
             f'{g["start_m"]:10.1f} {g["end_m"]:10.1f} {g["speed_limit_mps"]:10.2f} '

@@ -109,11 +109,12 @@ def load_limits(path: str | Path, s_m: np.ndarray) -> dict[str, np.ndarray]:
 
 def plan_limits(
     path: str | Path, vehicle: Any, track: Any, laps: int
-) -> tuple[Any, dict[str, np.ndarray]]:
+) -> tuple[Any, dict[str, np.ndarray], Any]:
     """The planner's limits file applied as the planner simulates it.
 
-    Returns the vehicle with the plan's global power cap folded into its demand map and the
-    per-point torque/speed caps (LapOptions keywords), repeated for every lap.
+    Returns the vehicle with the plan's global power cap folded into its demand map, the
+    per-point torque/speed caps (LapOptions keywords), repeated for every lap, and the plan
+    (:class:`~motorace.strategy.limits.Limits`: its ``feasible`` flag).
     """
     import numpy as np
 
@@ -122,7 +123,17 @@ def plan_limits(
     plan = read_limits(path)
     torque, speed = plan.arrays(track.s_m)
     caps = {'torque_limit_nm': np.tile(torque, laps), 'speed_limit_mps': np.tile(speed, laps)}
-    return power_capped(vehicle, plan.power_limit_w), caps
+    return power_capped(vehicle, plan.power_limit_w), caps, plan
+
+
+def _crossings(result: Any) -> list[tuple[float, str, str]]:
+    """``(s_m, label, colour)`` of each limit the lap crossed (pack empty, over temperature)."""
+    marks = []
+    if result.soc_empty_at_m is not None:
+        marks.append((result.soc_empty_at_m, 'pack empty', 'C3'))
+    if result.over_temperature_at_m is not None:
+        marks.append((result.over_temperature_at_m, 'over temperature', 'C1'))
+    return marks
 
 
 def _plot(result: Any, track: Any, path: str) -> None:
@@ -130,34 +141,70 @@ def _plot(result: Any, track: Any, path: str) -> None:
 
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
+    import numpy as np
 
     fig = plt.figure(figsize=(12, 9))
     grid = fig.add_gridspec(4, 2, width_ratios=[2, 1])
     s_km = result.s_m / 1e3
     panels = [
-        (result.v_mps * 3.6, 'speed [km/h]'),
-        (result.motor_torque_nm, 'motor torque [N·m]'),
-        (result.soc * 100.0, 'SOC [%]'),
-        (result.t_cell_c, 'cell temperature [°C]'),
+        (result.v_mps * 3.6, 'speed [km/h]', None),
+        (result.motor_torque_nm, 'motor torque [N·m]', None),
+        (result.soc * 100.0, 'SOC [%]', (0.0, 'empty (SOC floor) {:g} %')),
+        (
+            result.t_cell_c,
+            'cell temperature [°C]',
+            (result.cell_temp_limit_c, 'cell limit {:g} °C'),
+        ),
     ]
-    for row, (values, label) in enumerate(panels):
+    marks = _crossings(result)
+    for row, (values, label, floor) in enumerate(panels):
         ax = fig.add_subplot(grid[row, 0])
         ax.plot(s_km, values, lw=0.7)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
+        if floor is not None and floor[0] is not None:
+            ax.axhline(floor[0], color='C3', lw=0.8, ls='--', label=floor[1].format(floor[0]))
+            ax.legend(loc='lower left', fontsize=8)
+        for s_m, text, colour in marks:
+            ax.axvline(s_m / 1e3, color=colour, lw=1.0)
+            if row == 0:
+                ax.annotate(
+                    f'{text} {s_m / 1e3:.2f} km',
+                    (s_m / 1e3, ax.get_ylim()[1]),
+                    color=colour,
+                    fontsize=8,
+                    ha='right',
+                    va='top',
+                    rotation=90,
+                    bbox={'fc': 'white', 'ec': 'none', 'alpha': 0.8},
+                )
         if row == 3:
             ax.set_xlabel('distance [km]')
-            ax.axhline(result.max_cell_temp_c, color='grey', lw=0.5)
     ax_map = fig.add_subplot(grid[:, 1])
     n = track.n_points
     points = ax_map.scatter(
         track.east_m / 1e3, track.north_m / 1e3, c=result.v_mps[:n] * 3.6, s=2, cmap='viridis'
     )
+    for s_m, text, colour in marks:
+        i = int(np.searchsorted(track.s_m, s_m % track.length_m)) % n
+        ax_map.plot(
+            track.east_m[i] / 1e3,
+            track.north_m[i] / 1e3,
+            'X',
+            color=colour,
+            ms=12,
+            mec='k',
+            label=f'{text} at {s_m / 1e3:.2f} km',
+        )
+    if marks:
+        ax_map.legend(loc='best', fontsize=8)
     fig.colorbar(points, ax=ax_map, label='speed, lap 1 [km/h]', shrink=0.6)
     ax_map.set(aspect='equal', xlabel='east [km]', ylabel='north [km]')
+    verdict = '' if result.valid else '\nINVALID LAP: ' + '; '.join(t for _, t, _ in marks)
     fig.suptitle(
         f'{result.vehicle} on {result.track}: {result.lap_time_s:.1f} s, '
-        f'{result.energy_kwh:.2f} kWh ({result.mode} mode)'
+        f'{result.energy_kwh:.2f} kWh ({result.mode} mode){verdict}',
+        color='k' if result.valid else 'C3',
     )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -177,8 +224,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if args.out and Path(args.out).suffix.lower() not in ('.csv', '.json'):
         raise UsageError(f'--out {args.out}: use a .csv or .json file name')
     limits: dict[str, np.ndarray] = {}
+    warnings = []
     if args.torque_limits and Path(args.torque_limits).suffix.lower() in ('.yaml', '.yml'):
-        vehicle, limits = plan_limits(args.torque_limits, vehicle, track, args.laps)
+        vehicle, limits, plan = plan_limits(args.torque_limits, vehicle, track, args.laps)
+        warnings = [
+            f'{args.torque_limits}: the plan is marked infeasible ({v}): simulated as written'
+            for v in (plan.violations or ('feasible: false',))
+            if not plan.feasible
+        ]
     elif args.torque_limits:
         s_run = np.arange(track.n_points * args.laps) * float(track.ds_m[0])
         limits = load_limits(args.torque_limits, s_run)
@@ -196,6 +249,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     )
     result = LapSimulator(vehicle).simulate(track, options)
     summary = result.summary()
+    if warnings:
+        summary['warnings'] = warnings
     if args.out:
         if Path(args.out).suffix.lower() == '.json':
             result.to_json(args.out)
@@ -211,10 +266,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 def render(result: dict[str, Any]) -> str:
     """Human summary of a run."""
     laps = ', '.join(f'{t:.1f}' for t in result['lap_times_s'])
+    verdict = '' if result['valid'] else '  NOT ACHIEVABLE: the lap violates its limits'
     lines = [
         f'{result["vehicle"]} on {result["track"]} ({result["mode"]} mode, '
         f'{result["points"]} points, {result["distance_m"] / 1e3:.2f} km)',
-        f'lap time      {result["lap_time_s"]:.1f} s  (laps: {laps})',
+        f'lap time      {result["lap_time_s"]:.1f} s  (laps: {laps}){verdict}',
         f'energy        {result["energy_kwh"]:.2f} kWh, final SOC {result["final_soc"]:.3f}',
         f'cell temp     max {result["max_cell_temp_c"]:.1f} °C',
     ]
@@ -223,8 +279,9 @@ def render(result: dict[str, Any]) -> str:
         ('over_temperature_at_m', 'over temperature at'),
         ('penalty_at_m', 'penalty (power off) from'),
     ):
-        if result[key] is not None:
+        if result[key] is not None and result['valid']:  # else the INVALID lines say it
             lines.append(f'{text} {result[key] / 1e3:.2f} km')
+    lines.extend(f'INVALID: {line}' for line in result['violations'])
     lines.extend(f'note: {note}' for note in result['notes'])
     for key in ('out', 'plot'):
         if key in result:

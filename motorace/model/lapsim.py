@@ -164,6 +164,12 @@ class LapResult:
 
     Forces, torque and powers belong to the step leaving each point (the finish repeats
     the step before it). ``limit`` names the binding constraint (:data:`LIMIT_LABELS`).
+
+    A lap that runs the pack empty (SOC ≤ 0) or the cells over ``cell_temp_limit_c`` without
+    the penalty (``enforce_limits``) is **not valid**: its lap time spends energy the pack does
+    not have or heat the cells must not take. The trace is not clamped (SOC below 0 is the
+    charge the lap would have needed beyond an empty pack, i.e. how far short it falls);
+    :attr:`violations` says what was crossed and where, and ``valid`` is False.
     """
 
     vehicle: str
@@ -195,6 +201,31 @@ class LapResult:
     penalty_at_m: float | None
     iterations: int = 1
     notes: tuple[str, ...] = field(default=())
+    cell_temp_limit_c: float | None = None
+
+    @property
+    def violations(self) -> tuple[str, ...]:
+        """One line per limit the lap crossed and did not enforce (empty: a valid lap)."""
+        if self.penalty_at_m is not None:
+            return ()
+        out = []
+        if self.soc_empty_at_m is not None:
+            out.append(
+                f'pack empty (SOC 0) at {self.soc_empty_at_m / 1e3:.2f} km, final SOC '
+                f'{self.final_soc:.3f}: the lap time spends energy the pack does not have'
+            )
+        if self.over_temperature_at_m is not None:
+            limit = '' if self.cell_temp_limit_c is None else f' {self.cell_temp_limit_c:g} °C'
+            out.append(
+                f'cell temperature limit{limit} crossed at '
+                f'{self.over_temperature_at_m / 1e3:.2f} km (peak {self.max_cell_temp_c:.1f} °C)'
+            )
+        return tuple(out)
+
+    @property
+    def valid(self) -> bool:
+        """No limit crossed without the penalty (see :attr:`violations`)."""
+        return not self.violations
 
     @property
     def lap_time_s(self) -> float:
@@ -220,6 +251,8 @@ class LapResult:
         """Scalar results (the ``simulate --json`` object)."""
         labels, counts = np.unique(self.limit, return_counts=True)
         return {
+            'valid': self.valid,
+            'violations': list(self.violations),
             'vehicle': self.vehicle,
             'track': self.track,
             'mode': self.mode,
@@ -228,6 +261,7 @@ class LapResult:
             'energy_kwh': round(self.energy_kwh, 4),
             'final_soc': round(self.final_soc, 4),
             'max_cell_temp_c': round(self.max_cell_temp_c, 2),
+            'cell_temp_limit_c': self.cell_temp_limit_c,
             'distance_m': round(self.distance_m, 1),
             'points': int(self.s_m.size),
             'max_speed_mps': round(float(self.v_mps.max()), 2),
@@ -829,6 +863,7 @@ class LapSimulator:
             penalty_at_m=None if penalty is None else float(c.s[penalty]),
             iterations=iterations,
             notes=tuple(notes),
+            cell_temp_limit_c=float(mt),
         )
 
 

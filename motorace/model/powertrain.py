@@ -45,6 +45,7 @@ __all__ = [
     'FastMap',
     'PowertrainPoint',
     'build_drive_map',
+    'peak_torque_nm',
 ]
 
 #: Cell voltage of the nominal (fast) map, thesis ch. 6.
@@ -464,3 +465,20 @@ def build_drive_map(vehicle: Vehicle, v_dc_nominal: float | None = None) -> Driv
     if v_dc_nominal is None:
         v_dc_nominal = NOMINAL_CELL_VOLTAGE_V * vehicle.battery.cells_series
     return DriveMap(vehicle, v_dc_nominal)
+
+
+_PEAK_SPEED_POINTS = 32
+
+
+@functools.lru_cache(maxsize=16)
+def peak_torque_nm(vehicle: Vehicle) -> float:
+    """The most motor torque the drive delivers at any speed (tt2018: 257.5 N·m).
+
+    The demand map under the current, flux and DC limits at the nominal voltage: what a
+    torque limit can ask of this motor. The demand map's own maximum (tt2018: 260 N·m, the
+    Appendix B strategy map before saturation) is more than the motor gives.
+    """
+    drive = build_drive_map(vehicle)
+    top = vehicle.motor.max_speed_rpm / float(drive.motor_speed_rpm(1.0))
+    v = np.linspace(0.0, top, _PEAK_SPEED_POINTS)
+    return float(np.max(drive.max_torque_nm(v)))

@@ -103,7 +103,9 @@ class DeploymentPlanner(Node):
             'max_cell_temp_c': t_max if t_max > 0.0 else None,
             'power_limit_w': 'default' if power < 0.0 else (power or None),
         }
-        self.no_limit_nm = float(max(self.vehicle.motor.demand_torque_nm))
+        from motorace.model.powertrain import peak_torque_nm
+
+        self.no_limit_nm = peak_torque_nm(self.vehicle)
         self.base: Plan | None = None  # the start-up plan of a whole lap
         self.plan: Plan | None = None  # the active plan (base or re-planned)
         self.lap: float | None = None
@@ -240,6 +242,8 @@ class DeploymentPlanner(Node):
             )
         if self.error:
             return 'ERROR', f'planning failed: {self.error}', values
+        if self.limits is not None and not self.limits.feasible:  # published, but say so
+            return 'WARN', f'plan infeasible: {"; ".join(self.limits.violations)}', values
         if plan is None:
             return 'WARN', 'planning the lap', values
         return 'OK', f'plan of {len(plan.limits.segments)} segments', values

@@ -17,6 +17,7 @@ the sensitivity of the last piece bought.
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -24,6 +25,7 @@ import numpy as np
 
 from motorace.errors import ModelError
 from motorace.model.lapsim import LapResult
+from motorace.model.powertrain import peak_torque_nm
 from motorace.strategy.laps import LapRunner
 from motorace.strategy.limits import Limits, Segment
 from motorace.strategy.straights import Straight, window_sums
@@ -81,10 +83,12 @@ def to_limits(
     """The limits file of a deployment (values rounded as written: 0.1 m, 0.01 m/s, 0.1 N·m).
 
     Each straight gives one segment, or two when it has a power cut: full torque up to the cut,
-    zero torque (coast, then regen/brakes as the next corner needs) after it.
+    zero torque (coast, then regen/brakes as the next corner needs) after it. Full torque is
+    the motor's peak (:func:`~motorace.model.powertrain.peak_torque_nm`, rounded down), never
+    the demand map's nominal maximum above it.
     """
     v_top = np.floor(runner.top_speed_mps * 100.0) / 100.0
-    t_full = round(float(max(runner.vehicle.motor.demand_torque_nm)), 1)
+    t_full = math.floor(peak_torque_nm(runner.vehicle) * 10.0) / 10.0
     segments = []
     for g, u, v in zip(straights, deployment.clip, deployment.speed_limit_mps, strict=True):
         speed = float(min(np.floor(v * 100.0) / 100.0, v_top)) if np.isfinite(v) else v_top

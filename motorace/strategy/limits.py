@@ -9,9 +9,15 @@ live planner node consume::
     lap_length_m: 60387.5
     power_limit_w: 120000.0        # global motor shaft power cap, or null
     predicted: {lap_time_s: 1062.3, energy_kwh: 22.49, max_cell_temp_c: 72.8}
+    feasible: true                 # false: no deployment met the constraints (see violations)
+    violations: []                 # one line per constraint the predicted lap breaks
     straights:
-      - {start_m: 0.0, end_m: 812.4, speed_limit_mps: 74.9, torque_limit_nm: 260.0}
+      - {start_m: 0.0, end_m: 812.4, speed_limit_mps: 74.9, torque_limit_nm: 257.5}
       - ...
+
+An infeasible plan (``feasible: false``) is still the planner's best deployment (its lower
+bound): readers use it but say so (``simulate --torque-limits`` warns, the planner node reports
+WARN). A file without ``feasible`` (older files) reads as feasible.
 
 Segments are sorted and do not overlap; a point outside every segment is unlimited. A power
 cut ("clip", thesis 6.3.4) is a segment with ``torque_limit_nm: 0``. The global power cap is a
@@ -37,7 +43,16 @@ from motorace.model.vehicle import Vehicle
 __all__ = ['Limits', 'Segment', 'power_capped', 'read_limits', 'write_limits']
 
 _SEGMENT_KEYS = ('start_m', 'end_m', 'speed_limit_mps', 'torque_limit_nm')
-_TOP_KEYS = ('vehicle', 'track', 'strategy', 'lap_length_m', 'power_limit_w', 'predicted')
+_TOP_KEYS = (
+    'vehicle',
+    'track',
+    'strategy',
+    'lap_length_m',
+    'power_limit_w',
+    'predicted',
+    'feasible',
+    'violations',
+)
 _PREDICTED_KEYS = ('lap_time_s', 'energy_kwh', 'max_cell_temp_c')
 _CAP_RPM_POINTS = 64
 
@@ -68,6 +83,9 @@ class Limits:
         Global motor shaft power cap (``None``: the vehicle's own demand map only).
     predicted
         Lap time, energy and peak cell temperature the planner predicted for it.
+    feasible, violations
+        Whether the predicted lap meets the plan's constraints; if not, one line per broken
+        constraint (the plan is then the planner's best effort, not a promise).
     """
 
     vehicle: str
@@ -77,6 +95,8 @@ class Limits:
     segments: tuple[Segment, ...]
     power_limit_w: float | None = None
     predicted: dict[str, float] = field(default_factory=dict)
+    feasible: bool = True
+    violations: tuple[str, ...] = ()
 
     def arrays(self, s_m: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Per-point ``(torque_limit_nm, speed_limit_mps)`` at distances ``s_m`` (inf = none)."""
@@ -120,6 +140,8 @@ class Limits:
             'lap_length_m': float(self.lap_length_m),
             'power_limit_w': self.power_limit_w,
             'predicted': {k: float(v) for k, v in self.predicted.items()},
+            'feasible': bool(self.feasible),
+            'violations': list(self.violations),
             'straights': [g.as_dict() for g in self.segments],
         }
 
@@ -151,7 +173,7 @@ def write_limits(limits: Limits, path: str | Path) -> None:
     """Write a limits file (YAML, one flow mapping per segment)."""
     data = limits.as_dict()
     segments = data.pop('straights')
-    head = yaml.safe_dump(data, sort_keys=False, default_flow_style=None)
+    head = yaml.safe_dump(data, sort_keys=False, default_flow_style=None, allow_unicode=True)
     rows = ''.join(
         '  - ' + yaml.safe_dump(g, default_flow_style=True, sort_keys=False).strip() + '\n'
         for g in segments
@@ -217,6 +239,12 @@ def read_limits(path: str | Path) -> Limits:
     power = _number(src, 'power_limit_w', data.get('power_limit_w'), allow_none=True)
     if power == 0.0:
         raise ConfigError(src, 'power_limit_w', 'must be > 0 or null')
+    feasible = data.get('feasible', True)
+    if not isinstance(feasible, bool):
+        raise ConfigError(src, 'feasible', f'{feasible!r} is not true or false')
+    violations = data.get('violations') or []
+    if not isinstance(violations, list) or not all(isinstance(v, str) for v in violations):
+        raise ConfigError(src, 'violations', 'expected a list of strings')
     return Limits(
         vehicle=str(data.get('vehicle', '')),
         track=str(data.get('track', '')),
@@ -225,4 +253,6 @@ def read_limits(path: str | Path) -> Limits:
         segments=tuple(segments),
         power_limit_w=power,
         predicted={k: _number(src, f'predicted.{k}', v) for k, v in predicted.items()},
+        feasible=feasible,
+        violations=tuple(violations),
     )

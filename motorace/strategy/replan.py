@@ -179,14 +179,7 @@ def replan(
     ok = bool(feasible)
     x = max(feasible) if ok else run(fam.lo)
     lap = seen[x][1]
-    limits = dataclasses.replace(
-        limits_of(x),
-        predicted={
-            'lap_time_s': round(lap.lap_time_s, 3),
-            'energy_kwh': round(lap.energy_kwh, 4),
-            'max_cell_temp_c': round(lap.max_cell_temp_c, 2),
-        },
-    )
+    limits = cons.stamp(limits_of(x), lap)
     notes = () if ok else ('no deployment of the rest meets the constraints: lower bound',)
     return dataclasses.replace(
         plan,

@@ -96,6 +96,36 @@ class Constraints:
             out['temperature'] = lap.max_cell_temp_c <= self.max_cell_temp_c + 100.0 * slack
         return out
 
+    def violations(self, lap: LapResult) -> tuple[str, ...]:
+        """One line per constraint ``lap`` breaks (empty: all met)."""
+        met = self.satisfied(lap)
+        lines = []
+        if not met['soc']:
+            low = min(float(lap.soc.min()), lap.final_soc)
+            lines.append(f'soc: the pack runs empty (lowest SOC {low:.3f} < {self.min_soc:g})')
+        if not met.get('energy', True):
+            lines.append(f'energy: {lap.energy_kwh:.3f} kWh > target {self.energy_kwh:g} kWh')
+        if not met.get('temperature', True):
+            lines.append(
+                f'temperature: peak cell {lap.max_cell_temp_c:.1f} °C > limit '
+                f'{self.max_cell_temp_c:g} °C'
+            )
+        return tuple(lines)
+
+    def stamp(self, limits: Limits, lap: LapResult) -> Limits:
+        """``limits`` with the lap it predicts and whether that lap meets these constraints."""
+        violations = self.violations(lap)
+        return dataclasses.replace(
+            limits,
+            predicted={
+                'lap_time_s': round(lap.lap_time_s, 3),
+                'energy_kwh': round(lap.energy_kwh, 4),
+                'max_cell_temp_c': round(lap.max_cell_temp_c, 2),
+            },
+            feasible=not violations,
+            violations=violations,
+        )
+
 
 @dataclass(frozen=True, kw_only=True, eq=False)
 class Family:
@@ -202,6 +232,9 @@ class Plan:
             'target_energy_kwh': self.constraints.energy_kwh,
             'target_max_cell_temp_c': self.constraints.max_cell_temp_c,
             'constraints_met': self.constraints.satisfied(r),
+            'feasible': self.limits.feasible,
+            'valid': self.limits.feasible,
+            'violations': [f'no deployment meets {v}' for v in self.limits.violations],
             'threshold': None if thr is None else round(thr, 6),
             'n_straights': len(self.straights),
             'evaluations': self.evaluations,
@@ -420,15 +453,7 @@ def make_plan(
         n_eval += resp.laps + 1
     else:
         fam, x, lap, n_eval, ok = _combined(runner, straights, base, settings, cons, run, notes)
-    limits = limits_of(fam.deployment(x))
-    limits = dataclasses.replace(
-        limits,
-        predicted={
-            'lap_time_s': round(lap.lap_time_s, 3),
-            'energy_kwh': round(lap.energy_kwh, 4),
-            'max_cell_temp_c': round(lap.max_cell_temp_c, 2),
-        },
-    )
+    limits = cons.stamp(limits_of(fam.deployment(x)), lap)
     if not ok:
         notes.append('no deployment meets the constraints: lower bound returned')
     if len(straights) < 2:

@@ -776,6 +776,7 @@ def replay(
             },
             'gps_dropouts': inputs.get('/gps/fix', {}).get('dropouts', 0),
         }
+        summary |= _verdict(summary)
         summary = _plain(summary)
         if report is not None:
             write_report(report, summary, shown, parallel=parallel)
@@ -783,6 +784,39 @@ def replay(
         if remote is not None:
             remote.close()
     return summary
+
+
+def _verdict(summary: dict[str, Any]) -> dict[str, Any]:
+    """``track_matched``, ``valid``/``violations`` and ``warnings`` of a replay summary.
+
+    Not valid (CLI exit 3): GPS fixes were read but the course matched none of them (every fix
+    rejected: a wrong ``--track``). Warnings: laps with input gaps (not ``complete``), and a
+    course that rejected more than half of the fixes.
+    """
+    warnings = [
+        f'lap {row["lap"]}: {g["topic"]} gap of {g["duration_s"]:.1f} s from {g["start_s"]:.1f} s '
+        'of log time: its figures miss that stretch (complete: false)'
+        for row in summary.get('laps', [])
+        for g in row.get('gaps', [])
+    ]
+    tel = summary.get('telemetry') or {}
+    fixes = (summary.get('inputs') or {}).get('/gps/fix', {}).get('count', 0)
+    rejected = (tel.get('errors') or {}).get('TrackError', 0)
+    track = (summary.get('context') or {}).get('track', '?')
+    violations = []
+    if tel.get('source') == 'computed' and fixes and rejected and not tel['progress_messages']:
+        violations.append(
+            f'--track {track}: the course matched none of the {fixes} GPS fixes ({rejected} '
+            'rejected): is it the course of this log? No lap, energy or plan figures'
+        )
+    elif fixes and rejected > 0.5 * fixes:
+        warnings.append(f'--track {track}: {rejected} of {fixes} GPS fixes rejected')
+    return {
+        'track_matched': not violations,
+        'valid': not violations,
+        'violations': violations,
+        'warnings': warnings,
+    }
 
 
 _DRAWING: list = []  # the stages and directory a drawing process draws from (forked copy)

@@ -45,6 +45,8 @@ from motorace.model.track import Track, azimuthal_equidistant
 from motorace.model.vehicle import Vehicle
 
 __all__ = [
+    'GAP_MIN_S',
+    'GAP_PERIODS',
     'LAP_STAGES',
     'BatteryStateStage',
     'Bus',
@@ -58,6 +60,9 @@ __all__ = [
 _NS = 1_000_000_000
 _COMPLETE = 0.98  # share of the lap length that makes a log part a complete lap
 _UNKNOWN_VAR = 1e6  # variance of an angle that is not estimated (yaw of /imu/cog)
+GAP_PERIODS, GAP_MIN_S = 5.0, 2.0
+"""An interval of an input longer than 5 nominal periods (its median interval) and 2 s is a gap
+(the GPS dropout of the input statistics; the measured energy does not bridge it)."""
 IMU, FIX, VEL, BAT, MOTOR = (
     '/imu/data_raw',
     '/gps/fix',
@@ -700,17 +705,19 @@ class BatteryStateStage(_LapStage):
         self._e_total = 0.0
         self._last_p: tuple[float, float] | None = None
         self._measured_temp: list[np.ndarray] = []
+        self._valid_t: list[np.ndarray] = []  # log times [s] of the valid measurements
         self._last_ns = -1
 
     def _accumulate_energy(self, s: bags.BatterySeries) -> None:
         ok = s.valid
         t = s.log_time_ns[ok] / _NS
         p = s.discharge_power_w[ok]
+        self._valid_t.append(t)
         if self._last_p is not None:
             t, p = np.r_[self._last_p[0], t], np.r_[self._last_p[1], p]
         if len(t) >= 2:
             dt = np.diff(t)
-            inc = np.where(dt <= 2.0, 0.5 * (p[1:] + p[:-1]) * dt, 0.0) / 3600.0
+            inc = np.where(dt <= GAP_MIN_S, 0.5 * (p[1:] + p[:-1]) * dt, 0.0) / 3600.0
             e = self._e_total + np.cumsum(inc)
             self._energy.append(np.column_stack([t[1:], e]))
             self._e_total = float(e[-1])
@@ -783,6 +790,10 @@ class BatteryStateStage(_LapStage):
             return math.nan
         e = np.concatenate(self._energy)
         return float(np.interp(t1_s, e[:, 0], e[:, 1]) - np.interp(t0_s, e[:, 0], e[:, 1])) / 1e3
+
+    def measured_times_s(self) -> np.ndarray:
+        """Log times [s] of the valid ``/battery/measured`` samples (energy, temperature)."""
+        return np.concatenate(self._valid_t) if self._valid_t else np.empty(0)
 
     def peak_measured_c(self, t0_s: float = -math.inf, t1_s: float = math.inf) -> float | None:
         """Hottest measured pack temperature between two log times."""
@@ -1253,24 +1264,52 @@ LAP_STAGES: dict[str, type[_LapStage]] = {
 """The lap stages in their run order (each reads the records of the earlier ones)."""
 
 
+def _gaps(topic: str, t_s: np.ndarray, t0: float, t1: float) -> list[dict[str, Any]]:
+    """Gaps of ``topic`` (sample times ``t_s``) within ``[t0, t1]`` (see :data:`GAP_PERIODS`)."""
+    t = np.sort(t_s)
+    nominal = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    edges = np.r_[t0, t[(t > t0) & (t < t1)], t1]
+    dt = np.diff(edges)
+    at = np.flatnonzero(dt > max(GAP_PERIODS * nominal, GAP_MIN_S)) if nominal > 0 else [0]
+    return [
+        {
+            'topic': topic,
+            'start_s': round(float(edges[i]), 3),
+            'duration_s': round(float(dt[i]), 3),
+        }
+        for i in at
+    ]
+
+
 def lap_table(stages: Sequence[Any]) -> list[dict[str, Any]]:
-    """Per lap: time, completeness, measured energy, peak measured and estimated temperature."""
+    """Per lap: time, completeness, measured energy, peak measured and estimated temperature.
+
+    ``gaps`` lists the gaps (intervals over 5 nominal periods and 2 s) of the
+    inputs the lap's figures come from: the GPS progress (time, distance) and, with the
+    battery stage, ``/battery/measured`` (energy, temperatures). A lap with a gap is not
+    ``complete``, however much of the course it covers (``distance_m``).
+    """
     tel = next((s for s in stages if isinstance(s, TelemetryStage)), None)
     bat = next((s for s in stages if isinstance(s, BatteryStateStage)), None)
     if tel is None or tel.bus is None:
         return []
     est = bat.bus.all('battery') if bat is not None and bat.bus is not None else []
     t_est, temp = _rows(est, 'cell_temp_c') if est else (np.empty(0), np.empty(0))
+    t_fix = np.array([r[0] for r in tel.bus.all('progress')]) / _NS
+    t_bat = bat.measured_times_s() if bat is not None else None
     out = []
     for row in tel.lap_rows():
         t0, t1 = row['start_s'], row['end_s']
+        gaps = _gaps(FIX, t_fix, t0, t1)
         if bat is not None:
             sel = temp[(t_est >= t0) & (t_est <= t1)]
+            gaps += _gaps(BAT, t_bat, t0, t1)
             row |= {
                 'energy_kwh': bat.energy_between(t0, t1),
                 'peak_measured_temp_c': bat.peak_measured_c(t0, t1),
                 'peak_cell_temp_c': float(np.nanmax(sel)) if len(sel) else None,
             }
+        row |= {'complete': row['complete'] and not gaps, 'gaps': gaps}
         out.append(row)
     return out
 

@@ -116,9 +116,10 @@ def render(result: dict[str, Any]) -> str:
         )
     for row in result.get('laps', []):
         energy = row.get('energy_kwh')
+        gaps = ', '.join(f'{g["topic"]} {g["duration_s"]:.1f} s' for g in row.get('gaps', []))
+        part = f' (GAPS: {gaps})' if gaps else '' if row['complete'] else ' (part)'
         lines.append(
-            f'  lap {row["lap"]}: {row["lap_time_s"]:8.2f} s'
-            f'{"" if row["complete"] else " (part)"}'
+            f'  lap {row["lap"]}: {row["lap_time_s"]:8.2f} s{part}'
             + (f'  {energy:6.3f} kWh' if energy is not None else '')
             + (
                 f'  peak cell {row["peak_cell_temp_c"]:5.1f} °C'
@@ -126,6 +127,7 @@ def render(result: dict[str, Any]) -> str:
                 else ''
             )
         )
+    lines.extend(f'INVALID: {v}' for v in result.get('violations', []))
     if 'planner' in result:
         p = result['planner']
         lines.append(f'planner: {p.get("replans", 0)} re-plans, {p["plans_published"]} plans')

@@ -180,10 +180,14 @@ def test_cli_replay(tmp_path, capsys):
         '--rate',
         '0',
     ]
-    assert main(['--json', *args]) == 0
-    result = json.loads(capsys.readouterr().out)
+    # the synthetic session's fixes lie off the TT course: replayed, reported, flagged, exit 3
+    assert main(['--json', *args]) == 3
+    captured = capsys.readouterr()
+    result = json.loads(captured.out)
     assert result['context']['vehicle'].endswith('tt2018.yaml')
     assert (report / 'index.html').is_file()
+    assert result['track_matched'] is False
+    assert 'none of the 30 GPS fixes' in captured.err
     assert main([*args[:2], '--rate', '-1']) == 2
     assert 'must be >= 0' in capsys.readouterr().err
     assert main([*args[:2], '--stages', 'inputs,nope']) == 2

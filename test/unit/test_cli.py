@@ -2,8 +2,6 @@ import json
 import subprocess
 import sys
 
-import pytest
-
 from motorace import __version__
 from motorace.cli import main
 

@@ -178,7 +178,7 @@ def test_cli_writes_an_exact_csv_and_a_plot(tmp_path, capsys, serial):
             "masss_kg: unknown parameter (did you mean 'chassis.mass_kg'?)",
         ),
         (['--vary', 'mass_kg=1,2', '--out', 'x.txt'], 'use a .csv or .parquet'),
-        (['--vary', 'mass_kg=1,2', '--energy-kwh', '-1'], 'argument --energy-kwh: -1 is out of range'),
+        (['--vary', 'mass_kg=1,2', '--energy-kwh', '-1'], '--energy-kwh: -1 is out of range'),
         (['--vary', 'mass_kg=1,2', '--set', 'turns=165,205'], 'one value only'),
         pytest.param(
             ['--vary', 'mass_kg=1,2', '--out', 'x.parquet'],

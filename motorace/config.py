@@ -22,7 +22,10 @@ import yaml
 
 from motorace.errors import ConfigError
 
-__all__ = ['as_dict', 'build', 'load_yaml', 'param']
+__all__ = ['MAX_YAML_BYTES', 'as_dict', 'build', 'load_yaml', 'param', 'read_yaml']
+
+MAX_YAML_BYTES = 5 * 1024 * 1024
+"""Largest YAML file read (5 MiB; the shipped files are < 10 kB): rejected before parsing."""
 
 T = TypeVar('T')
 _MISSING = dataclasses.MISSING
@@ -54,17 +57,43 @@ def param(
     return dataclasses.field(default=default, metadata=meta)
 
 
-def load_yaml(path: str | Path) -> dict[str, Any]:
-    """Read a YAML mapping; any problem is a ConfigError naming the file."""
+def read_yaml(path: str | Path) -> Any:
+    """Parse a YAML file (any document); every problem is a one-line ConfigError naming it.
+
+    The one place motorace reads YAML: files over :data:`MAX_YAML_BYTES` are refused before
+    they are read, non-UTF-8 or binary content and YAML syntax errors are named with their
+    position.
+    """
     path = Path(path)
+    src = str(path)
     try:
-        text = path.read_text(encoding='utf-8')
+        size = path.stat().st_size
+        if size > MAX_YAML_BYTES:
+            raise ConfigError(
+                src, '', f'{size / 2**20:.1f} MiB is too large (limit {MAX_YAML_BYTES >> 20} MiB)'
+            )
+        raw = path.read_bytes()
     except OSError as exc:
-        raise ConfigError(str(path), '', f'cannot read: {exc.strerror or exc}') from exc
+        raise ConfigError(src, '', f'cannot read: {exc.strerror or exc}') from exc
     try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError(str(path), '', f'invalid YAML: {exc}') from exc
+        text = raw.decode('utf-8')
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            src, '', f'not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})'
+        ) from exc
+    try:
+        return yaml.safe_load(text)
+    except (yaml.YAMLError, ValueError, TypeError, RecursionError) as exc:
+        mark = getattr(exc, 'problem_mark', None)
+        where = f' at line {mark.line + 1}' if mark is not None else ''
+        reason = ' '.join(str(getattr(exc, 'problem', None) or exc).split())
+        raise ConfigError(src, '', f'invalid YAML{where}: {reason or type(exc).__name__}') from exc
+
+
+def load_yaml(path: str | Path) -> dict[str, Any]:
+    """Read a YAML mapping (:func:`read_yaml`); any problem is a ConfigError naming the file."""
+    path = Path(path)
+    data = read_yaml(path)
     if not isinstance(data, dict):
         raise ConfigError(str(path), '', 'top level must be a mapping of keys to values')
     return data

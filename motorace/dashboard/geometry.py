@@ -108,14 +108,16 @@ def load_plan_straights(path: str | Path) -> list[Straight]:
     ConfigError
         If the file is unreadable or a straight lacks a numeric ``start_m``/``end_m``.
     """
-    import yaml
+    from motorace.config import read_yaml
 
     path = Path(path)
-    try:
-        text = path.read_text(encoding='utf-8')
-        data = json.loads(text) if path.suffix == '.json' else yaml.safe_load(text)
-    except (OSError, ValueError, yaml.YAMLError) as exc:
-        raise ConfigError(str(path), '', f'cannot read plan file: {exc}') from exc
+    if path.suffix == '.json':
+        try:
+            data = json.loads(path.read_text(encoding='utf-8'))
+        except (OSError, ValueError) as exc:
+            raise ConfigError(str(path), '', f'cannot read plan file: {exc}') from exc
+    else:
+        data = read_yaml(path)
     items = data.get('straights') if isinstance(data, dict) else None
     if not isinstance(items, list):
         raise ConfigError(str(path), 'straights', 'expected a list of {start_m, end_m}')

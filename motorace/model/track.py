@@ -307,25 +307,28 @@ def _repair(trace: GpsTrace, closed: bool | None) -> tuple[np.ndarray, ...]:
         repairs.append(f'dropped {int((~good).sum())} points without a finite position')
         lat, lon = lat[good], lon[good]
         elev = None if elev is None else elev[good]
-    if lat.size < 4:
-        raise TrackError(f'{trace.source}: a course needs at least 4 points, got {lat.size}')
     east, north = azimuthal_equidistant(lat, lon, lat[0], lon[0])
-    step = np.hypot(np.diff(east), np.diff(north))
-    dup = np.concatenate([[False], step < 1e-3])
-    gap_end = np.hypot(east[-1] - east[0], north[-1] - north[0])
-    if gap_end < _CLOSE_TOL_M:
-        dup[-1] = True
+    # consecutive repeats (a logger faster than its GPS), then a closing point = the first
+    keep = np.concatenate([[True], np.hypot(np.diff(east), np.diff(north)) >= 1e-3])
+    repeats = int((~keep).sum())
+    if repeats:
+        why = ': the logger repeats its fixes, e.g. a 1 Hz GPS logged at 10 Hz'
+        repairs.append(
+            f'dropped {repeats} repeated consecutive points (zero-length segments)'
+            + (why if repeats >= 0.3 * lat.size else '')
+        )
+    last = int(np.flatnonzero(keep)[-1])
+    if last > 0 and np.hypot(east[last] - east[0], north[last] - north[0]) < _CLOSE_TOL_M:
+        keep[last] = False
         repairs.append('dropped the repeated closing point (last point = first point)')
         if closed is None:
             closed = True
-        dup_inner = int(dup[:-1].sum())
-    else:
-        dup_inner = int(dup.sum())
-    if dup_inner:
-        repairs.append(f'dropped {dup_inner} repeated consecutive points (zero-length segments)')
-    keep = ~dup
     lat, lon, east, north = lat[keep], lon[keep], east[keep], north[keep]
     elev = None if elev is None else elev[keep]
+    if lat.size < 4:
+        raise TrackError(
+            f'{trace.source}: a course needs at least 4 points, got {lat.size} distinct'
+        )
     step = np.hypot(np.diff(east), np.diff(north))
     if closed is None:
         gap_end = np.hypot(east[-1] - east[0], north[-1] - north[0])

@@ -37,6 +37,7 @@ import numpy as np
 import yaml
 from numpy.typing import ArrayLike, NDArray
 
+from motorace.config import load_yaml
 from motorace.errors import ConfigError, DataError
 from motorace.model.vehicle import Vehicle
 
@@ -207,14 +208,7 @@ def _check_keys(src: str, where: str, data: dict, allowed: tuple[str, ...], requ
 def read_limits(path: str | Path) -> Limits:
     """Read and validate a limits file; errors name the file and the key."""
     src = str(path)
-    try:
-        data = yaml.safe_load(Path(path).read_text(encoding='utf-8'))
-    except OSError as exc:
-        raise ConfigError(src, '', f'cannot read: {exc.strerror or exc}') from exc
-    except yaml.YAMLError as exc:
-        raise ConfigError(src, '', f'not valid YAML: {exc}') from exc
-    if not isinstance(data, dict):
-        raise ConfigError(src, '', 'expected a mapping at the top level')
+    data = load_yaml(path)
     _check_keys(src, '', data, (*_TOP_KEYS, 'straights'), ('lap_length_m', 'straights'))
     rows = data['straights']
     if not isinstance(rows, list):

@@ -22,7 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         '--vdc-v',
         type=number(gt=0.0, le=2000.0),
         default=None,
-        help='DC-link voltage (default 3.85 V per cell)',
+        help="DC-link voltage (default: the pack's rated nominal voltage, 3.70 V per cell in "
+        "series: 633 V for tt2018, as the thesis; the lap simulator's fast map uses 3.85 V)",
     )
     parser.add_argument(
         '--winding-c',
@@ -46,10 +47,16 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     import numpy as np
 
     from motorace.io.params import load_vehicle
-    from motorace.model.powertrain import build_drive_map
+    from motorace.model.powertrain import RATED_CELL_VOLTAGE_V, build_drive_map
 
     drive = build_drive_map(load_vehicle(args.vehicle))
-    v_dc = drive.v_dc_nominal_v if args.vdc_v is None else args.vdc_v
+    series = drive.vehicle.battery.cells_series
+    v_dc = round(RATED_CELL_VOLTAGE_V * series, 1) if args.vdc_v is None else args.vdc_v
+    source = (
+        f'rated pack nominal: {series} S × {RATED_CELL_VOLTAGE_V:.3f} V'
+        if args.vdc_v is None
+        else '--vdc-v'
+    )
     max_rpm = drive.vehicle.motor.max_speed_rpm
     rpm = np.linspace(0.0, max_rpm, _CURVE_POINTS)
     v = rpm / drive.motor_speed_rpm(1.0)
@@ -61,6 +68,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     result = {
         'vehicle': drive.vehicle.name,
         'v_dc_v': v_dc,
+        'v_dc_source': source,
         'peak_torque_nm': round(float(np.max(torque)), 2),
         'max_speed_rpm': max_rpm,
         'peak_wheel_power_kw': round(float(np.max(wheel_kw)), 2),
@@ -121,7 +129,7 @@ def _plot(drive: Any, v_dc: float, t_c: float, curve: dict[str, Any], path: str)
 def render(result: dict[str, Any]) -> str:
     """Human-readable summary and curve table."""
     lines = [
-        f'{result["vehicle"]} at {result["v_dc_v"]:.1f} V',
+        f'{result["vehicle"]} at {result["v_dc_v"]:.1f} V ({result["v_dc_source"]})',
         f'peak torque        {result["peak_torque_nm"]:8.1f} N·m',
         f'max speed          {result["max_speed_rpm"]:8.0f} rpm',
         f'peak wheel power   {result["peak_wheel_power_kw"]:8.1f} kW',

@@ -41,6 +41,7 @@ from motorace.model.vehicle import Vehicle
 __all__ = [
     'NOMINAL_CELL_VOLTAGE_V',
     'NOMINAL_WINDING_C',
+    'RATED_CELL_VOLTAGE_V',
     'DriveMap',
     'FastMap',
     'PowertrainPoint',
@@ -48,8 +49,11 @@ __all__ = [
     'peak_torque_nm',
 ]
 
-#: Cell voltage of the nominal (fast) map, thesis ch. 6.
+#: Cell voltage of the nominal (fast) map, thesis ch. 6 (tt2018: 171 × 3.85 = 658.4 V).
 NOMINAL_CELL_VOLTAGE_V = 3.85
+#: Rated (nameplate) cell voltage: the thesis' TT pack is 633 V nominal for 171 cells in
+#: series (3.702 V/cell, model-reference §10), the bus voltage its motor figures are quoted at.
+RATED_CELL_VOLTAGE_V = 633.0 / 171
 #: Winding temperature of the nominal map and default of the full solver.
 NOMINAL_WINDING_C = 40.0
 _RPM = 60.0 / (2.0 * math.pi)

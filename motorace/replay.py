@@ -802,15 +802,16 @@ def _verdict(summary: dict[str, Any]) -> dict[str, Any]:
     tel = summary.get('telemetry') or {}
     fixes = (summary.get('inputs') or {}).get('/gps/fix', {}).get('count', 0)
     rejected = (tel.get('errors') or {}).get('TrackError', 0)
-    track = (summary.get('context') or {}).get('track', '?')
+    track = (summary.get('context') or {}).get('track')
+    course = f'--track {track}' if track else 'the course'
     violations = []
     if tel.get('source') == 'computed' and fixes and rejected and not tel['progress_messages']:
         violations.append(
-            f'--track {track}: the course matched none of the {fixes} GPS fixes ({rejected} '
-            'rejected): is it the course of this log? No lap, energy or plan figures'
+            f'{course} matched none of the {fixes} GPS fixes ({rejected} rejected): is it '
+            'the course of this log? No lap, energy or plan figures'
         )
     elif fixes and rejected > 0.5 * fixes:
-        warnings.append(f'--track {track}: {rejected} of {fixes} GPS fixes rejected')
+        warnings.append(f'{course}: {rejected} of {fixes} GPS fixes rejected')
     return {
         'track_matched': not violations,
         'valid': not violations,

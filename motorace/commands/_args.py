@@ -10,8 +10,9 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Callable
+from typing import Any
 
-__all__ = ['integer', 'number']
+__all__ = ['CELL_TEMP_C', 'SOC', 'integer', 'number']
 
 
 def _bounds(ge: float | None, gt: float | None, le: float | None, lt: float | None) -> str:
@@ -31,20 +32,16 @@ def _check(
     )
 
 
-def number(
-    *,
-    ge: float | None = None,
-    gt: float | None = None,
-    le: float | None = None,
-    lt: float | None = None,
-) -> Callable[[str], float]:
-    """An argparse ``type``: a finite float within the given bounds."""
+def _bounded(
+    kind: type, ge: float | None, gt: float | None, le: float | None, lt: float | None
+) -> Callable[[str], Any]:
+    word = 'a number' if kind is float else 'an integer'
 
-    def parse(text: str) -> float:
+    def parse(text: str) -> Any:
         try:
-            value = float(text)
+            value = kind(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f'{text!r} is not a number') from None
+            raise argparse.ArgumentTypeError(f'{text!r} is not {word}') from None
         if not math.isfinite(value):
             raise argparse.ArgumentTypeError(f'{text!r} is not a finite number')
         if not _check(value, ge, gt, le, lt):
@@ -53,23 +50,27 @@ def number(
             )
         return value
 
-    parse.__name__ = 'number'
+    parse.__name__ = kind.__name__
     return parse
+
+
+def number(
+    *,
+    ge: float | None = None,
+    gt: float | None = None,
+    le: float | None = None,
+    lt: float | None = None,
+) -> Callable[[str], float]:
+    """An argparse ``type``: a finite float within the given bounds."""
+    return _bounded(float, ge, gt, le, lt)
 
 
 def integer(*, ge: int | None = None, le: int | None = None) -> Callable[[str], int]:
     """An argparse ``type``: an integer within ``[ge, le]``."""
+    return _bounded(int, ge, None, le, None)
 
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f'{text!r} is not an integer') from None
-        if not _check(value, ge, None, le, None):
-            raise argparse.ArgumentTypeError(
-                f'{value} is out of range: must be {_bounds(ge, None, le, None)}'
-            )
-        return value
 
-    parse.__name__ = 'integer'
-    return parse
+#: Initial / ambient cell temperature options [°C].
+CELL_TEMP_C = number(ge=-40.0, le=100.0)
+#: State-of-charge options (0 = empty, 1 = full).
+SOC = number(ge=0.0, le=1.0)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from motorace.commands._args import number
+from motorace.commands._args import CELL_TEMP_C, SOC, number
 
 NAME = 'battery'
 HELP = 'fit cell parameters from pulse tests, simulate a cycle, compare cell models'
@@ -40,9 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     ent = sub.add_parser('entropic', help='dOCV/dT(SOC) and cooling from a thermal cycle test')
     ent.add_argument('--test', required=True, help='cycle-test CSV (one cell), pulse columns')
     ent.add_argument('--vehicle', default='tt2018', help='cell OCV table and m·c_p from here')
-    ent.add_argument(
-        '--soc0', type=number(ge=0.0, le=1.0), default=1.0, help='energy SOC at the start'
-    )
+    ent.add_argument('--soc0', type=SOC, default=1.0, help='energy SOC at the start')
     ent.add_argument(
         '--t-air', type=number(ge=-40.0, le=80.0), default=25.0, help='chamber air temperature, °C'
     )
@@ -65,12 +63,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         cmd.set_defaults(_run=run, _render=render)
         if name == 'simulate':
             cmd.add_argument('--model', default='RC-1', help='0RC-fixed, RC-0, RC-1, RC-2')
-            cmd.add_argument(
-                '--soc0', type=number(ge=0.0, le=1.0), default=1.0, help='initial energy SOC'
-            )
+            cmd.add_argument('--soc0', type=SOC, default=1.0, help='initial energy SOC')
             cmd.add_argument(
                 '--t0',
-                type=number(ge=-40.0, le=100.0),
+                type=CELL_TEMP_C,
                 default=25.0,
                 help='initial cell temperature',
             )

@@ -7,7 +7,7 @@ import re
 from pathlib import Path
 from typing import Any
 
-from motorace.commands._args import integer, number
+from motorace.commands._args import CELL_TEMP_C, integer, number
 from motorace.commands.track import add_track_arguments, track_from_args
 from motorace.errors import UsageError
 
@@ -59,9 +59,7 @@ def add_plan_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         '--soc', type=number(gt=0.0, le=1.0), default=1.0, help='initial SOC (0–1)'
     )
-    parser.add_argument(
-        '--cell-temp', type=number(ge=-40.0, le=100.0), default=25.0, help='initial cell °C'
-    )
+    parser.add_argument('--cell-temp', type=CELL_TEMP_C, default=25.0, help='initial cell °C')
     parser.add_argument(
         '--samples', type=integer(ge=3, le=100), default=8, help='settings sampled per straight'
     )

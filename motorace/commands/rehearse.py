@@ -31,7 +31,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from motorace.commands._args import integer, number
+from motorace.commands._args import CELL_TEMP_C, integer, number
 from motorace.commands.run import PIPELINE
 from motorace.processes import stop_processes
 
@@ -61,9 +61,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         '--soc', type=number(gt=0.0, le=1.0), default=1.0, help='SOC at the start (0–1)'
     )
-    parser.add_argument(
-        '--cell-temp', type=number(ge=-40.0, le=100.0), default=25.0, help='cell °C at the start'
-    )
+    parser.add_argument('--cell-temp', type=CELL_TEMP_C, default=25.0, help='cell °C at the start')
     parser.add_argument(
         '--reserve',
         type=number(ge=0.0, lt=0.5),

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from motorace.commands._args import number
+from motorace.commands._args import CELL_TEMP_C, number
 
 NAME = 'replay'
 HELP = 'replay a bag through the analysis stages; derived bag + HTML/PNG/JSON report'
@@ -43,9 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         '--soc', type=number(gt=0.0, le=1.0), default=1.0, help='SOC at the line of the plan'
     )
-    parser.add_argument(
-        '--cell-temp', type=number(ge=-40.0, le=100.0), default=25.0, help='cell °C then'
-    )
+    parser.add_argument('--cell-temp', type=CELL_TEMP_C, default=25.0, help='cell °C then')
     parser.add_argument(
         '--derived',
         choices=('auto', 'compute', 'recorded'),

@@ -7,7 +7,7 @@ import csv
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from motorace.commands._args import integer, number
+from motorace.commands._args import CELL_TEMP_C, SOC, integer, number
 from motorace.commands.track import add_track_arguments, track_from_args
 
 if TYPE_CHECKING:
@@ -44,12 +44,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         '--start-speed', type=number(ge=0.0, lt=100.0), help='m/s (default: flying / standing)'
     )
-    parser.add_argument(
-        '--soc', type=number(ge=0.0, le=1.0), default=1.0, help='initial SOC (0–1)'
-    )
-    parser.add_argument(
-        '--cell-temp', type=number(ge=-40.0, le=100.0), default=25.0, help='initial cell °C'
-    )
+    parser.add_argument('--soc', type=SOC, default=1.0, help='initial SOC (0–1)')
+    parser.add_argument('--cell-temp', type=CELL_TEMP_C, default=25.0, help='initial cell °C')
     parser.add_argument(
         '--air-temp', type=number(ge=-40.0, le=60.0), default=25.0, help='ambient air °C'
     )

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from motorace.commands._args import integer, number
+from motorace.commands._args import CELL_TEMP_C, integer, number
 
 NAME = 'sweep'
 HELP = 'design study: plan + lap for every point of a parameter grid (local pool or Dask)'
@@ -66,9 +66,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         '--power-limit-kw', type=number(ge=0.0, le=1000.0), help='global power cap (0 = none)'
     )
     parser.add_argument('--soc', type=number(gt=0.0, le=1.0), help='initial SOC (0–1, default 1)')
-    parser.add_argument(
-        '--cell-temp', type=number(ge=-40.0, le=100.0), help='initial cell °C (default 25)'
-    )
+    parser.add_argument('--cell-temp', type=CELL_TEMP_C, help='initial cell °C (default 25)')
     parser.add_argument(
         '--samples', type=integer(ge=3, le=100), help='planner settings per straight (default 8)'
     )

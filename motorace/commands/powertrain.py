@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from motorace.commands._args import number
+
 NAME = 'powertrain'
 HELP = 'full-load torque and wheel power vs motor speed, field-weakening knee, efficiency map'
 
@@ -17,17 +19,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Register the options of ``motorace powertrain``."""
     parser.add_argument('--vehicle', required=True, help='shipped name (tt2018) or YAML path')
     parser.add_argument(
-        '--vdc-v', type=float, default=None, help='DC-link voltage (default 3.85 V per cell)'
+        '--vdc-v',
+        type=number(gt=0.0, le=2000.0),
+        default=None,
+        help="DC-link voltage (default: the pack's rated nominal voltage, 3.70 V per cell in "
+        "series: 633 V for tt2018, as the thesis; the lap simulator's fast map uses 3.85 V)",
     )
     parser.add_argument(
-        '--winding-c', type=float, default=40.0, help='winding temperature (default 40 °C)'
+        '--winding-c',
+        type=number(ge=-40.0, le=250.0),
+        default=40.0,
+        help='winding temperature (default 40 °C)',
     )
     parser.add_argument(
         '--demand-map',
         action='store_true',
         help='apply the vehicle torque demand map (default: hardware limits only)',
     )
-    parser.add_argument('--torque-limit-nm', type=float, default=None, help='motor torque cap')
+    parser.add_argument(
+        '--torque-limit-nm', type=number(gt=0.0, le=10000.0), default=None, help='motor torque cap'
+    )
     parser.add_argument('--plot', metavar='PNG', help='draw torque/power and efficiency map')
 
 
@@ -35,14 +46,17 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     """Evaluate the drive map of a vehicle at one bus voltage."""
     import numpy as np
 
-    from motorace.errors import UsageError
     from motorace.io.params import load_vehicle
-    from motorace.model.powertrain import build_drive_map
+    from motorace.model.powertrain import RATED_CELL_VOLTAGE_V, build_drive_map
 
-    if args.torque_limit_nm is not None and args.torque_limit_nm <= 0.0:
-        raise UsageError(f'--torque-limit-nm must be > 0, got {args.torque_limit_nm}')
     drive = build_drive_map(load_vehicle(args.vehicle))
-    v_dc = drive.v_dc_nominal_v if args.vdc_v is None else args.vdc_v
+    series = drive.vehicle.battery.cells_series
+    v_dc = round(RATED_CELL_VOLTAGE_V * series, 1) if args.vdc_v is None else args.vdc_v
+    source = (
+        f'rated pack nominal: {series} S × {RATED_CELL_VOLTAGE_V:.3f} V'
+        if args.vdc_v is None
+        else '--vdc-v'
+    )
     max_rpm = drive.vehicle.motor.max_speed_rpm
     rpm = np.linspace(0.0, max_rpm, _CURVE_POINTS)
     v = rpm / drive.motor_speed_rpm(1.0)
@@ -54,6 +68,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     result = {
         'vehicle': drive.vehicle.name,
         'v_dc_v': v_dc,
+        'v_dc_source': source,
         'peak_torque_nm': round(float(np.max(torque)), 2),
         'max_speed_rpm': max_rpm,
         'peak_wheel_power_kw': round(float(np.max(wheel_kw)), 2),
@@ -114,7 +129,7 @@ def _plot(drive: Any, v_dc: float, t_c: float, curve: dict[str, Any], path: str)
 def render(result: dict[str, Any]) -> str:
     """Human-readable summary and curve table."""
     lines = [
-        f'{result["vehicle"]} at {result["v_dc_v"]:.1f} V',
+        f'{result["vehicle"]} at {result["v_dc_v"]:.1f} V ({result["v_dc_source"]})',
         f'peak torque        {result["peak_torque_nm"]:8.1f} N·m',
         f'max speed          {result["max_speed_rpm"]:8.0f} rpm',
         f'peak wheel power   {result["peak_wheel_power_kw"]:8.1f} kW',

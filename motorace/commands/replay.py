@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from motorace.commands._args import CELL_TEMP_C, number
+
 NAME = 'replay'
 HELP = 'replay a bag through the analysis stages; derived bag + HTML/PNG/JSON report'
 
@@ -25,17 +27,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--report', help='report directory (index.html, PNGs, summary.json)')
     parser.add_argument(
         '--rate',
-        type=float,
+        type=number(ge=0.0, le=1000.0),
         default=0.0,
         help='0: in-process, as fast as possible (default); R > 0: the node suite on sim '
         'time at R × real time',
     )
     parser.add_argument('--stages', help='comma list of stages (default: all built-in)')
-    parser.add_argument('--window', type=float, default=1.0, help='stage window [s] (1.0)')
+    parser.add_argument(
+        '--window', type=number(gt=0.0, le=3600.0), default=1.0, help='stage window [s] (1.0)'
+    )
     parser.add_argument('--strategy', default='energy', help='planner strategy (energy)')
-    parser.add_argument('--energy', type=float, help='planner energy target per lap [kWh]')
-    parser.add_argument('--soc', type=float, default=1.0, help='SOC at the line of the plan')
-    parser.add_argument('--cell-temp', type=float, default=25.0, help='cell °C then')
+    parser.add_argument(
+        '--energy', type=number(gt=0.0, le=1000.0), help='planner energy target per lap [kWh]'
+    )
+    parser.add_argument(
+        '--soc', type=number(gt=0.0, le=1.0), default=1.0, help='SOC at the line of the plan'
+    )
+    parser.add_argument('--cell-temp', type=CELL_TEMP_C, default=25.0, help='cell °C then')
     parser.add_argument(
         '--derived',
         choices=('auto', 'compute', 'recorded'),
@@ -60,8 +68,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from motorace.replay import make_stages, replay, replay_live
     from motorace.replay_stages import ReplaySetup
 
-    if not args.rate >= 0:
-        raise UsageError(f'--rate {args.rate}: must be >= 0 (0: in-process)')
     if not Path(args.log).exists():
         raise UsageError(f'{args.log}: no such file or directory')
     names = args.stages.split(',') if args.stages else None
@@ -108,9 +114,10 @@ def render(result: dict[str, Any]) -> str:
         )
     for row in result.get('laps', []):
         energy = row.get('energy_kwh')
+        gaps = ', '.join(f'{g["topic"]} {g["duration_s"]:.1f} s' for g in row.get('gaps', []))
+        part = f' (GAPS: {gaps})' if gaps else '' if row['complete'] else ' (part)'
         lines.append(
-            f'  lap {row["lap"]}: {row["lap_time_s"]:8.2f} s'
-            f'{"" if row["complete"] else " (part)"}'
+            f'  lap {row["lap"]}: {row["lap_time_s"]:8.2f} s{part}'
             + (f'  {energy:6.3f} kWh' if energy is not None else '')
             + (
                 f'  peak cell {row["peak_cell_temp_c"]:5.1f} °C'
@@ -118,6 +125,7 @@ def render(result: dict[str, Any]) -> str:
                 else ''
             )
         )
+    lines.extend(f'INVALID: {v}' for v in result.get('violations', []))
     if 'planner' in result:
         p = result['planner']
         lines.append(f'planner: {p.get("replans", 0)} re-plans, {p["plans_published"]} plans')

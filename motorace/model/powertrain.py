@@ -41,14 +41,19 @@ from motorace.model.vehicle import Vehicle
 __all__ = [
     'NOMINAL_CELL_VOLTAGE_V',
     'NOMINAL_WINDING_C',
+    'RATED_CELL_VOLTAGE_V',
     'DriveMap',
     'FastMap',
     'PowertrainPoint',
     'build_drive_map',
+    'peak_torque_nm',
 ]
 
-#: Cell voltage of the nominal (fast) map, thesis ch. 6.
+#: Cell voltage of the nominal (fast) map, thesis ch. 6 (tt2018: 171 × 3.85 = 658.4 V).
 NOMINAL_CELL_VOLTAGE_V = 3.85
+#: Rated (nameplate) cell voltage: the thesis' TT pack is 633 V nominal for 171 cells in
+#: series (3.702 V/cell, model-reference §10), the bus voltage its motor figures are quoted at.
+RATED_CELL_VOLTAGE_V = 633.0 / 171
 #: Winding temperature of the nominal map and default of the full solver.
 NOMINAL_WINDING_C = 40.0
 _RPM = 60.0 / (2.0 * math.pi)
@@ -464,3 +469,20 @@ def build_drive_map(vehicle: Vehicle, v_dc_nominal: float | None = None) -> Driv
     if v_dc_nominal is None:
         v_dc_nominal = NOMINAL_CELL_VOLTAGE_V * vehicle.battery.cells_series
     return DriveMap(vehicle, v_dc_nominal)
+
+
+_PEAK_SPEED_POINTS = 32
+
+
+@functools.lru_cache(maxsize=16)
+def peak_torque_nm(vehicle: Vehicle) -> float:
+    """The most motor torque the drive delivers at any speed (tt2018: 257.5 N·m).
+
+    The demand map under the current, flux and DC limits at the nominal voltage: what a
+    torque limit can ask of this motor. The demand map's own maximum (tt2018: 260 N·m, the
+    Appendix B strategy map before saturation) is more than the motor gives.
+    """
+    drive = build_drive_map(vehicle)
+    top = vehicle.motor.max_speed_rpm / float(drive.motor_speed_rpm(1.0))
+    v = np.linspace(0.0, top, _PEAK_SPEED_POINTS)
+    return float(np.max(drive.max_torque_nm(v)))

@@ -144,6 +144,7 @@ def _planner(distances_m: tuple[float, ...]) -> tuple[float, list[float]]:
 
     from motorace.nodes._msgs import labelled_msg
     from motorace.nodes.deployment_planner import DeploymentPlanner
+    from motorace.strategy.live import plan_drift
 
     context = Context()
     rclpy.init(context=context)
@@ -158,7 +159,7 @@ def _planner(distances_m: tuple[float, ...]) -> tuple[float, list[float]]:
     latencies = []
     for k, d in enumerate(distances_m, start=1):
         node.plan = node.base
-        soc, temp = node._drift(node.plan, {'distance_m': d, 'soc': 0.0, 'cell_temp_c': 0.0})
+        soc, temp = plan_drift(node.plan, d, 0.0, 0.0)
         node.inputs.soc, node.inputs.cell_temp_c = -soc - 0.03, -temp
         fields = {'lap': 0.0, 'distance_m': d, 'speed_mps': 60.0, 'stamp_s': float(k)}
         node.inputs._progress(labelled_msg(fields))

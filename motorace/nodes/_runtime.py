@@ -187,9 +187,12 @@ def spin_node(factory: Callable[[], Node], args: Sequence[str] | None = None) ->
             raise
         # SIGINT/SIGTERM shut the context down while the node was starting or waiting
     finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        try:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+        except KeyboardInterrupt:  # a second Ctrl-C while closing: closing anyway
+            pass
     return code
 
 

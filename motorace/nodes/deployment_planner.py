@@ -1,9 +1,13 @@
 """``deployment_planner``: per-straight motor torque limits, re-planned live.
 
 At start-up it publishes the plan persisted in ``plan_file`` (if any: a limits YAML of
-:mod:`motorace.strategy.limits`, rewritten after every plan), so a restarted planner
-republishes the current plan at once; it then plans the lap with ``strategy``
-(:func:`motorace.strategy.strategies.make_plan`) in a worker thread.
+:mod:`motorace.strategy.limits`, replaced atomically after every plan: temporary sibling,
+fsync, rename), so a restarted planner republishes the current plan at once, before the
+course is loaded; it then plans the lap with ``strategy``
+(:func:`motorace.strategy.strategies.make_plan`) in a worker thread. A persisted plan of
+another vehicle, course or strategy, or one that does not read as a limits file, is ignored
+with a warning (:func:`motorace.strategy.live.plan_mismatch`). ``motorace run`` sets
+``plan_file`` in its state directory.
 
 Subscribes (STATE QoS): ``/lap/progress`` (distance from the lap line, speed, lap count) and
 ``/battery/state`` (SOC in ``percentage``, cell temperature). When the measured SOC or cell
@@ -27,7 +31,9 @@ that triggered it to publication), predicted lap time and energy.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
 import threading
 import time
 import traceback
@@ -52,7 +58,7 @@ from motorace.nodes._runtime import (
 )
 from motorace.strategy import STRATEGIES
 from motorace.strategy.limits import Limits, read_limits, write_limits
-from motorace.strategy.live import REPUBLISH_NM, plan_drift
+from motorace.strategy.live import REPUBLISH_NM, plan_drift, plan_mismatch
 
 if TYPE_CHECKING:
     from motorace.strategy.laps import MidLapState
@@ -60,13 +66,17 @@ if TYPE_CHECKING:
 
 __all__ = ['DeploymentPlanner', 'create_node', 'main']
 
+#: Pause before re-planning the lap when a persisted plan was republished at start-up [s]:
+#: the DDS discovery of late subscribers (and the plan they get) comes first on a busy CPU.
+RECOMPUTE_DELAY_S = 1.0
+
 
 class DeploymentPlanner(Node):
     """Plans at start-up, re-plans on drift or a new lap, publishes the limits."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('deployment_planner', **kwargs)
-        # first the persisted plan, so a restarted planner republishes it at once
+        # the persisted plan goes out before the course loads: a restart republishes at once
         self.plan_file = declare(self, 'plan_file', '', 'persisted current plan (limits YAML)')
         self.lock = threading.Lock()
         self.limits: Limits | None = None
@@ -74,13 +84,12 @@ class DeploymentPlanner(Node):
         self.pub_limits = self.create_publisher(Float64MultiArray, '/strategy/torque_limits', PLAN)
         self.pub_limit = self.create_publisher(Float64, '/strategy/torque_limit', PLAN)
         self.inputs: RaceInputs | None = None
-        if self.plan_file and Path(self.plan_file).exists():
-            self._publish(read_limits(self.plan_file))
         self.vehicle = load_vehicle(
             declare(self, 'vehicle', 'tt2018', 'vehicle name or YAML path')
         )
         self.track_key = declare(self, 'track', 'isle_of_man_tt', 'track name or file')
         self.strategy = declare(self, 'strategy', 'energy', f'one of {", ".join(STRATEGIES)}')
+        self._republish_persisted()
         energy = declare(self, 'energy_kwh', 0.0, 'energy target per lap [kWh] (0: none)')
         t_max = declare(self, 'max_cell_temp_c', 0.0, 'cell limit [°C] (0: the vehicle)')
         power = declare(self, 'power_limit_w', -1.0, 'global power cap [W] (<0 default, 0 none)')
@@ -118,7 +127,8 @@ class DeploymentPlanner(Node):
         self.inputs = RaceInputs(self, self.health)
         self.inputs.on_progress = self.on_state
         self.inputs.on_battery = self.on_state
-        self._work(self._plan_lap, None)
+        # after a republished plan, late subscribers first: the lap is re-planned a bit later
+        self._work(self._plan_lap, None, RECOMPUTE_DELAY_S if self.limits else 0.0)
 
     # ---- planning (worker thread) -------------------------------------------------------
     def _work(self, job: Any, t_input: float | None, *args: Any) -> None:
@@ -144,8 +154,9 @@ class DeploymentPlanner(Node):
         finally:
             self.busy = False
 
-    def _plan_lap(self) -> Plan:
-        # the planner's heavy imports come after the persisted plan is out (restart < 2 s)
+    def _plan_lap(self, delay_s: float) -> Plan:
+        # the planner's heavy imports come after the persisted plan is out (restart < 1 s)
+        time.sleep(delay_s)
         from motorace.io.tracks import load_track
         from motorace.strategy.laps import MidLapState
         from motorace.strategy.replan import replan
@@ -172,14 +183,54 @@ class DeploymentPlanner(Node):
         self.replans += 1
         return replan(self.plan, state)
 
-    def _publish(self, limits: Limits) -> None:
+    def _publish(self, limits: Limits, *, persist: bool = True) -> None:
         with self.lock:
             self.limits = limits
             self.current = None
         self.pub_limits.publish(straights_msg(limits.segments))
-        if self.plan_file:
-            write_limits(limits, self.plan_file)
+        if persist and self.plan_file:
+            self._persist(limits)
         self._publish_current()
+
+    # ---- the persisted plan -------------------------------------------------------------
+    def _republish_persisted(self) -> None:
+        """Publish the plan in ``plan_file`` if it is one of this vehicle, course, strategy."""
+        if not self.plan_file or not Path(self.plan_file).exists():
+            return
+        try:
+            limits = read_limits(self.plan_file)
+            problem = plan_mismatch(limits, self.vehicle, self.track_key, self.strategy)
+        except Exception as exc:  # a corrupt file must never stop the planner: plan anew
+            limits, problem = None, f'{type(exc).__name__}: {exc}'
+        if problem or limits is None:
+            self.get_logger().warning(f'ignoring the persisted plan {self.plan_file}: {problem}')
+            return
+        self._publish(limits, persist=False)
+        self.get_logger().info(
+            f'republished the persisted plan {self.plan_file} ({len(limits.segments)} segments)'
+        )
+
+    def _persist(self, limits: Limits) -> None:
+        """Replace ``plan_file`` atomically (temporary sibling, fsync, rename); warn on failure."""
+        path = Path(self.plan_file)
+        tmp = path.with_name(f'.{path.name}.{os.getpid()}.tmp')
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write_limits(limits, tmp)
+            with tmp.open('rb+') as fh:
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
+            fd = os.open(path.parent, os.O_RDONLY)
+            try:
+                os.fsync(fd)  # the rename itself survives a power cut
+            finally:
+                os.close(fd)
+        except (OSError, MotoraceError) as exc:
+            with contextlib.suppress(OSError):
+                tmp.unlink(missing_ok=True)
+            self.get_logger().warning(
+                f'cannot persist the plan to {path}: {exc}', throttle_duration_sec=30.0
+            )
 
     # ---- live inputs --------------------------------------------------------------------
     def on_state(self) -> None:

@@ -5,7 +5,9 @@
 - :class:`ReplanPolicy`: when to re-plan — a new lap (back to the start-up plan, re-planned
   from the live state) or a drift beyond the tolerances — at most once per
   ``min_interval_s``; :meth:`ReplanPolicy.step` calls :func:`~motorace.strategy.replan.replan`.
-- :func:`lap_start`: SOC at the start of the lap in progress and its hottest cell since.
+- :func:`lap_start`: SOC at the start of the lap in progress and its hottest cell since;
+- :func:`plan_mismatch`: why a persisted plan is not one to republish (another vehicle,
+  course or strategy, segments outside the lap, limits above the motor).
 """
 
 from __future__ import annotations
@@ -19,10 +21,19 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 if TYPE_CHECKING:  # the lap simulator loads only when a re-plan runs
+    from motorace.model.vehicle import Vehicle
     from motorace.strategy.laps import MidLapState
+    from motorace.strategy.limits import Limits
     from motorace.strategy.strategies import Plan
 
-__all__ = ['REPUBLISH_NM', 'ReplanPolicy', 'lap_start', 'plan_drift', 'torque_caps']
+__all__ = [
+    'REPUBLISH_NM',
+    'ReplanPolicy',
+    'lap_start',
+    'plan_drift',
+    'plan_mismatch',
+    'torque_caps',
+]
 
 #: The live torque limit is republished when it moves by this much [N·m].
 REPUBLISH_NM = 0.5
@@ -60,6 +71,30 @@ def lap_start(
     if previous is None or lap != previous[0]:
         return lap, soc, cell_temp_c
     return lap, previous[1], max(previous[2], cell_temp_c)
+
+
+def plan_mismatch(limits: Limits, vehicle: Vehicle, track: str, strategy: str) -> str:
+    """Why ``limits`` is not a plan of ``vehicle`` on ``track`` with ``strategy`` ('' if it is).
+
+    For a persisted plan read back at start-up (:func:`~motorace.strategy.limits.read_limits`
+    has checked its numbers are finite and its segments sorted): the vehicle name, course key
+    and strategy it was made for, its segments inside the lap, its torque limits within the
+    motor's peak torque.
+    """
+    made_for = (limits.vehicle, limits.track, limits.strategy)
+    for what, got, want in zip(('vehicle', 'track', 'strategy'), made_for,
+                               (vehicle.name, track, strategy), strict=True):  # fmt: skip
+        if got != want:
+            return f'made for {what} {got!r}, not {want!r}'
+    if not limits.lap_length_m > 0.0:
+        return f'lap_length_m {limits.lap_length_m} is not > 0'
+    peak_nm = max(vehicle.motor.demand_torque_nm)
+    for k, g in enumerate(limits.segments):
+        if g.end_m > limits.lap_length_m + 1.0:
+            return f'segment {k} ends at {g.end_m} m, past the lap ({limits.lap_length_m} m)'
+        if g.torque_limit_nm > peak_nm + 1e-6:
+            return f'segment {k}: {g.torque_limit_nm} N·m above the motor peak {peak_nm} N·m'
+    return ''
 
 
 @dataclass(kw_only=True)

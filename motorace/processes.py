@@ -119,6 +119,7 @@ class Child:
     crashes: int = 0  # deaths in a row, each within STABLE_S of its start
     last_code: int | None = None  # exit code of the previous process (negative: signal)
     due_s: float | None = None  # when to start it again
+    ended: bool = False  # its process's end was seen (reported once)
 
     def code_text(self, code: int | None) -> str:
         """``exit 0``, ``killed by SIGKILL``, ..."""
@@ -153,9 +154,10 @@ class Supervisor:
             self._start(child)
 
     def _start(self, child: Child) -> None:
-        child.proc = spawn(child.argv)
+        child.proc = spawn(child.argv, stdout=2)  # our stdout stays the result's (--json)
         child.started_s = time.monotonic()
         child.due_s = None
+        child.ended = False
 
     def get(self, name: str) -> Child:
         """The child called ``name``."""
@@ -166,7 +168,8 @@ class Supervisor:
         events = []
         now = time.monotonic()
         for c in self.children:
-            if c.proc is not None and c.due_s is None and (code := c.proc.poll()) is not None:
+            if c.proc is not None and not c.ended and (code := c.proc.poll()) is not None:
+                c.ended = True
                 c.last_code = code
                 again = c.respawn and code not in NO_RESPAWN_CODES
                 c.crashes = c.crashes + 1 if now - c.started_s < STABLE_S else 1

@@ -1,15 +1,21 @@
 """Test-wide environment: DDS isolation and strict ROS message field checks.
 
 Every test run gets its own ROS_DOMAIN_ID (from the pid) and localhost-only discovery,
-so concurrent runs on one machine do not see each other's traffic. Set before any
-rclpy import so subprocesses inherit them too.
+so concurrent runs on one machine do not see each other's traffic, and its own
+XDG_STATE_HOME (``motorace run`` persists the plan there). Set before any rclpy import so
+subprocesses inherit them too.
 """
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
+import tempfile
 
 os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 120))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ['ROS_PYTHON_CHECK_FIELDS'] = '1'
 os.environ.pop('ROS_LOCALHOST_ONLY', None)
+os.environ['XDG_STATE_HOME'] = tempfile.mkdtemp(prefix='motorace-test-state-')
+atexit.register(shutil.rmtree, os.environ['XDG_STATE_HOME'], True)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -52,6 +53,7 @@ def test_run_replays_a_bag_through_the_pipeline(tmp_path, mode):
         node.create_subscription(BatteryState, '/battery/state', battery.append, STATE)
         cmd = [str(BIN / 'motorace'), '--json', 'run', '--bag', str(bag), '--track', 'jerez']
         cmd += ['--rate', '2', '--params-file', str(params), *([mode] if mode else [])]
+        cmd += ['--state-dir', str(tmp_path / 'state'), '--status-every', '1']
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             spin_until(ex, lambda: proc.poll() is not None, 60)
@@ -61,6 +63,8 @@ def test_run_replays_a_bag_through_the_pipeline(tmp_path, mode):
     assert proc.returncode == 0, err
     assert 'Traceback' not in err
     result = json.loads(out)
+    assert result['track'] == 'jerez'
+    assert 'warning' not in err  # --track jerez is the bag's course
     if mode:
         assert result['nodes'] == [
             'telemetry',
@@ -70,6 +74,8 @@ def test_run_replays_a_bag_through_the_pipeline(tmp_path, mode):
             'bag_player',
         ]
     else:
+        assert result['stopped_by'] == 'bag end'
+        assert re.search(r'\] deployment_planner +up +[\d.]+ s +pid \d+', err), err
         assert result['exit_codes'] == {
             name: 0
             for name in (

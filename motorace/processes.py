@@ -189,8 +189,8 @@ class Supervisor:
         kids = [self.get(name)] if name else self.children
         return any(c.due_s is not None or (c.proc and c.proc.poll() is None) for c in kids)
 
-    def status_lines(self, detail: Callable[[str], str] = lambda _: '') -> list[str]:
-        """One line per node: state, pid, uptime, restarts, ``detail(name)``."""
+    def status_lines(self, detail: Callable[[str, float], str] = lambda *_: '') -> list[str]:
+        """One line per node: state, pid, uptime, restarts, ``detail(name, started_s)``."""
         now = time.monotonic()
         width = max(len(c.name) for c in self.children)
         lines = []
@@ -202,7 +202,7 @@ class Supervisor:
                 state = f'up {now - c.started_s:6.1f} s  pid {c.proc.pid if c.proc else "-"}'
             else:
                 state = c.code_text(code)
-            extra = detail(c.name)
+            extra = detail(c.name, c.started_s)  # of this process, not the last one
             restarts = f'  restarts {c.restarts}' if c.restarts else ''
             lines.append(f'{c.name:<{width}}  {state}{restarts}' + (f'  {extra}' if extra else ''))
         return lines

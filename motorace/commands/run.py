@@ -155,9 +155,10 @@ def _plan_file(args: argparse.Namespace) -> Path | None:
     return state.resolve() / PLAN_FILE
 
 
-def _ros_args(args: argparse.Namespace, setup: Setup) -> list[str]:
+def _ros_args(args: argparse.Namespace, setup: Setup, node: str | None = None) -> list[str]:
+    """The ``--ros-args`` of ``node`` (None: of every node in one process)."""
     out = ['--ros-args', '-p', f'vehicle:={args.vehicle}', '-p', f'track:={setup.track}']
-    if setup.plan_file is not None and 'deployment_planner' in setup.nodes:
+    if setup.plan_file is not None and node in (None, 'deployment_planner'):
         out += ['-p', f'deployment_planner:plan_file:={setup.plan_file}']
     if args.bag or 'virtual_bike' in setup.nodes:  # both drive /clock
         out += ['-p', 'use_sim_time:=true']
@@ -195,10 +196,10 @@ def _run_processes(args: argparse.Namespace, setup: Setup) -> dict[str, Any]:
     from motorace.processes import Child, Supervisor, stop_requests
 
     bindir = Path(sys.executable).parent
-    ros = _ros_args(args, setup)
-    children = [Child(name, [str(bindir / name), *ros]) for name in setup.nodes]
+    children = [Child(name, [str(bindir / name), *_ros_args(args, setup, name)])
+                for name in setup.nodes]  # fmt: skip
     if args.bag:
-        player = [str(bindir / 'bag_player'), *ros, *_player_args(args)]
+        player = [str(bindir / 'bag_player'), *_ros_args(args, setup, ''), *_player_args(args)]
         children.append(Child('bag_player', player, respawn=False))
     sup = Supervisor(children, max_restarts=args.max_restarts)
     watch = DiagnosticsWatch()

@@ -7,6 +7,7 @@ for the supervisor loop's pause. Without ROS (init fails) it only sleeps.
 
 from __future__ import annotations
 
+import math
 import time
 
 __all__ = ['DiagnosticsWatch']
@@ -53,11 +54,11 @@ class DiagnosticsWatch:
             return
         self._executor.spin_once(timeout_sec=timeout_s)
 
-    def detail(self, name: str) -> str:
-        """``OK plan of 12 segments (0.4 s ago)`` for node ``name``, '' before its first beat."""
-        if name not in self.last:
+    def detail(self, name: str, since_s: float = -math.inf) -> str:
+        """``OK plan of 12 segments (0.4 s ago)`` for ``name``; '' if none since ``since_s``."""
+        level, message, when = self.last.get(name, ('', '', -math.inf))
+        if when < since_s:
             return ''
-        level, message, when = self.last[name]
         return f'{level} {message} ({time.monotonic() - when:.1f} s ago)'
 
     def close(self) -> None:

@@ -52,7 +52,7 @@ def test_a_killed_node_is_restarted_and_a_clean_or_bad_config_exit_is_not():
         assert 'config exit 2' in events
         assert 'clean exit 0' in events
         assert sup.get('clean').restarts == sup.get('config').restarts == 0
-        lines = sup.status_lines(lambda name: f'<{name}>')
+        lines = sup.status_lines(lambda name, since: f'<{name}>' * (since > 0))
         assert len(lines) == 3
         assert 'restarts 1' in lines[0]
         assert '<sleeper>' in lines[0]

@@ -2,17 +2,20 @@
 
 ``motorace run`` as a user starts it (the four nodes on the TT course, a fresh state
 directory): first the cold start-up plan, then five times ``kill -9`` of the
-``deployment_planner`` process, which ``run`` restarts; a subscriber that joins once the new
-process is up (a restarted dashboard or controller bridge) times the plan's arrival, from
-the kill and from the new process's start, and checks that it is the plan from before the
-kill. Each kill comes 12 s after the previous restart (the planner has re-planned the lap in
-between, as in a race). Last, one trial with ``--state-dir ''`` (no persisted plan: the
+``deployment_planner`` process, which ``run`` restarts; a subscriber that joins once the
+new process is up (a restarted dashboard or controller bridge) times the plan's arrival,
+from the kill and from the new process's start (``run`` promotes its warm spare), and
+checks that it is the plan from before the kill. For scale: a late subscriber's wait for
+the plan of a planner that was not restarted (DDS discovery and the subscriber's own
+start). Each kill comes 12 s after the previous restart (the planner has re-planned the lap
+in between, as in a race). Last, one trial with ``--state-dir ''`` (no persisted plan: the
 restarted planner must plan the lap before it publishes).
 """
 
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -31,19 +34,10 @@ SETTLE_S = 12.0
 PLANNER = 'deployment_planner'
 
 
-def _child_pid(parent: int, name: str) -> int | None:
-    """Pid of ``parent``'s child process running the executable ``name``."""
-    for d in Path('/proc').iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            ppid = int((d / 'stat').read_text().rsplit(')', 1)[1].split()[1])
-            argv = (d / 'cmdline').read_bytes().split(b'\0')
-        except (OSError, IndexError, ValueError):
-            continue
-        if ppid == parent and len(argv) > 1 and Path(argv[1].decode()).name == name:
-            return int(d.name)
-    return None
+def _planner_pid(err: Path) -> int | None:
+    """The running planner's pid, as ``motorace run`` printed it (started / restarted)."""
+    found = re.findall(rf'{PLANNER} (?:\(|restarted \(pid )(\d+)', err.read_text())
+    return int(found[-1]) if found else None
 
 
 def _wait(done: Callable[[], object], timeout_s: float, step_s: float = 0.005) -> object:
@@ -84,14 +78,14 @@ def _late_plan(timeout_s: float) -> tuple[float, list[float]] | None:
     return got[0] if got else None
 
 
-def _restart(run_pid: int) -> tuple[float, float, list[float]]:
+def _restart(err: Path) -> tuple[float, float, list[float]]:
     """Kill -9 the planner; seconds from the kill and from the new process to the plan."""
-    old = _child_pid(run_pid, PLANNER)
+    old = _planner_pid(err)
     if old is None:
         raise RuntimeError('no deployment_planner under motorace run')
     os.kill(old, signal.SIGKILL)
     killed = time.monotonic()
-    new = _wait(lambda: (p := _child_pid(run_pid, PLANNER)) and p != old and p, 30.0)
+    new = _wait(lambda: (p := _planner_pid(err)) != old and p, 30.0)
     spawned = time.monotonic()
     if not new:
         raise RuntimeError('motorace run did not restart the planner')
@@ -101,38 +95,56 @@ def _restart(run_pid: int) -> tuple[float, float, list[float]]:
     return got[0] - killed, got[0] - spawned, got[1]
 
 
-def _pipeline(tmp: Path, state_dir: str, trials: int) -> tuple[float, list[tuple[float, float]]]:
-    """Cold start-up plan time, then ``trials`` restarts (from kill, from spawn)."""
-    err = (tmp / f'run{trials}.err').open('w')
+def _baseline(trials: int) -> float:
+    """Median wait of a late subscriber for the plan of a planner that keeps running."""
+    waits = []
+    for _ in range(trials):
+        t0 = time.monotonic()
+        got = _late_plan(60.0)
+        if got is None:
+            raise RuntimeError('no plan reached a late subscriber')
+        waits.append(got[0] - t0)
+    return float(np.median(waits))
+
+
+def _pipeline(tmp: Path, state_dir: str, trials: int) -> tuple[float, float, list]:
+    """Cold start-up plan, late-subscriber baseline, ``trials`` restarts (kill, spawn)."""
+    err = tmp / f'run{trials}.err'
     cmd = [str(BIN / 'motorace'), 'run', '--state-dir', state_dir, '--status-every', '0']
     t0 = time.monotonic()
-    run = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err)
+    with err.open('w') as fh:
+        run = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=fh)
     try:
         first = _late_plan(300.0)
         if first is None:
             raise RuntimeError('motorace run published no plan')
         cold_s, plan = first[0] - t0, first[1]
+        time.sleep(SETTLE_S)
+        baseline_s = _baseline(trials)
         figures = []
         for _ in range(trials):
             time.sleep(SETTLE_S)  # the planner re-plans the lap; the file is rewritten
-            from_kill, from_spawn, again = _restart(run.pid)
+            from_kill, from_spawn, again = _restart(err)
             if not np.allclose(again, plan):
                 raise RuntimeError('the restarted planner published another plan')
             figures.append((from_kill, from_spawn))
     finally:
         run.send_signal(signal.SIGTERM)
         run.wait(timeout=60)
-        err.close()
-    return cold_s, figures
+    return cold_s, baseline_s, figures
 
 
 def run() -> list[Figure]:
     os.environ['ROS_DOMAIN_ID'] = str(150 + os.getpid() % 60)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     with tempfile.TemporaryDirectory() as tmp:
-        cold_s, trials = _pipeline(Path(tmp), str(Path(tmp) / 'state'), TRIALS)
-        _, (without,) = _pipeline(Path(tmp), '', 1)
-    rows = [Figure('motorace run (TT): first plan, cold', cold_s, 's', '-')]
+        cold_s, baseline_s, trials = _pipeline(Path(tmp), str(Path(tmp) / 'state'), TRIALS)
+        _, _, (without,) = _pipeline(Path(tmp), '', 1)
+    rows = [
+        Figure('motorace run (TT): first plan, cold', cold_s, 's', '-'),
+        Figure('late subscriber, planner not restarted (DDS floor), median', baseline_s, 's',
+               '-'),
+    ]  # fmt: skip
     for k, (from_kill, from_spawn) in enumerate(trials, start=1):
         rows.append(
             Figure(f'planner kill -9 #{k}: plan to a late subscriber, from the kill', from_kill,

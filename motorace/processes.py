@@ -7,7 +7,9 @@
   wait up to a common deadline, then SIGKILL what is left.
 - :class:`Supervisor`: the nodes of ``motorace run``: start, respawn a node that died
   (killed, or an unexpected exit code): at once, or after 0.5, 1.5, 3.5 ... s when it keeps
-  dying within :data:`STABLE_S` of its start; one status line per node.
+  dying within :data:`STABLE_S` of its start; one status line per node. A child with a
+  ``spare`` command keeps a warm spare (:mod:`motorace.nodes._spare`: imported, waiting)
+  that takes over when it dies, without the cold start of a new interpreter.
 - :func:`stop_requests`: SIGINT, SIGTERM and SIGHUP as a stop request (the first) and an
   escalation (a second one: kill at once) instead of a ``KeyboardInterrupt``.
 """
@@ -31,6 +33,8 @@ _PR_SET_PDEATHSIG = 1
 NO_RESPAWN_CODES = (0, 2)
 #: A node that ran this long before it died is restarted at once, its crash count reset [s].
 STABLE_S = 10.0
+#: A node's next warm spare starts this long after the node (its imports would slow it) [s].
+SPARE_DELAY_S = 3.0
 
 
 def _die_with(parent_pid: int) -> Callable[[], None]:
@@ -120,6 +124,9 @@ class Child:
     last_code: int | None = None  # exit code of the previous process (negative: signal)
     due_s: float | None = None  # when to start it again
     ended: bool = False  # its process's end was seen (reported once)
+    spare: list[str] | None = None  # command of a warm spare (motorace.nodes._spare), if any
+    spare_proc: subprocess.Popen | None = None
+    spare_due_s: float | None = None  # when to start the next spare
 
     def code_text(self, code: int | None) -> str:
         """``exit 0``, ``killed by SIGKILL``, ..."""
@@ -154,10 +161,33 @@ class Supervisor:
             self._start(child)
 
     def _start(self, child: Child) -> None:
-        child.proc = spawn(child.argv, stdout=2)  # our stdout stays the result's (--json)
+        child.proc = self._take_spare(child) or spawn(child.argv, stdout=2)  # stdout: result's
         child.started_s = time.monotonic()
         child.due_s = None
         child.ended = False
+        if child.spare:  # the next spare once this start is done (not to slow it)
+            child.spare_due_s = child.started_s + SPARE_DELAY_S
+
+    @staticmethod
+    def _take_spare(child: Child) -> subprocess.Popen | None:
+        """The child's warm spare, told to go (None: no live spare)."""
+        spare, child.spare_proc = child.spare_proc, None
+        if spare is None or spare.stdin is None or spare.poll() is not None:
+            return None
+        try:
+            spare.stdin.write(b'go\n')
+            spare.stdin.close()
+        except OSError:  # it died just now
+            _signal(spare, signal.SIGKILL)
+            spare.wait()
+            return None
+        return spare
+
+    def _spares(self, now: float) -> None:
+        for c in self.children:
+            if c.spare and c.spare_due_s is not None and now >= c.spare_due_s:
+                c.spare_due_s = None
+                c.spare_proc = spawn(c.spare, stdin=subprocess.PIPE, stdout=2)
 
     def get(self, name: str) -> Child:
         """The child called ``name``."""
@@ -182,6 +212,7 @@ class Supervisor:
                 c.restarts += 1
                 self._start(c)
                 events.append(f'{c.name} restarted (pid {c.proc.pid}, restart {c.restarts})')
+        self._spares(now)
         return events
 
     def running(self, name: str | None = None) -> bool:
@@ -213,8 +244,9 @@ class Supervisor:
         ``hurry()`` becoming true (a second Ctrl-C) kills what is left at once.
         """
         for c in self.children:
-            c.due_s = None
-        live = [c.proc for c in reversed(self.children) if c.proc and c.proc.poll() is None]
+            c.due_s = c.spare_due_s = None
+        procs = [p for c in reversed(self.children) for p in (c.proc, c.spare_proc) if p]
+        live = [p for p in procs if p.poll() is None]
         for proc in live:
             _signal(proc, signal.SIGTERM)
         deadline = time.monotonic() + timeout_s
@@ -228,6 +260,8 @@ class Supervisor:
             proc.wait()
             with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(proc.pid, signal.SIGKILL)  # what the node left in its group
+            if proc.stdin is not None:  # a spare's
+                proc.stdin.close()
 
     def codes(self) -> dict[str, int | None]:
         """The exit code of every child's last process."""

@@ -198,6 +198,10 @@ def _run_processes(args: argparse.Namespace, setup: Setup) -> dict[str, Any]:
     bindir = Path(sys.executable).parent
     children = [Child(name, [str(bindir / name), *_ros_args(args, setup, name)])
                 for name in setup.nodes]  # fmt: skip
+    for child in children:  # the planner's successor must publish the plan at once
+        if child.name == 'deployment_planner' and args.max_restarts:
+            spare = [sys.executable, '-m', 'motorace.nodes._spare', child.name]
+            child.spare = [*spare, *child.argv[1:]]
     if args.bag:
         player = [str(bindir / 'bag_player'), *_ros_args(args, setup, ''), *_player_args(args)]
         children.append(Child('bag_player', player, respawn=False))

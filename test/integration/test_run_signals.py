@@ -1,7 +1,9 @@
 """``motorace run`` stopped by SIGINT (Ctrl-C: the terminal signals the whole foreground
 process group) or SIGTERM: one line, no traceback, every node gone when it returns.
-
 Signals come right after the nodes start (they are still importing) and once they run.
+
+And a ``kill -9`` of its planner: ``run`` restarts it (from its warm spare) and a subscriber
+that joins afterwards gets the plan persisted in the state directory.
 """
 
 from __future__ import annotations
@@ -15,7 +17,14 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
+from ros_helpers import ros_node, spin_until
+from std_msgs.msg import Float64MultiArray
+
+from motorace.nodes._msgs import straights_in
+from motorace.nodes._qos import PLAN
+from motorace.strategy.limits import read_limits
 
 BIN = Path(sys.executable).parent
 NODES = ('telemetry', 'battery_estimator', 'lap_predictor', 'deployment_planner')
@@ -82,3 +91,48 @@ def test_a_signal_stops_run_and_every_node_quietly(tmp_path, sig, group, after_s
     # a clean shutdown, or SIGTERM's default before the node had installed its handler
     assert set(result['exit_codes'].values()) <= {0, -signal.SIGTERM}
     assert result['plan_file'] == str((tmp_path / 'state' / 'current_plan.yaml').resolve())
+
+
+@pytest.mark.slow
+def test_a_killed_planner_comes_back_with_the_persisted_plan(tmp_path):
+    err = tmp_path / 'err.txt'
+    state = tmp_path / 'state'
+    cmd = [str(BIN / 'motorace'), 'run', '--track', 'jerez', '--state-dir', str(state)]
+    with err.open('w') as fh:
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=fh, start_new_session=True)
+    try:
+        planner = _started(err, proc)['deployment_planner']
+        plan_file = state / 'current_plan.yaml'
+        spare = re.compile(r'motorace\.nodes\._spare deployment_planner')
+
+        def ready():  # planned the lap, and the spare is up
+            spares = [
+                p
+                for p in Path('/proc').glob('[0-9]*')
+                if _alive(int(p.name))
+                and spare.search((p / 'cmdline').read_bytes().replace(b'\0', b' ').decode())
+            ]
+            return plan_file.exists() and spares
+
+        end = time.monotonic() + 120
+        while not ready() and time.monotonic() < end:
+            time.sleep(0.1)
+        assert ready(), err.read_text()
+        os.kill(planner, signal.SIGKILL)
+        persisted = read_limits(plan_file).segments
+        late = []
+        with ros_node('late_subscriber') as (node, ex):
+            node.create_subscription(Float64MultiArray, '/strategy/torque_limits', late.append,
+                                     PLAN)  # fmt: skip
+            assert spin_until(ex, lambda: late, 60)
+        want = [(g.start_m, g.end_m, g.torque_limit_nm) for g in persisted]
+        np.testing.assert_allclose(straights_in(late[0]), want, atol=0.05)
+        text = err.read_text()
+        assert 'deployment_planner killed by SIGKILL: restarting' in text
+        assert 'deployment_planner restarted (pid' in text
+        assert 'republished the persisted plan' in text
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=60)
+    assert proc.returncode == 0
+    assert 'Traceback' not in err.read_text()

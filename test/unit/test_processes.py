@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 
+from motorace import processes
 from motorace.processes import STABLE_S, Child, StopRequest, Supervisor, spawn, stop_requests
 
 PY = sys.executable
@@ -146,3 +147,27 @@ def test_no_respawn_when_turned_off():
     assert _until(lambda: events.extend(sup.poll()) or not sup.running())
     assert events == ['sleeper killed by SIGKILL, left stopped']
     sup.stop(1.0)
+
+
+def test_a_dead_node_is_replaced_by_its_warm_spare(tmp_path, monkeypatch):
+    monkeypatch.setattr(processes, 'SPARE_DELAY_S', 0.0)
+    marker = tmp_path / 'went'
+    spare = [PY, '-c', 'import sys, time\nif sys.stdin.readline().strip() == "go":\n'
+             f'    open({str(marker)!r}, "w").close()\n    time.sleep(60)\n']  # fmt: skip
+    sup = Supervisor([Child('node', SLEEP, spare=spare)])
+    node = sup.get('node')
+    sup.start()
+    try:
+        assert _until(lambda: sup.poll() is not None and node.spare_proc is not None)
+        spare_pid = node.spare_proc.pid
+        os.kill(node.proc.pid, signal.SIGKILL)
+        assert _until(lambda: sup.poll() is not None and node.restarts == 1)
+        assert node.proc.pid == spare_pid  # the spare took over, told to go
+        assert _until(marker.exists)
+        assert _until(lambda: sup.poll() is not None and node.spare_proc is not None)
+        next_spare = node.spare_proc.pid
+        assert next_spare != spare_pid
+    finally:
+        sup.stop(5.0)
+    assert not _alive(spare_pid)
+    assert not _alive(next_spare)

@@ -3,7 +3,8 @@
 By default every node is its own process (the executables ``ros2 run`` would start), so a
 node can be killed and restarted without the others noticing; a node that dies (killed, or
 an unexpected exit code) is started again at once, and after 0.5, 1.5, 3.5 ... s while it
-keeps dying within 10 s of its start, up to ``--max-restarts`` times in a row.
+keeps dying within 10 s of its start, up to ``--max-restarts`` times in a row; the planner
+is replaced by its warm spare (:mod:`motorace.nodes._spare`), without a cold start.
 ``--single-process`` runs all of them in one process on a multi-threaded executor (lower
 latency, one log). With ``--bag`` a ``bag_player`` replays the log at ``--rate`` and every
 node runs on sim time; the player waits (up to 10 s) until the nodes subscribe, and the

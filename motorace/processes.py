@@ -26,7 +26,15 @@ import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 
-__all__ = ['Child', 'StopRequest', 'Supervisor', 'spawn', 'stop_processes', 'stop_requests']
+__all__ = [
+    'Child',
+    'StopRequest',
+    'Supervisor',
+    'exit_text',
+    'spawn',
+    'stop_processes',
+    'stop_requests',
+]
 
 _PR_SET_PDEATHSIG = 1
 #: Exit codes after which a node is not started again: a clean exit, bad parameters.
@@ -110,6 +118,16 @@ def stop_requests() -> Iterator[Callable[[], StopRequest]]:
             signal.signal(s, h)
 
 
+def exit_text(code: int | None) -> str:
+    """``exit 0``, ``killed by SIGKILL``, ``running`` (None) for a process's return code."""
+    if code is None:
+        return 'running'
+    if code < 0:
+        with contextlib.suppress(ValueError):
+            return f'killed by {signal.Signals(-code).name}'
+    return f'exit {code}'
+
+
 @dataclass
 class Child:
     """One supervised node: its command, its process now, its restarts."""
@@ -127,15 +145,6 @@ class Child:
     spare: list[str] | None = None  # command of a warm spare (motorace.nodes._spare), if any
     spare_proc: subprocess.Popen | None = None
     spare_due_s: float | None = None  # when to start the next spare
-
-    def code_text(self, code: int | None) -> str:
-        """``exit 0``, ``killed by SIGKILL``, ..."""
-        if code is None:
-            return 'running'
-        if code < 0:
-            with contextlib.suppress(ValueError):
-                return f'killed by {signal.Signals(-code).name}'
-        return f'exit {code}'
 
 
 class Supervisor:
@@ -205,9 +214,9 @@ class Supervisor:
                 c.crashes = c.crashes + 1 if now - c.started_s < STABLE_S else 1
                 if again and c.crashes <= self.max_restarts:
                     c.due_s = now + min(0.5 * (2 ** (c.crashes - 1) - 1), 8.0)  # 0, 0.5, 1.5 s
-                    events.append(f'{c.name} {c.code_text(code)}: restarting')
+                    events.append(f'{c.name} {exit_text(code)}: restarting')
                 else:
-                    events.append(f'{c.name} {c.code_text(code)}' + ', left stopped' * again)
+                    events.append(f'{c.name} {exit_text(code)}' + ', left stopped' * again)
             if c.due_s is not None and now >= c.due_s:
                 c.restarts += 1
                 self._start(c)
@@ -228,11 +237,11 @@ class Supervisor:
         for c in self.children:
             code = c.proc.poll() if c.proc else None
             if c.due_s is not None:
-                state = f'restarting ({c.code_text(c.last_code)})'
+                state = f'restarting ({exit_text(c.last_code)})'
             elif code is None:
                 state = f'up {now - c.started_s:6.1f} s  pid {c.proc.pid if c.proc else "-"}'
             else:
-                state = c.code_text(code)
+                state = exit_text(code)
             extra = detail(c.name, c.started_s)  # of this process, not the last one
             restarts = f'  restarts {c.restarts}' if c.restarts else ''
             lines.append(f'{c.name:<{width}}  {state}{restarts}' + (f'  {extra}' if extra else ''))

@@ -186,6 +186,25 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
+def render(result: dict[str, Any]) -> str:
+    """The final summary: course, plan file, what stopped the run, one line per node."""
+    from motorace.processes import exit_text
+
+    lines = [
+        f'course {result["track"]} ({result["track_source"]}), plan file '
+        f'{result["plan_file"] or "none"}, stopped by {result["stopped_by"]}'
+        + (f' after {result["elapsed_s"]} s' if 'elapsed_s' in result else '')
+    ]
+    codes = result.get('exit_codes') or dict.fromkeys(result.get('nodes', []))
+    width = max((len(name) for name in codes), default=0)
+    for name, code in codes.items():
+        restarts = result.get('restarts', {}).get(name, 0)
+        state = 'in one process' if result['mode'] == 'single-process' else exit_text(code)
+        extra = f', {restarts} restart(s)' if restarts else ''
+        lines.append(f'  {name:<{width}}  {state}{extra}')
+    return '\n'.join(lines)
+
+
 def _player_args(args: argparse.Namespace) -> list[str]:
     # the nodes subscribe once loaded: play from the first message when they are up
     wait = ['-p', f'wait_for_subscribers_s:={PLAYER_WAIT_S}']

@@ -216,7 +216,8 @@ class Supervisor:
                     c.due_s = now + min(0.5 * (2 ** (c.crashes - 1) - 1), 8.0)  # 0, 0.5, 1.5 s
                     events.append(f'{c.name} {exit_text(code)}: restarting')
                 else:
-                    events.append(f'{c.name} {exit_text(code)}' + ', left stopped' * again)
+                    left = ', left stopped' if again else ''
+                    events.append(f'{c.name} {exit_text(code)}{left}')
             if c.due_s is not None and now >= c.due_s:
                 c.restarts += 1
                 self._start(c)

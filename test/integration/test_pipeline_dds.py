@@ -153,7 +153,7 @@ def test_chain_publishes_limits_live_and_survives_a_planner_restart(tmp_path):
     during = [t for t, _ in got['limit'] if t > killed]
     assert len(got['limit']) >= 5
     assert during
-    assert {m.data for _, m in got['limit']} >= {0.0, 260.0}
+    assert {m.data for _, m in got['limit']} >= {0.0, 257.5}  # the motor's peak
     # outputs: frames, units, values against the truth (matched by stamp)
     assert {m.header.frame_id for _, m in got['cog']} == {'base_link'}
     progress = [labelled_in(m) for _, m in got['progress']]
@@ -166,7 +166,16 @@ def test_chain_publishes_limits_live_and_survives_a_planner_restart(tmp_path):
     assert np.median(err) < 5.0
     assert max(p['lap'] for p in progress) == 1  # crossed the line at 112.8 s
     # SOC follows the offline estimator run on the same bag messages
-    bat = [m for topic, m, _ in items if topic == '/battery/measured']
+    # (from the first state seen, on the messages the node received: best effort drops some
+    # on a loaded machine, and the node publishes one state per measurement, stamped with it)
+    live_t = np.array([stamp_ns(m.header.stamp) for _, m in got['battery']])
+    received = set(live_t.tolist())
+    bat = [
+        m
+        for topic, m, _ in items
+        if topic == '/battery/measured'
+        and (stamp_ns(m.header.stamp) < live_t[0] or stamp_ns(m.header.stamp) in received)
+    ]
     f32 = [np.array([getattr(m, k) for m in bat], np.float32).astype(float) for k in FIELDS]
     current, voltage, temperature = f32
     core = BatteryCore(load_vehicle('tt2018'))  # the node's estimator, run offline
@@ -175,10 +184,9 @@ def test_chain_publishes_limits_live_and_survives_a_planner_restart(tmp_path):
         core.measured(int(t), v, -i, c)['soc']
         for t, v, i, c in zip(t_bat, voltage, current, temperature, strict=True)
     ])  # fmt: skip
-    live_t = np.array([stamp_ns(m.header.stamp) for _, m in got['battery']])
     live_soc = np.array([m.percentage for _, m in got['battery']])
     assert len(live_soc) > 100
-    np.testing.assert_allclose(live_soc, np.interp(live_t, t_bat, offline), atol=1e-6)
+    np.testing.assert_allclose(live_soc, offline[np.isin(t_bat, live_t)], atol=1e-6)
     assert {m.header.frame_id for _, m in got['battery']} == {'battery'}
     # predictions made inside the lap (after the line the bag ends and the bike stops)
     preds = [labelled_in(m) for _, m in got['pred']]

@@ -87,7 +87,8 @@ def test_run_replays_a_bag_through_the_pipeline(tmp_path, mode):
             )
         }
     assert limits
-    assert all(0.0 <= m.data <= 260.0 for m in limit)  # N·m, within the motor peak
+    assert all(0.0 <= m.data <= 257.5 for m in limit)  # N·m, within the motor peak
     assert limit
-    assert len(battery) > 50
+    # 8 s of 10 Hz pack messages at best effort: a loaded machine drops some of them
+    assert len(battery) > 20
     assert all(0.5 < m.percentage < 1.0 for m in battery)

@@ -7,12 +7,20 @@ str`` for human text); heavy imports stay inside ``run`` so ``--help`` is fast. 
 sub-subcommand sets its own ``run``/``render`` with ``parser.set_defaults``.
 
 Exit codes: 0 success, 1 an internal error, 2 bad usage or bad input (one line on stderr
-naming the file, key or value; no traceback).
+naming the file, key or value; no traceback), 130 interrupted (Ctrl-C).
+
+Outputs: the options in :data:`OUTPUT_OPTIONS` (``--out``, ``--report``, ``--plot``, ...)
+name outputs, checked before the command runs (:func:`motorace.atomic.check_outputs`): a
+directory that cannot be written, an existing ``--out`` without ``--force``, or an output
+that is, is inside, or contains an input (:data:`INPUT_OPTIONS`) is refused with exit 2
+before any work. An ``OSError`` on a named file that still escapes a command (permission,
+missing or full disk, ...) is one line and exit 2 too.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import json
 import os
@@ -24,7 +32,21 @@ from typing import Any
 from motorace import __version__, commands
 from motorace.errors import MotoraceError
 
-__all__ = ['build_parser', 'main', 'render_default']
+__all__ = ['INPUT_OPTIONS', 'OUTPUT_OPTIONS', 'build_parser', 'main', 'render_default']
+
+OUTPUT_OPTIONS = ('out', 'report', 'plot', 'truth', 'extend', 'fit_vehicle')
+"""Argument names that are output paths, in every command."""
+
+INPUT_OPTIONS = ('log', 'file', 'pulse', 'test', 'cycle', 'map', 'study', 'sensors')
+"""Argument names that are input paths (a name that is no existing path is no input)."""
+
+_USER_ERRNOS = frozenset(
+    {
+        errno.EACCES, errno.EPERM, errno.ENOENT, errno.ENOTDIR, errno.EISDIR, errno.EROFS,
+        errno.ENOSPC, errno.EDQUOT, errno.EEXIST, errno.ENAMETOOLONG, errno.ELOOP,
+        errno.ENOTEMPTY,
+    }
+)  # fmt: skip
 
 
 def render_default(result: Any, indent: int = 0) -> str:
@@ -65,6 +87,30 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Refuse unwritable outputs and outputs that are inputs before the command runs."""
+    from motorace.atomic import check_outputs
+
+    outputs = {f'--{name.replace("_", "-")}': getattr(args, name, None) for name in OUTPUT_OPTIONS}
+    inputs: list[Any] = []
+    for name in (*INPUT_OPTIONS, 'vehicle', 'track'):
+        value = getattr(args, name, None)
+        inputs.extend(value if isinstance(value, list) else [value])
+    inputs = [v for v in inputs if isinstance(v, str) and v and os.path.exists(v)]
+    if 'force' in args and getattr(args, 'out', None) is not None:  # refused without --force
+        check_outputs({'--out': args.out}, overwrite=args.force)
+    check_outputs(outputs, inputs)
+
+
+def _os_error(exc: OSError) -> str | None:
+    """One line for an OSError a user causes (on a named file, or a full disk), else None."""
+    if exc.errno not in _USER_ERRNOS:
+        return None
+    if exc.filename is None:
+        return exc.strerror if exc.errno in (errno.ENOSPC, errno.EDQUOT) else None
+    return f'{exc.filename}: {exc.strerror or exc}'
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the process exit code."""
     parser = build_parser()
@@ -74,6 +120,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
+        _check_outputs(args)
         result = run(args)
     except MotoraceError as exc:
         print(f'motorace: error: {exc}', file=sys.stderr)
@@ -81,6 +128,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print('motorace: interrupted', file=sys.stderr)
         return 130
+    except OSError as exc:
+        line = _os_error(exc)
+        if line is None:
+            raise
+        print(f'motorace: error: {line}', file=sys.stderr)
+        return 2
     try:
         if args.json:
             json.dump(result, sys.stdout, indent=None, default=str)

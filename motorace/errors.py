@@ -12,6 +12,7 @@ __all__ = [
     'DataError',
     'ModelError',
     'MotoraceError',
+    'OutputError',
     'TrackError',
     'UsageError',
 ]
@@ -60,3 +61,7 @@ class TrackError(DataError):
 
 class ModelError(MotoraceError):
     """A model was asked for something outside its domain (e.g. negative speed)."""
+
+
+class OutputError(MotoraceError):
+    """An output cannot be written (no permission, no space, it is an input, ...)."""

@@ -25,6 +25,7 @@ figures are drawn in parallel (``parallel=False``: everything in one process).
 
 from __future__ import annotations
 
+import contextlib
 import html
 import itertools
 import json
@@ -40,7 +41,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from motorace.errors import ModelError, UsageError
+from motorace import atomic
+from motorace.errors import BagError, ModelError, UsageError
 from motorace.io import bags
 from motorace.replay_stages import (
     LAP_STAGES,
@@ -703,12 +705,17 @@ def replay(
     window_ns = round(window_s * _NS)
     derived: dict[str, int] = {}
     decoder = _Decoder({t for s in stage_list for t in s.topics}, window_ns)
-    with bags.BagReader(log) as reader:
+    with bags.BagReader(log) as reader, contextlib.ExitStack() as outputs:
+        _require_messages(reader, decoder.wanted)
+        building = None
+        if report is not None:  # built in a hidden sibling, renamed when complete
+            replacing = atomic.replacing(report, directory=True, marker='index.html')
+            building = outputs.enter_context(replacing)
         bus = Bus()
         for stage in stage_list:
             if hasattr(stage, 'start'):
                 stage.start(dict(reader.topics), bus)
-        remote = _Remote.split(stage_list, Path(log), window_ns, report) if parallel else None
+        remote = _Remote.split(stage_list, Path(log), window_ns, building) if parallel else None
         writer = bags.BagWriter(out, overwrite=overwrite) if out is not None else None
 
         def run(start: int | None, call: Callable[[Stage, Emit], None]) -> None:
@@ -740,13 +747,14 @@ def replay(
             bar.close()
             if remote is not None:
                 remote.results()
+            if writer is not None:
+                writer.close()
         except BaseException:
+            if writer is not None:
+                writer.abort()
             if remote is not None:
                 remote.close()
             raise
-        finally:
-            if writer is not None:
-                writer.close()
         summary: dict[str, Any] = {
             'log': str(log),
             'context': context or {},
@@ -761,28 +769,41 @@ def replay(
             'derived_topics': derived,
             'out': str(out) if out is not None else None,
         }
-    shown = list(stage_list)
-    if remote is not None:
-        for i in remote.remote:
-            shown[i] = _RemoteStage(stage_list[i], i, remote)
-    try:
-        for stage in shown:
-            summary[stage.name] = stage.summary()
-        summary['laps'] = lap_table(stage_list)  # from the bus records: the same in both
-        inputs = summary.get('inputs', {})
-        summary['bad_messages'] |= {
-            'nan_or_invalid': {
-                t: s['nan_or_invalid'] for t, s in inputs.items() if isinstance(s, dict)
-            },
-            'gps_dropouts': inputs.get('/gps/fix', {}).get('dropouts', 0),
-        }
-        summary = _plain(summary)
-        if report is not None:
-            write_report(report, summary, shown, parallel=parallel)
-    finally:
+        shown = list(stage_list)
         if remote is not None:
-            remote.close()
+            for i in remote.remote:
+                shown[i] = _RemoteStage(stage_list[i], i, remote)
+        try:
+            for stage in shown:
+                summary[stage.name] = stage.summary()
+            summary['laps'] = lap_table(stage_list)  # from the bus records: the same in both
+            inputs = summary.get('inputs', {})
+            summary['bad_messages'] |= {
+                'nan_or_invalid': {
+                    t: s['nan_or_invalid'] for t, s in inputs.items() if isinstance(s, dict)
+                },
+                'gps_dropouts': inputs.get('/gps/fix', {}).get('dropouts', 0),
+            }
+            summary = _plain(summary)
+            if building is not None:
+                write_report(building, summary, shown, parallel=parallel, shown_as=report)
+        finally:
+            if remote is not None:
+                remote.close()
     return summary
+
+
+def _require_messages(reader: bags.BagReader, topics: Iterable[str]) -> None:
+    """Refuse a bag with nothing to replay: no message, or none of the stages' topics."""
+    if not reader.message_count:
+        raise BagError(f'{reader.path}: empty bag (no messages): nothing to replay')
+    wanted = sorted(set(topics))
+    if wanted and not any(reader.counts.get(t) for t in wanted):
+        have = ', '.join(sorted(t for t, n in reader.counts.items() if n)) or 'none'
+        raise BagError(
+            f'{reader.path}: none of the replayed topics ({", ".join(wanted)}) has a message '
+            f'(the bag has: {have})'
+        )
 
 
 _DRAWING: list = []  # the stages and directory a drawing process draws from (forked copy)
@@ -821,15 +842,18 @@ def write_report(
     stages: Sequence[Stage],
     *,
     parallel: bool = True,
+    shown_as: str | Path | None = None,
 ) -> Path:
     """Write ``summary.json``, the stages' PNGs and ``index.html`` into ``directory``.
 
-    With ``parallel`` the figures are drawn by one forked process per core.
+    With ``parallel`` the figures are drawn by one forked process per core. ``shown_as`` is
+    the report's final directory when ``directory`` is the temporary it is built in (what
+    the summary names); :func:`replay` builds it so, atomically.
     """
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     images = [name for names in _figures(stages, directory, parallel) for name in names]
-    summary['report'] = {'directory': str(directory), 'images': images}
+    summary['report'] = {'directory': str(shown_as or directory), 'images': images}
     (directory / 'summary.json').write_text(json.dumps(_plain(summary), indent=2))
     esc = html.escape
     damage = summary.get('damage')

@@ -13,6 +13,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from motorace import atomic
+
 NAME = 'battery'
 HELP = 'fit cell parameters from pulse tests, simulate a cycle, compare cell models'
 
@@ -68,7 +70,9 @@ def _fit(args: argparse.Namespace) -> dict[str, Any]:
 
     result = fit_pulse_test([read_pulse_csv(path) for path in args.pulse])
     if args.out:
-        with open(args.out, 'w', encoding='utf-8') as fh:
+        from motorace.atomic import open_atomic
+
+        with open_atomic(args.out, 'w', encoding='utf-8') as fh:
             fh.write(f'# fitted by motorace battery fit from {", ".join(args.pulse)}\n')
             yaml.safe_dump({k: result[k] for k in _CELL_KEYS}, fh, sort_keys=False)
     return {'files': args.pulse, 'pulses_found': len(result['pulses']), **result}
@@ -204,7 +208,7 @@ def _plot(path: str, sims: dict, data) -> None:
     ax_t.set_xlabel('time [s]')
     ax_v.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    atomic.savefig(fig, path, dpi=120)
     plt.close(fig)
 
 

@@ -12,10 +12,14 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from motorace import atomic
+
 NAME = 'diagnose'
 HELP = 'residuals of the model against a log, candidate causes, held-out gain'
 
 __all__ = ['HELP', 'NAME', 'add_arguments', 'render', 'run']
+
+_REPORT = 'diagnosis.json'
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -127,7 +131,6 @@ def _write_extended(vehicle, selected, path: Path) -> dict[str, Any]:
 
     from motorace.config import as_dict
     from motorace.diagnosis.causes import by_name
-    from motorace.errors import DataError
 
     extended, written, elsewhere = vehicle, {}, {}
     for fit in selected:
@@ -140,18 +143,17 @@ def _write_extended(vehicle, selected, path: Path) -> dict[str, Any]:
             extended, written[fit.cause] = new, value
     data = as_dict(extended)
     data['description'] = f'{vehicle.description}; extended by motorace diagnose: {written}'
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with path.open('w', encoding='utf-8') as fh:
-            fh.write(f'# {vehicle.name} extended by motorace diagnose\n')
-            yaml.safe_dump(data, fh, sort_keys=False, allow_unicode=True)
-    except OSError as exc:
-        raise DataError(f'{path}: cannot write: {exc.strerror or exc}') from exc
+    with atomic.open_atomic(path, 'w', encoding='utf-8') as fh:
+        fh.write(f'# {vehicle.name} extended by motorace diagnose\n')
+        yaml.safe_dump(data, fh, sort_keys=False, allow_unicode=True)
     return {'file': str(path), 'included': written, 'not_in_vehicle_file': elsewhere}
 
 
 def _report(vehicle, log, result, folder: Path, out: dict[str, Any]) -> dict[str, Any]:
-    """One PNG per channel (residual before and after, split marked) and the JSON."""
+    """One PNG per channel (residual before and after, split marked) and the JSON.
+
+    The folder is built in a hidden sibling and renamed when complete (atomic).
+    """
     import json
 
     import matplotlib
@@ -161,39 +163,34 @@ def _report(vehicle, log, result, folder: Path, out: dict[str, Any]) -> dict[str
 
     from motorace.diagnosis.causes import nominal_effects
     from motorace.diagnosis.channels import CHANNELS, Context, predict
-    from motorace.errors import DataError
 
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise DataError(f'{folder}: cannot create: {exc.strerror or exc}') from exc
     ctx = Context(vehicle, log, result.track)
     before = predict(ctx, nominal_effects(vehicle))
     after = predict(ctx, result.effects)
     files = []
     lap = ctx.lap_position if result.track is not None else None
-    for name, pred in before.items():
-        rows = 1 if lap is None else 2
-        fig, axes = plt.subplots(rows, 1, figsize=(10, 3.5 * rows), squeeze=False)
-        ax = axes[0, 0]
-        for label, p in (('nominal', pred), ('extended', after[name])):
-            m = p.mask
-            ax.plot(log.t_s[m], p.residual[m], '.', ms=2, label=label)
+    with atomic.replacing(folder, directory=True, marker=_REPORT) as building:
+        for name, pred in before.items():
+            rows = 1 if lap is None else 2
+            fig, axes = plt.subplots(rows, 1, figsize=(10, 3.5 * rows), squeeze=False)
+            ax = axes[0, 0]
+            for label, p in (('nominal', pred), ('extended', after[name])):
+                m = p.mask
+                ax.plot(log.t_s[m], p.residual[m], '.', ms=2, label=label)
+                if lap is not None:
+                    axes[1, 0].plot(lap[m], p.residual[m], '.', ms=2, label=label)
+            ax.axvline(result.split_s, color='k', lw=1, ls='--', label='fit | held-out')
+            ax.set_xlabel('time, s')
+            ax.legend(loc='upper right')
             if lap is not None:
-                axes[1, 0].plot(lap[m], p.residual[m], '.', ms=2, label=label)
-        ax.axvline(result.split_s, color='k', lw=1, ls='--', label='fit | held-out')
-        ax.set_xlabel('time, s')
-        ax.legend(loc='upper right')
-        if lap is not None:
-            axes[1, 0].set_xlabel('distance along the lap, m (all laps)')
-        for a in axes[:, 0]:
-            a.set_ylabel(f'{name} residual, {CHANNELS[name].unit}')
-        fig.tight_layout()
-        path = folder / f'residual_{name}.png'
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
-        files.append(str(path))
-    (folder / 'diagnosis.json').write_text(json.dumps(out, indent=1), encoding='utf-8')
+                axes[1, 0].set_xlabel('distance along the lap, m (all laps)')
+            for a in axes[:, 0]:
+                a.set_ylabel(f'{name} residual, {CHANNELS[name].unit}')
+            fig.tight_layout()
+            fig.savefig(building / f'residual_{name}.png', dpi=100)
+            plt.close(fig)
+            files.append(str(folder / f'residual_{name}.png'))
+        (building / _REPORT).write_text(json.dumps(out, indent=1), encoding='utf-8')
     return {'folder': str(folder), 'plots': files}
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from motorace import atomic
 from motorace.errors import UsageError
 
 NAME = 'envelope'
@@ -81,7 +82,7 @@ def _plot(vehicle: Any, path: str) -> None:
     ax.grid(True, lw=0.3)
     ax.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    atomic.savefig(fig, path, dpi=120)
     plt.close(fig)
 
 

@@ -7,6 +7,7 @@ import re
 from pathlib import Path
 from typing import Any
 
+from motorace import atomic
 from motorace.commands.track import add_track_arguments, track_from_args
 from motorace.errors import UsageError
 
@@ -180,7 +181,7 @@ def _plot(plan: Any, track: Any, path: str) -> None:
         f'peak {r.max_cell_temp_c:.1f} °C'
     )
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic.savefig(fig, path, dpi=110)
     plt.close(fig)
 
 

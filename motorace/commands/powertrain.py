@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from motorace import atomic
+
 NAME = 'powertrain'
 HELP = 'full-load torque and wheel power vs motor speed, field-weakening knee, efficiency map'
 
@@ -79,8 +81,6 @@ def _plot(drive: Any, v_dc: float, t_c: float, curve: dict[str, Any], path: str)
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from motorace.errors import UsageError
-
     rpm = np.linspace(1.0, drive.vehicle.motor.max_speed_rpm, _MAP_SPEEDS)
     env = drive.operating_point(rpm, 1e4, v_dc, t_c).torque_nm
     frac = np.linspace(0.02, 1.0, _MAP_TORQUES)[:, None]
@@ -103,9 +103,7 @@ def _plot(drive: Any, v_dc: float, t_c: float, curve: dict[str, Any], path: str)
     ax3.set_ylabel('torque [N·m]')
     fig.tight_layout()
     try:
-        fig.savefig(path, dpi=110)
-    except OSError as exc:
-        raise UsageError(f'{path}: cannot write plot: {exc.strerror or exc}') from exc
+        atomic.savefig(fig, path, dpi=110)
     finally:
         plt.close(fig)
     return path

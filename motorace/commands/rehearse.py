@@ -6,11 +6,16 @@ at ``--rate`` × real time, publishes the input topics and ``/clock`` and obeys
 ``/strategy/torque_limit``. The planner gets the per-lap energy target
 ``initial SOC × pack energy × terminal share × (1 − reserve) / laps`` (the terminal share
 of the stored energy, from a flat-out lap) and the pack's temperature limit. The
-bike waits at the start line for the planner's first plan. Every topic is recorded into ``--out``
-(receive time = sim time); at the end the replay report is written (:mod:`motorace.replay`)
-and the laps are printed with their time, energy and peak temperature, checked against the
-energy and temperature limits. ``--unlimited`` leaves the planner out (a rider without
-limits), for comparison.
+bike waits at the start line for the planner's first plan. Every topic is recorded into
+``--out`` (receive time = sim time); at the end the replay report is written into
+``--report`` (:mod:`motorace.replay`) and the laps are printed with their time, energy and
+peak temperature, checked against the energy and temperature limits. Outputs go only where
+asked: with neither ``--out`` nor ``--report``, both go into a new run directory
+``rehearsal_YYYY_MM_DD-HH_MM_SS/`` (``rehearsal.mcap``, ``report/``; as ``ros2 bag record``
+names its bags), printed when the rehearsal starts; with only one of them, only that one is
+written. Both are written atomically: Ctrl-C stops the nodes, discards the recording and
+exits 130, leaving no bag or report (and no empty run directory). ``--unlimited`` leaves
+the planner out (a rider without limits), for comparison.
 
 The topics carry motor torque limits only, while the ``temperature`` and ``combined``
 strategies (thesis 7.1.2) also set per-straight speed limits and a global power cap. By
@@ -22,8 +27,10 @@ limit`` obeys the live ``/strategy/torque_limit`` alone.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -73,8 +80,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         'its pipeline lag scales with --rate)',
     )
     parser.add_argument('--unlimited', action='store_true', help='no planner: ride flat out')
-    parser.add_argument('--out', default='rehearsal.mcap', help='bag of every topic')
-    parser.add_argument('--report', default='rehearsal-report', help='replay report directory')
+    parser.add_argument(
+        '--out', help='bag of every topic (default: in a new run directory, see --report)'
+    )
+    parser.add_argument(
+        '--report',
+        help='replay report directory (with neither --out nor --report: both go into a new '
+        'run directory rehearsal_<date>-<time>/)',
+    )
     parser.add_argument('--force', action='store_true', help='overwrite an existing --out')
     parser.add_argument(
         '--timeout', type=float, help='wall seconds before giving up (default: 3 × race + 300)'
@@ -95,8 +108,6 @@ def _check(args: argparse.Namespace) -> None:
         raise UsageError(f'--imu-rate {args.imu_rate}: must be in [10, 1000] Hz')
     if not 0.0 <= args.reserve < 0.5:
         raise UsageError(f'--reserve {args.reserve}: must be in [0, 0.5)')
-    if Path(args.out).exists() and not args.force:
-        raise UsageError(f'--out {args.out}: exists already (use --force)')
     parse_effects(args.effect)
 
 
@@ -132,9 +143,65 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     vehicle = load_vehicle(args.vehicle)
     track = load_track(args.track)
     energy = _energy_target(args, vehicle, track)
+    nodes = [n for n in PIPELINE if not (args.unlimited and n == 'deployment_planner')]
+    bindir = Path(sys.executable).parent
+    race_wall = args.laps * track.length_m / 40.0 / args.rate
+    timeout = args.timeout or 3.0 * race_wall + 300.0
+    procs: dict[str, subprocess.Popen] = {}
+    timed_out = False
+    topics = {**TOPICS, **LIVE_TOPICS}
+    with contextlib.ExitStack() as stack:
+        work = Path(tempfile.mkdtemp(prefix='rehearse-'))
+        stack.callback(shutil.rmtree, work, ignore_errors=True)
+        args = _outputs(args, work, stack)
+        node_args, bike_args = _ros_args(args, energy, work)
+        with recording(args.bag, topics, name='rehearsal', overwrite=args.force) as recorder:
+            try:
+                for name in nodes:
+                    procs[name] = subprocess.Popen([str(bindir / name), *node_args])
+                time.sleep(1.0)
+                bike = [str(bindir / 'virtual_bike'), *bike_args]
+                procs['virtual_bike'] = subprocess.Popen(bike)
+                end = time.monotonic() + timeout
+                while procs['virtual_bike'].poll() is None:
+                    if time.monotonic() > end:
+                        timed_out = True
+                        break
+                    time.sleep(0.2)
+            finally:  # Ctrl-C: the nodes stopped, the recording discarded, exit 130
+                stop_processes(procs)
+        summary_path = work / 'summary.json'
+        return _result(args, vehicle, track, summary_path, procs, recorder.count, timed_out)
+
+
+def _outputs(
+    args: argparse.Namespace, work: Path, stack: contextlib.ExitStack
+) -> argparse.Namespace:
+    """``args`` with where the bag and report go: as asked, or into a new run directory.
+
+    ``bag`` is the recording: ``--out``, or a temporary file when only ``--report`` is
+    asked for. The run directory is removed again if the rehearsal leaves nothing in it.
+    """
+    out, report = args.out, args.report
+    if out is None and report is None:
+        run_dir = Path(time.strftime('rehearsal_%Y_%m_%d-%H_%M_%S'))
+        run_dir.mkdir()
+        stack.callback(_remove_if_empty, run_dir)
+        out, report = run_dir / 'rehearsal.mcap', run_dir / 'report'
+        print(f'motorace rehearse: writing {out} and {report}/', file=sys.stderr, flush=True)
+    bag = Path(out) if out is not None else work / 'rehearsal.mcap'
+    return argparse.Namespace(**{**vars(args), 'out': out, 'report': report, 'bag': bag})
+
+
+def _remove_if_empty(directory: Path) -> None:
+    with contextlib.suppress(OSError):
+        directory.rmdir()
+
+
+def _ros_args(args: argparse.Namespace, energy: float, work: Path) -> tuple[list, list]:
+    """The ``--ros-args`` of the pipeline nodes and of the virtual bike."""
     imu_hz = args.imu_rate or min(400.0, max(50.0, 800.0 / args.rate))
     bms_hz = min(50.0, max(10.0, 400.0 / args.rate))  # BMS/motor: ≤ 400 messages per wall s
-    work = Path(tempfile.mkdtemp(prefix='rehearse-'))
     summary_path = work / 'summary.json'
     plan_file = work / 'plan.yaml'
     common = [
@@ -144,7 +211,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         '-p', f'initial_soc:={float(args.soc)}',
         '-p', f'initial_cell_temp_c:={float(args.cell_temp)}',
     ]  # fmt: skip
-    nodes = [n for n in PIPELINE if not (args.unlimited and n == 'deployment_planner')]
     node_args = [
         *common,
         '-p', 'use_sim_time:=true',
@@ -168,29 +234,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         '-p', f'plan_file:={plan_file if args.obey == "plan" else ""}',
         '-p', f'imu_rate_hz:={imu_hz}',
     ]  # fmt: skip
-    bindir = Path(sys.executable).parent
-    race_wall = args.laps * track.length_m / 40.0 / args.rate
-    timeout = args.timeout or 3.0 * race_wall + 300.0
-    procs: dict[str, subprocess.Popen] = {}
-    timed_out = False
-    topics = {**TOPICS, **LIVE_TOPICS}
-    with recording(args.out, topics, name='rehearsal', overwrite=args.force) as recorder:
-        try:
-            for name in nodes:
-                procs[name] = subprocess.Popen([str(bindir / name), *node_args])
-            time.sleep(1.0)
-            procs['virtual_bike'] = subprocess.Popen([str(bindir / 'virtual_bike'), *bike_args])
-            end = time.monotonic() + timeout
-            while procs['virtual_bike'].poll() is None:
-                if time.monotonic() > end:
-                    timed_out = True
-                    break
-                time.sleep(0.2)
-        except KeyboardInterrupt:
-            timed_out = True
-        finally:
-            stop_processes(procs)
-    return _result(args, vehicle, track, summary_path, procs, recorder.count, timed_out)
+    return node_args, bike_args
 
 
 def _result(args, vehicle, track, summary_path, procs, recorded, timed_out) -> dict[str, Any]:
@@ -208,13 +252,14 @@ def _result(args, vehicle, track, summary_path, procs, recorded, timed_out) -> d
     t_max = vehicle.battery.max_cell_temperature_c
     final_soc = laps[-1]['end_soc'] if laps else math.nan
     peak = max((row['peak_cell_temp_c'] for row in laps), default=math.nan)
-    report = replay(
-        args.out,
-        report=args.report,
-        stages=[make() for make in STAGES.values()],
-        progress=False,
-        context={'vehicle': args.vehicle, 'track': args.track, 'rehearsal': True},
-    )
+    if args.report is not None:
+        replay(
+            args.bag,
+            report=args.report,
+            stages=[make() for make in STAGES.values()],
+            progress=False,
+            context={'vehicle': args.vehicle, 'track': args.track, 'rehearsal': True},
+        )
     return {
         'vehicle': vehicle.name,
         'track': track.name,
@@ -232,8 +277,8 @@ def _result(args, vehicle, track, summary_path, procs, recorded, timed_out) -> d
         'replans': bike['replans'],
         'messages_recorded': recorded,
         'exit_codes': codes,
-        'out': str(args.out),
-        'report': report.get('report', {}).get('directory', args.report),
+        'out': None if args.out is None else str(args.out),
+        'report': None if args.report is None else str(args.report),
     }
 
 
@@ -253,5 +298,8 @@ def render(result: dict[str, Any]) -> str:
         f'of {result["max_cell_temp_c"]:.0f} ({"ok" if ok["temperature"] else "OVERHEATED"})'
     )
     lines.append(f'limits received {result["limits_received"]}, re-plans {result["replans"]}')
-    lines.append(f'bag: {result["out"]}  report: {result["report"]}/index.html')
+    if result['out']:
+        lines.append(f'bag: {result["out"]}')
+    if result['report']:
+        lines.append(f'report: {result["report"]}/index.html')
     return '\n'.join(lines)

@@ -7,6 +7,7 @@ import csv
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from motorace import atomic
 from motorace.commands.track import add_track_arguments, track_from_args
 
 if TYPE_CHECKING:
@@ -145,7 +146,7 @@ def _plot(result: Any, track: Any, path: str) -> None:
         f'{result.energy_kwh:.2f} kWh ({result.mode} mode)'
     )
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic.savefig(fig, path, dpi=110)
     plt.close(fig)
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from motorace import atomic
+
 NAME = 'stability'
 HELP = 'linear stability modes (capsize, weave, wobble) of the Sharp 1971 model vs speed'
 _SUMMARY_POINTS = 691  # key speeds are found on this grid (0.1 m/s over 1-70 m/s)
@@ -116,11 +118,7 @@ def _plot(table, reference, args: argparse.Namespace, path: str) -> None:
     ax_re.legend(fontsize=7)
     fig.tight_layout()
     try:
-        fig.savefig(path, dpi=120)
-    except OSError as exc:
-        from motorace.errors import UsageError
-
-        raise UsageError(f'{path}: cannot write plot: {exc.strerror or exc}') from exc
+        atomic.savefig(fig, path, dpi=120)
     finally:
         plt.close(fig)
 

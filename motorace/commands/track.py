@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from motorace import atomic
+
 NAME = 'track'
 HELP = 'list courses and show a processed track (length, curvature, elevation, repairs)'
 
@@ -97,7 +99,7 @@ def _plot(track: Any, path: str) -> None:
     ax_z.plot(s_km, track.elevation_m, lw=0.8)
     ax_z.set(xlabel='distance [km]', ylabel='elevation [m]')
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic.savefig(fig, path, dpi=110)
     plt.close(fig)
 
 

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from motorace.atomic import open_atomic
 from motorace.diagnosis.log import DiagLog, load_log
 from motorace.errors import DataError
 
@@ -265,12 +266,9 @@ def fit_emoto_vehicle(
         battery=fitted,
     )
     out = Path(out_path)
-    try:
-        with out.open('w', encoding='utf-8') as fh:
-            fh.write(f'# eMoto bike, fitted from {Path(log_path).name} by motorace diagnose\n')
-            yaml.safe_dump(as_dict(vehicle), fh, sort_keys=False, allow_unicode=True)
-    except OSError as exc:
-        raise DataError(f'{out}: cannot write: {exc.strerror or exc}') from exc
+    with open_atomic(out, 'w', encoding='utf-8') as fh:
+        fh.write(f'# eMoto bike, fitted from {Path(log_path).name} by motorace diagnose\n')
+        yaml.safe_dump(as_dict(vehicle), fh, sort_keys=False, allow_unicode=True)
     return {
         'vehicle_file': str(out),
         'summary': {

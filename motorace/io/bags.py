@@ -33,7 +33,6 @@ import io
 import itertools
 import math
 import operator
-import shutil
 import struct
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -733,7 +732,12 @@ class BagWriter:
     storage
         Storage plugin for a directory target.
     overwrite
-        Replace an existing target.
+        Replace an existing target (only once the new bag is complete).
+
+    The bag is written into a hidden temporary sibling (:mod:`motorace.atomic`) and renamed
+    over ``path`` by :meth:`close`, after it is flushed to disk. Leaving the ``with`` block
+    by an exception (Ctrl-C included), or :meth:`abort`, discards it: ``path`` then either
+    does not exist or still holds what it held before, never a partial bag.
     """
 
     def __init__(
@@ -741,22 +745,28 @@ class BagWriter:
     ) -> None:
         from rosbags.rosbag2 import StoragePlugin, Writer
 
+        from motorace.atomic import replacing
+
         self.path = Path(path)
         suffix = self.path.suffix
         self._single = suffix in ('.mcap', '.db3')
         if self._single:
             storage = 'mcap' if suffix == '.mcap' else 'sqlite3'
-        if self.path.exists():
-            if not overwrite:
-                raise BagError(f'{self.path}: exists already (not overwriting)')
-            _remove(self.path)
-        bag_dir = self.path.with_name(self.path.name + '.partial') if self._single else self.path
-        if bag_dir.exists():
-            _remove(bag_dir)
+        if self.path.exists() and not overwrite:
+            raise BagError(f'{self.path}: exists already (not overwriting; use --force)')
+        self._writer: Any = None
+        self._target = replacing(
+            self.path, directory=not self._single, overwrite=overwrite, marker='metadata.yaml'
+        )
+        self._built = self._target.__enter__()
+        self._dir = self._built.parent / '.bag'  # rosbags writes a new directory
         plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
-        self._dir = bag_dir
-        self._writer = Writer(bag_dir, version=9, storage_plugin=plugin)
-        self._writer.open()
+        try:
+            self._writer = Writer(self._dir, version=9, storage_plugin=plugin)
+            self._writer.open()
+        except BaseException as exc:
+            self._discard(exc)
+            raise
         self._conns: dict[str, Any] = {}
         self._ids: dict[tuple[str, str], int] = {}  # (topic, type) -> connection id
         self._mcap = _bulk_mcap(self._writer)
@@ -766,7 +776,10 @@ class BagWriter:
         return self
 
     def __exit__(self, exc_type: object, *exc: object) -> None:
-        self.close()
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
 
     def connection(self, topic: str, msgtype: str) -> Any:
         """The connection of ``topic``, added on first use."""
@@ -845,15 +858,37 @@ class BagWriter:
         self.count += len(ids)
 
     def close(self) -> None:
-        """Finish the bag (writes index, summary, metadata)."""
+        """Finish the bag (index, summary, metadata), flush it and put it under ``path``."""
         if self._writer is None:
             return
-        self._writer.close()
-        self._writer = None
-        if self._single:
-            files = _storage_files(self._dir)
-            files[0].replace(self.path)
-            _remove(self._dir)
+        try:
+            self._writer.close()
+            self._writer = None
+            if self._single:
+                _storage_files(self._dir)[0].rename(self._built)
+            else:
+                self._built.rmdir()
+                self._dir.rename(self._built)
+        except BaseException as exc:
+            self._discard(exc)
+            raise
+        self._target.__exit__(None, None, None)
+
+    def abort(self) -> None:
+        """Discard the bag being written: ``path`` is left as it was."""
+        if self._writer is not None:
+            self._discard(_AbortedError())
+
+    def _discard(self, exc: BaseException) -> None:
+        writer, self._writer = self._writer, None
+        if writer is not None:
+            with contextlib.suppress(Exception):
+                writer.close()
+        self._target.__exit__(type(exc), exc, exc.__traceback__)
+
+
+class _AbortedError(Exception):
+    """Why a bag was discarded by :meth:`BagWriter.abort`."""
 
 
 _MSG_RECORD = struct.Struct('<BQHIQQ')  # opcode, length, channel, sequence, log/publish time
@@ -921,13 +956,6 @@ def write_bag(
             writer.write(topic, msg, log_time)
             counts[topic] = counts.get(topic, 0) + 1
     return counts
-
-
-def _remove(path: Path) -> None:
-    if path.is_dir():
-        shutil.rmtree(path)
-    else:
-        path.unlink()
 
 
 # --------------------------------------------------------------------------- builders

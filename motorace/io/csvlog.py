@@ -278,6 +278,12 @@ def read_csv_log(path: str | Path, logmap: LogMap) -> CsvImport:
         out.extend(_row_messages(logmap.topics, row, t, rejected))
     if not times:
         raise DataError(f'{path}: no data rows after the header')
+    if not out:
+        reasons = ', '.join(f'{k} {v}' for k, v in rejected.most_common(3))
+        raise DataError(
+            f'{path}: no row gave a message (rejected: {reasons}); expected a logger CSV '
+            'with the columns of the --map'
+        )
     out.sort(key=lambda item: item[2])
     return CsvImport(
         source=str(path),

@@ -323,6 +323,11 @@ def read_emoto(path: str | Path) -> EmotoImport:
         else:
             _bms(state, rid, values, t)
     _motor_states(state)
+    if not state.out:
+        raise DataError(
+            f'{path}: no eMoto record decoded (rejected: {_counts(state.rejected)}); '
+            'expected an eMoto data-logger text file (CAN id, susp or $GPGGA lines)'
+        )
     state.out.sort(key=lambda item: item[2])
     return EmotoImport(
         source=str(path),
@@ -333,6 +338,12 @@ def read_emoto(path: str | Path) -> EmotoImport:
         reordered=reordered,
         duration_s=(records[-1][0] - records[0][0]) / 1e3,
     )
+
+
+def _counts(counter: dict[str, int]) -> str:
+    """``a 3, b 1``: the largest counts first."""
+    top = sorted(counter.items(), key=lambda kv: -kv[1])
+    return ', '.join(f'{k} {v}' for k, v in top) or 'none'
 
 
 def import_emoto(

@@ -42,6 +42,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from motorace.atomic import open_atomic, write_text
 from motorace.errors import DataError, ModelError
 from motorace.model.battery import Pack, PackState
 from motorace.model.chassis import effective_mass, normal_loads
@@ -274,24 +275,18 @@ class LapResult:
         """Write the trace, one row per point, with a header."""
         cols = self.arrays()
         names = list(cols)
-        try:
-            with Path(path).open('w', newline='', encoding='utf-8') as fh:
-                writer = csv.writer(fh)
-                writer.writerow(names)
-                numeric = np.column_stack([cols[n] for n in names[:-1]])
-                for row, label in zip(numeric, cols['limit'], strict=True):
-                    writer.writerow([f'{x:.6g}' for x in row] + [label])
-        except OSError as exc:
-            raise DataError(f'{path}: cannot write: {exc.strerror or exc}') from exc
+        numeric = np.column_stack([cols[n] for n in names[:-1]])
+        with open_atomic(path, 'w', newline='', encoding='utf-8') as fh:
+            writer = csv.writer(fh)
+            writer.writerow(names)
+            for row, label in zip(numeric, cols['limit'], strict=True):
+                writer.writerow([f'{x:.6g}' for x in row] + [label])
 
     def to_json(self, path: str | Path) -> None:
         """Write the summary and every column as JSON lists."""
         data = self.summary()
         data['trace'] = {k: v.tolist() for k, v in self.arrays().items()}
-        try:
-            Path(path).write_text(json.dumps(data), encoding='utf-8')
-        except OSError as exc:
-            raise DataError(f'{path}: cannot write: {exc.strerror or exc}') from exc
+        write_text(path, json.dumps(data))
 
 
 def lateral_speed_limit(ggv: GGV, curvature_1pm: ArrayLike, v_top_mps: float) -> Array:

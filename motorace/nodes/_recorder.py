@@ -2,7 +2,8 @@
 
 :func:`recording` starts rclpy, a sim-time node that writes every message of the given
 topics as received (CDR bytes, log time = its ``/clock``), spun on a daemon thread, and on
-exit shuts it all down and closes the bag. Stop the processes being recorded inside the
+exit shuts it all down and closes the bag (written atomically: an exception out of the
+block, Ctrl-C included, discards it). Stop the processes being recorded inside the
 ``with`` block, before it ends.
 """
 
@@ -54,6 +55,11 @@ def _recorder(writer: Any, topics: Mapping[str, str], name: str) -> Any:
     return Recorder()
 
 
+def _stop(executor: Any, recorder: Any) -> None:
+    executor.shutdown()
+    recorder.destroy_node()
+
+
 @contextmanager
 def recording(
     path: str | Path, topics: Mapping[str, str], *, name: str, overwrite: bool = False
@@ -76,10 +82,13 @@ def recording(
         threading.Thread(target=executor.spin, daemon=True).start()
         try:
             yield recorder
-        finally:
-            executor.shutdown()
-            recorder.destroy_node()
+        except BaseException:  # interrupted or failed: no bag under the name (atomic)
+            _stop(executor, recorder)
             with recorder.lock:
-                writer.close()
+                writer.abort()
+            raise
+        _stop(executor, recorder)
+        with recorder.lock:
+            writer.close()
     finally:
         rclpy.try_shutdown()

@@ -31,6 +31,7 @@ import numpy as np
 import yaml
 from numpy.typing import ArrayLike, NDArray
 
+from motorace.atomic import write_text
 from motorace.errors import ConfigError, DataError
 from motorace.model.vehicle import Vehicle
 
@@ -157,10 +158,7 @@ def write_limits(limits: Limits, path: str | Path) -> None:
         for g in segments
     )
     text = head + 'straights:' + (' []\n' if not segments else '\n' + rows)
-    try:
-        Path(path).write_text(text, encoding='utf-8')
-    except OSError as exc:
-        raise DataError(f'{path}: cannot write: {exc.strerror or exc}') from exc
+    write_text(path, text)
 
 
 def _number(src: str, key: str, value: Any, *, allow_none: bool = False) -> float | None:

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from motorace import atomic
 from motorace.errors import UsageError
 from motorace.sweep.grid import Axis
 from motorace.sweep.study import SweepTable
@@ -111,5 +112,5 @@ def plot_sweep(table: SweepTable, path: str | Path) -> None:
         f'{len(table.rows)} points, {table.errors} errors'
     )
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic.savefig(fig, path, dpi=110)
     plt.close(fig)

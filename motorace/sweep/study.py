@@ -12,8 +12,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from motorace.atomic import open_atomic
 from motorace.config import as_dict
-from motorace.errors import DataError, UsageError
+from motorace.errors import UsageError
 from motorace.sweep.cache import PointCache, code_version, digest
 from motorace.sweep.evaluate import METRICS, SweepContext, evaluate_point
 from motorace.sweep.executors import Executor, LocalExecutor, run_points
@@ -201,18 +202,15 @@ def write_table(table: SweepTable, path: str | Path) -> None:
         The file cannot be written.
     """
     path = Path(path)
-    fmt = table_format(path)
-    try:
-        if fmt == 'parquet':
-            import pyarrow as pa
-            import pyarrow.parquet as pq
+    if table_format(path) == 'parquet':
+        import pyarrow as pa
+        import pyarrow.parquet as pq
 
-            pq.write_table(pa.Table.from_pylist(list(table.rows)), path)
-            return
-        with path.open('w', newline='', encoding='utf-8') as fh:
-            writer = csv.writer(fh)
-            writer.writerow(table.columns)
-            for row in table.rows:
-                writer.writerow([_cell(row[c]) for c in table.columns])
-    except OSError as exc:
-        raise DataError(f'{path}: cannot write: {exc.strerror or exc}') from exc
+        with open_atomic(path, 'wb') as fh:
+            pq.write_table(pa.Table.from_pylist(list(table.rows)), fh)
+        return
+    with open_atomic(path, 'w', newline='', encoding='utf-8') as fh:
+        writer = csv.writer(fh)
+        writer.writerow(table.columns)
+        for row in table.rows:
+            writer.writerow([_cell(row[c]) for c in table.columns])

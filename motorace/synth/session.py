@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.ndimage import gaussian_filter1d
 
+from motorace.atomic import write_text
 from motorace.config import as_dict, param
 from motorace.errors import DataError, ModelError
 from motorace.io.bags import BagWriter
@@ -334,9 +335,6 @@ def synth_session(
             'initial_accel_bias_mps2': synth.initial_accel_bias.tolist(),
             'truth': truth_table(traj),
         }
-        try:
-            Path(truth).write_text(json.dumps(data), encoding='utf-8')
-        except OSError as exc:
-            raise DataError(f'{truth}: cannot write: {exc.strerror or exc}') from exc
+        write_text(truth, json.dumps(data))
         summary['truth'] = str(truth)
     return summary

@@ -625,6 +625,7 @@ def _remote_main(
     report: Any,
 ) -> None:
     """The worker of :class:`_Remote`: windows, finish, summaries, then figures."""
+    _ignore_interrupts()
     try:
         seen = [{t: len(r) for t, r in bus.records.items()} for bus in buses]
 
@@ -814,6 +815,13 @@ def _draw(i: int) -> list[str]:
     return stages[i].figures(directory)
 
 
+def _ignore_interrupts() -> None:
+    """In a forked worker: Ctrl-C is the main process's to handle (it stops the workers)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _figures(stages: Sequence[Stage], directory: Path, parallel: bool) -> list[list[str]]:
     """Each stage's PNGs, drawn by forked processes (one per core) when ``parallel``."""
     import multiprocessing
@@ -829,7 +837,8 @@ def _figures(stages: Sequence[Stage], directory: Path, parallel: bool) -> list[l
         _DRAWING[:] = [(stages, directory)]
         try:
             cores = len(os.sched_getaffinity(0))
-            with multiprocessing.get_context('fork').Pool(min(cores, len(mine))) as pool:
+            fork = multiprocessing.get_context('fork')
+            with fork.Pool(min(cores, len(mine)), initializer=_ignore_interrupts) as pool:
                 names = dict(zip(mine, pool.map(_draw, mine, chunksize=1), strict=True))
         finally:
             _DRAWING.clear()

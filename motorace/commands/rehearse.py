@@ -157,11 +157,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         node_args, bike_args = _ros_args(args, energy, work)
         with recording(args.bag, topics, name='rehearsal', overwrite=args.force) as recorder:
             try:
+                # own sessions: Ctrl-C reaches the nodes once, from stop_processes
                 for name in nodes:
-                    procs[name] = subprocess.Popen([str(bindir / name), *node_args])
+                    cmd = [str(bindir / name), *node_args]
+                    procs[name] = subprocess.Popen(cmd, start_new_session=True)
                 time.sleep(1.0)
                 bike = [str(bindir / 'virtual_bike'), *bike_args]
-                procs['virtual_bike'] = subprocess.Popen(bike)
+                procs['virtual_bike'] = subprocess.Popen(bike, start_new_session=True)
                 end = time.monotonic() + timeout
                 while procs['virtual_bike'].poll() is None:
                     if time.monotonic() > end:

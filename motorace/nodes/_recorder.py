@@ -70,10 +70,13 @@ def recording(
     """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
 
     from motorace.io.bags import BagWriter
 
-    rclpy.init(args=[f'motorace-{name}'])
+    # no rclpy signal handlers: Ctrl-C is a KeyboardInterrupt here, the context stays valid
+    # for the spinning thread until the block below shuts it down in order
+    rclpy.init(args=[f'motorace-{name}'], signal_handler_options=SignalHandlerOptions.NO)
     try:
         writer = BagWriter(path, overwrite=overwrite)
         recorder = _recorder(writer, topics, name)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import multiprocessing
+import os
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -108,8 +109,12 @@ class Executor(Protocol):
 
 
 def _init_worker(context: Any) -> None:
+    """A pool worker: the context; Ctrl-C ends it at once, quietly (the parent reports it)."""
+    import signal
+
     global _CONTEXT
     _CONTEXT = context
+    signal.signal(signal.SIGINT, lambda *_: os._exit(130))
 
 
 def _run_in_worker(evaluate: Evaluate, point: Any) -> Outcome:

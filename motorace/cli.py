@@ -112,7 +112,15 @@ def _os_error(exc: OSError) -> str | None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the CLI; returns the process exit code."""
+    """Run the CLI; returns the process exit code (130 and one line when interrupted)."""
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # at any point: parsing, the command, printing its result
+        print('motorace: interrupted', file=sys.stderr)
+        return 130
+
+
+def _main(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     run = getattr(args, '_run', None)
@@ -125,9 +133,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except MotoraceError as exc:
         print(f'motorace: error: {exc}', file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print('motorace: interrupted', file=sys.stderr)
-        return 130
     except OSError as exc:
         line = _os_error(exc)
         if line is None:

@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from motorace import atomic
 from motorace.errors import MotoraceError, UsageError
 from motorace.estimation.live import PREDICTION_FIELDS, PROGRESS_FIELDS, BatteryCore, TelemetryCore
 from motorace.frames import quaternion_rpy
@@ -897,10 +898,7 @@ class PlannerStage(_LapStage):
                     self.plan_cached = False
         plan = make_plan(s.vehicle, s.track, **args)
         if path is not None:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix('.tmp')
-            tmp.write_bytes(pickle.dumps(plan))
-            tmp.replace(path)
+            atomic.write_bytes(path, pickle.dumps(plan))  # concurrent replays: one wins
         return plan
 
     def _compute(self, window: Any, emit: Callable) -> None:

@@ -1,0 +1,292 @@
+"""Interrupted runs (issue 19): nothing truncated under an output's name, no input touched.
+
+``synth``, ``replay``, ``log import``, ``sweep`` and ``rehearse`` are stopped at seeded random
+points of their run, alternately by Ctrl-C (SIGINT to the process group, as a terminal sends
+it) and by ``kill -9`` of the CLI process. After each, every output is either absent or
+complete: a bag that reads without damage and (for the deterministic commands) with the
+message counts of an uninterrupted run, a truth JSON equal to it, a CSV with all its rows,
+whole PNGs, a report directory with its index, summary and every image. The inputs hash
+the same before and after. A Ctrl-C exits 130 with ``motorace: interrupted`` as its last
+line, no traceback of the CLI and no hidden temporary left behind.
+
+``MOTORACE_INTERRUPT_POINTS`` (default 20) sets the points per command, two run at a time;
+``MOTORACE_CLI`` another ``motorace`` executable to try (e.g. an older install).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import functools
+import hashlib
+import json
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from motorace.atomic import PARTIAL_SUFFIX
+from motorace.io import bags
+from motorace.io.params import resolve
+
+pytestmark = pytest.mark.slow
+
+POINTS = int(os.environ.get('MOTORACE_INTERRUPT_POINTS', '20'))
+SEED = 19
+MOTORACE = os.environ.get('MOTORACE_CLI') or str(Path(sys.executable).parent / 'motorace')
+EMOTO = Path(__file__).parents[2] / 'motorace' / 'data' / 'emoto' / 'kiro_4.txt'
+STARTUP_S = 0.4  # the interpreter's own start-up: an interrupt there is not motorace's
+_PNG_END = b'IEND\xaeB`\x82'
+
+
+@dataclass(frozen=True)
+class Command:
+    """A command line (``{i}``: the inputs directory) run in a fresh directory, its outputs."""
+
+    name: str
+    line: str
+    outputs: tuple[str, ...]
+    deterministic: bool = True
+
+    def argv(self, inputs: Path) -> list[str]:
+        return self.line.format(i=inputs).split()
+
+
+COMMANDS = {
+    c.name: c
+    for c in (
+        Command('synth', 'synth --track assen --out s.mcap --truth t.json', ('s.mcap', 't.json')),
+        Command(
+            'replay',
+            'replay {i}/in.mcap --track assen --out r.mcap --report rep --no-progress '
+            '--plan-cache {i}/plans',
+            ('r.mcap', 'rep'),
+        ),
+        Command(
+            'log import', 'log import {i}/kiro_4.txt --format emoto --out k.mcap', ('k.mcap',)
+        ),
+        Command(
+            'sweep',
+            'sweep --vehicle tt2018 --track assen --vary mass_kg=300:320:3 --out sw.csv '
+            '--plot sw.png --no-cache --workers 2',
+            ('sw.csv', 'sw.png'),
+        ),
+        Command(
+            'rehearse',
+            'rehearse --track assen --laps 1 --rate 50 --out rh.mcap --report rep',
+            ('rh.mcap', 'rep'),
+            deterministic=False,
+        ),
+    )
+}
+
+
+def _digest(path: Path) -> str:
+    h = hashlib.sha256()
+    for file in sorted(path.rglob('*')) if path.is_dir() else [path]:
+        if file.is_file():
+            h.update(file.name.encode())
+            h.update(file.read_bytes())
+    return h.hexdigest()
+
+
+@pytest.fixture(scope='module')
+def inputs(tmp_path_factory) -> Path:
+    """The input log (a synthesised Assen lap) and a copy of an eMoto log."""
+    directory = tmp_path_factory.mktemp('inputs')
+    subprocess.run(
+        [MOTORACE, 'synth', '--track', 'assen', '--seed', '3', '--out', 'in.mcap'],
+        cwd=directory,
+        check=True,
+        capture_output=True,
+    )
+    shutil.copy(EMOTO, directory / 'kiro_4.txt')
+    return directory
+
+
+def _input_files(inputs: Path) -> list[Path]:
+    tracks = Path(__file__).parents[2] / 'motorace' / 'data' / 'tracks'
+    shipped = [resolve('vehicles', 'tt2018'), tracks / 'assen.json']
+    return [inputs / 'in.mcap', inputs / 'kiro_4.txt', *shipped]
+
+
+_SLOTS = threading.local()
+_NEXT_SLOT = iter(range(1_000))
+
+
+def _env(tag: str) -> dict[str, str]:
+    """The environment of one run: a tag to find its processes, a DDS domain per thread."""
+    if not hasattr(_SLOTS, 'slot'):
+        _SLOTS.slot = next(_NEXT_SLOT)
+    domain = 220 + (os.getpid() % 3) * 4 + _SLOTS.slot % 4  # apart from conftest's 100-219
+    return {**os.environ, 'MOTORACE_TEST_TAG': tag, 'ROS_DOMAIN_ID': str(domain)}
+
+
+def _kill_tagged(tag: str) -> None:
+    """SIGKILL every process of a run (nodes in their own sessions outlive a kill -9)."""
+    needle = f'MOTORACE_TEST_TAG={tag}'.encode()
+    for proc in Path('/proc').iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            if needle in (proc / 'environ').read_bytes().split(b'\0'):
+                os.kill(int(proc.name), signal.SIGKILL)
+        except (OSError, ProcessLookupError):
+            continue
+
+
+def _run(command: Command, inputs: Path, cwd: Path, kill: tuple[int, float] | None) -> dict:
+    """Run ``command`` in ``cwd``; with ``kill = (signal, after_s)`` stop it then."""
+    cwd.mkdir()
+    tag = uuid.uuid4().hex
+    start = time.monotonic()
+    proc = subprocess.Popen(
+        [MOTORACE, *command.argv(inputs)],
+        cwd=cwd,
+        env=_env(tag),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
+    signalled = False
+    try:
+        try:
+            _, err = proc.communicate(timeout=kill[1] if kill else 600)
+        except subprocess.TimeoutExpired:
+            signalled = True
+            if kill[0] == signal.SIGINT:
+                os.killpg(proc.pid, signal.SIGINT)
+            else:
+                proc.kill()
+            _, err = proc.communicate(timeout=120)
+    finally:
+        time.sleep(0.3 if signalled and kill[0] == signal.SIGKILL else 0.0)
+        _kill_tagged(tag)
+    return {
+        'rc': proc.returncode,
+        'stderr': err.decode(errors='replace'),
+        'signalled': signalled,
+        'wall_s': time.monotonic() - start,
+    }
+
+
+@functools.cache
+def _bag_state(path: Path) -> dict:
+    with bags.BagReader(path) as reader:
+        return {'damage': reader.damage, 'counts': dict(reader.counts)}
+
+
+def _png_ok(path: Path) -> bool:
+    data = path.read_bytes()
+    return data.startswith(b'\x89PNG\r\n\x1a\n') and data.endswith(_PNG_END)
+
+
+def _report_problem(path: Path, reference: Path) -> str | None:
+    if not (path / 'index.html').is_file():
+        return 'report without index.html'
+    summary = json.loads((path / 'summary.json').read_text())
+    for image in summary['report']['images']:
+        if not _png_ok(path / image):
+            return f'report image {image} not a whole PNG'
+    if sorted(p.name for p in path.iterdir()) != sorted(p.name for p in reference.iterdir()):
+        return 'report files differ from a complete run'
+    return None
+
+
+def _problem(path: Path, reference: Path, deterministic: bool) -> str | None:
+    """Why the output ``path`` is not a complete output (None: it is)."""
+    try:
+        if path.suffix == '.mcap':
+            state, full = _bag_state.__wrapped__(path), _bag_state(reference)
+            if state['damage'] is not None:
+                return f'damaged bag: {state["damage"]}'
+            if deterministic and state['counts'] != full['counts']:
+                return f'bag counts {state["counts"]} != {full["counts"]}'
+            if not sum(state['counts'].values()):
+                return 'empty bag'
+            return None
+        if path.is_dir():
+            return _report_problem(path, reference)
+        if path.suffix == '.png':
+            return None if _png_ok(path) else 'not a whole PNG'
+        if path.suffix == '.json':
+            return None if path.read_bytes() == reference.read_bytes() else 'JSON differs'
+        if path.suffix == '.csv':
+            lines, full = path.read_text().splitlines(), reference.read_text().splitlines()
+            same = len(lines) == len(full) and lines[0] == full[0]
+            return None if same else f'CSV of {len(lines)} lines, complete: {len(full)}'
+    except Exception as exc:  # unreadable: truncated
+        return f'unreadable: {exc!r}'
+    return f'no check for {path}'
+
+
+def _points(name: str, wall_s: float) -> list[tuple[int, float]]:
+    """Seeded kill points over the command's run, alternately SIGINT and SIGKILL."""
+    rng = random.Random(f'{SEED}:{name}')
+    signals = (signal.SIGINT, signal.SIGKILL)
+    return [(signals[k % 2], rng.uniform(0.05, 1.05 * wall_s)) for k in range(POINTS)]
+
+
+def _check(
+    command: Command, run: dict, cwd: Path, reference: Path, kill: tuple[int, float]
+) -> list[str]:
+    """What is wrong after one interrupted run (an empty list: nothing)."""
+    problems = []
+    for name in command.outputs:
+        path = cwd / name
+        if path.exists() and (why := _problem(path, reference / name, command.deterministic)):
+            problems.append(f'{name}: {why}')
+    left = [p.name for p in cwd.glob(f'.*{PARTIAL_SUFFIX}')]
+    if not run['signalled'] or kill[0] != signal.SIGINT:
+        return problems
+    lines = run['stderr'].strip().splitlines()
+    if run['rc'] != 130:
+        problems.append(f'Ctrl-C exit {run["rc"]}, not 130')
+    if kill[1] > STARTUP_S and (not lines or lines[-1] != 'motorace: interrupted'):
+        problems.append(f'Ctrl-C: last line {lines[-1:]}')
+    own = run['stderr'] if command.name != 'rehearse' else ''  # nodes print their own
+    if kill[1] > STARTUP_S and ('Traceback' in own or 'motorace/cli.py' in run['stderr']):
+        problems.append('Ctrl-C printed a traceback')
+    if left:
+        problems.append(f'Ctrl-C left temporaries {left}')
+    return problems
+
+
+@pytest.mark.parametrize('name', list(COMMANDS))
+def test_interrupts_leave_nothing_truncated_and_inputs_untouched(name, inputs, tmp_path):
+    command = COMMANDS[name]
+    before = {p: _digest(p) for p in _input_files(inputs)}
+    reference = tmp_path / 'complete'
+    full = _run(command, inputs, reference, None)
+    assert full['rc'] == 0, full['stderr'][-2000:]
+    for output in command.outputs:
+        assert _problem(reference / output, reference / output, True) is None
+
+    def one(point: tuple[int, tuple[int, float]]) -> tuple[tuple[int, float], dict, list[str]]:
+        k, kill = point
+        cwd = tmp_path / f'point{k:03d}'
+        run = _run(command, inputs, cwd, kill)
+        return kill, run, _check(command, run, cwd, reference, kill)
+
+    with concurrent.futures.ThreadPoolExecutor(2) as pool:
+        results = list(pool.map(one, enumerate(_points(name, full['wall_s']))))
+    outcomes: Counter[str] = Counter()
+    for (sig, _), run, _ in results:
+        kind = 'SIGINT' if sig == signal.SIGINT else 'SIGKILL'
+        outcomes[f'{kind} {"interrupted" if run["signalled"] else "finished first"}'] += 1
+    print(
+        f'\n{name}: {len(results)} points, complete run {full["wall_s"]:.1f} s: {dict(outcomes)}'
+    )
+    failures = [f'{sig.name} at {t:.2f} s: {p}' for (sig, t), _, p in results if p]
+    assert not failures, '\n'.join(failures)
+    assert {p: _digest(p) for p in before} == before
+    assert outcomes['SIGINT interrupted'] + outcomes['SIGKILL interrupted'] >= POINTS // 2

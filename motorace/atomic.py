@@ -197,18 +197,22 @@ def replacing(
         raise _write_error(target, exc) from exc
     built = work / target.name
     try:
-        if directory:
-            built.mkdir()
-        yield built
+        try:
+            if directory:
+                built.mkdir()
+            yield built
+        except OSError as exc:  # the block's own: only those on the temporary are ours
+            if str(exc.filename or '').startswith(str(work)):
+                raise _write_error(target, exc) from exc
+            raise
         if not built.exists():
             raise OutputError(f'{target}: nothing was written')
         _replaceable(target, directory, marker)  # it may have appeared meanwhile
-        _sync_tree(built)
-        _commit(built, target, work)
-    except OSError as exc:
-        if str(exc.filename or '').startswith(str(work)):
+        try:
+            _sync_tree(built)
+            _commit(built, target, work)
+        except OSError as exc:
             raise _write_error(target, exc) from exc
-        raise
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

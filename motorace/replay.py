@@ -41,7 +41,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from motorace import atomic
+from motorace import atomic, interrupts
 from motorace.errors import BagError, ModelError, UsageError
 from motorace.io import bags
 from motorace.replay_stages import (
@@ -545,7 +545,8 @@ class _Remote:
             args=(self._queue, work, self.buses, log, window_ns, report),
             daemon=True,
         )
-        self._proc.start()
+        with interrupts.forking():
+            self._proc.start()
         self.summaries: dict[int, dict[str, Any]] = {}
         self._names: dict[int, list[str]] | None = None
 
@@ -625,7 +626,7 @@ def _remote_main(
     report: Any,
 ) -> None:
     """The worker of :class:`_Remote`: windows, finish, summaries, then figures."""
-    _ignore_interrupts()
+    interrupts.worker_start()  # Ctrl-C is the main process's: it stops this worker
     try:
         seen = [{t: len(r) for t, r in bus.records.items()} for bus in buses]
 
@@ -815,13 +816,6 @@ def _draw(i: int) -> list[str]:
     return stages[i].figures(directory)
 
 
-def _ignore_interrupts() -> None:
-    """In a forked worker: Ctrl-C is the main process's to handle (it stops the workers)."""
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
 def _figures(stages: Sequence[Stage], directory: Path, parallel: bool) -> list[list[str]]:
     """Each stage's PNGs, drawn by forked processes (one per core) when ``parallel``."""
     import multiprocessing
@@ -838,7 +832,9 @@ def _figures(stages: Sequence[Stage], directory: Path, parallel: bool) -> list[l
         try:
             cores = len(os.sched_getaffinity(0))
             fork = multiprocessing.get_context('fork')
-            with fork.Pool(min(cores, len(mine)), initializer=_ignore_interrupts) as pool:
+            with interrupts.forking():
+                pool = fork.Pool(min(cores, len(mine)), initializer=interrupts.worker_start)
+            with pool:
                 names = dict(zip(mine, pool.map(_draw, mine, chunksize=1), strict=True))
         finally:
             _DRAWING.clear()

@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import concurrent.futures
 import multiprocessing
-import os
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol, TypeVar
 
+from motorace import interrupts
 from motorace.errors import MotoraceError, UsageError
 from motorace.sweep.cache import PointCache, code_version
 
@@ -110,11 +110,9 @@ class Executor(Protocol):
 
 def _init_worker(context: Any) -> None:
     """A pool worker: the context; Ctrl-C ends it at once, quietly (the parent reports it)."""
-    import signal
-
     global _CONTEXT
     _CONTEXT = context
-    signal.signal(signal.SIGINT, lambda *_: os._exit(130))
+    interrupts.worker_start(exit_code=130)
 
 
 def _run_in_worker(evaluate: Evaluate, point: Any) -> Outcome:
@@ -156,7 +154,10 @@ class LocalExecutor:
             initargs=(context,),
         )
         try:
-            futures = {pool.submit(_run_in_worker, evaluate, p): j for j, p in enumerate(points)}
+            with interrupts.forking():  # the workers start at the first submits
+                futures = {
+                    pool.submit(_run_in_worker, evaluate, p): j for j, p in enumerate(points)
+                }
             for future in concurrent.futures.as_completed(futures):
                 yield futures[future], _collect(future)
         finally:

@@ -16,6 +16,7 @@ line, no traceback of the CLI and no hidden temporary left behind.
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import functools
 import hashlib
 import json
@@ -131,52 +132,72 @@ def _env(tag: str) -> dict[str, str]:
     return {**os.environ, 'MOTORACE_TEST_TAG': tag, 'ROS_DOMAIN_ID': str(domain)}
 
 
-def _kill_tagged(tag: str) -> None:
-    """SIGKILL every process of a run (nodes in their own sessions outlive a kill -9)."""
+def _tagged(tag: str) -> list[int]:
+    """The live processes of a run (by the tag in their environment)."""
     needle = f'MOTORACE_TEST_TAG={tag}'.encode()
+    found = []
     for proc in Path('/proc').iterdir():
-        if not proc.name.isdigit():
+        if not proc.name.isdigit() or proc.name == str(os.getpid()):
             continue
         try:
-            if needle in (proc / 'environ').read_bytes().split(b'\0'):
-                os.kill(int(proc.name), signal.SIGKILL)
-        except (OSError, ProcessLookupError):
+            environ = (proc / 'environ').read_bytes().split(b'\0')
+            state = (proc / 'stat').read_text().rsplit(')', 1)[1].split()[0]
+        except OSError:  # gone meanwhile, or not ours to read
             continue
+        if needle in environ and state != 'Z':
+            found.append(int(proc.name))
+    return found
+
+
+def _kill_tagged(tag: str, grace_s: float) -> int:
+    """SIGKILL what of a run is still alive after ``grace_s``; how many there were."""
+    end = time.monotonic() + grace_s
+    while (left := _tagged(tag)) and time.monotonic() < end:
+        time.sleep(0.2)
+    for pid in left:
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
+    return len(left)
 
 
 def _run(command: Command, inputs: Path, cwd: Path, kill: tuple[int, float] | None) -> dict:
-    """Run ``command`` in ``cwd``; with ``kill = (signal, after_s)`` stop it then."""
+    """Run ``command`` in ``cwd``; with ``kill = (signal, after_s)`` stop it then.
+
+    ``left`` counts the processes of the run (forked workers, nodes) still alive 3 s after
+    the CLI process ended; they are killed then.
+    """
     cwd.mkdir()
     tag = uuid.uuid4().hex
     start = time.monotonic()
-    proc = subprocess.Popen(
-        [MOTORACE, *command.argv(inputs)],
-        cwd=cwd,
-        env=_env(tag),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        start_new_session=True,
-    )
-    signalled = False
-    try:
+    with (cwd.parent / f'{cwd.name}.stderr').open('w+b') as err:
+        proc = subprocess.Popen(
+            [MOTORACE, *command.argv(inputs)],
+            cwd=cwd,
+            env=_env(tag),
+            stdout=subprocess.DEVNULL,
+            stderr=err,
+            start_new_session=True,
+        )
+        signalled = False
         try:
-            _, err = proc.communicate(timeout=kill[1] if kill else 600)
+            proc.wait(timeout=kill[1] if kill else 600)
         except subprocess.TimeoutExpired:
             signalled = True
             if kill[0] == signal.SIGINT:
-                os.killpg(proc.pid, signal.SIGINT)
+                os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C
             else:
+                proc.kill()  # kill -9 of the CLI process alone
+            try:
+                proc.wait(timeout=120)
+            except subprocess.TimeoutExpired:
                 proc.kill()
-            _, err = proc.communicate(timeout=120)
-    finally:
-        time.sleep(0.3 if signalled and kill[0] == signal.SIGKILL else 0.0)
-        _kill_tagged(tag)
-    return {
-        'rc': proc.returncode,
-        'stderr': err.decode(errors='replace'),
-        'signalled': signalled,
-        'wall_s': time.monotonic() - start,
-    }
+                proc.wait()
+        wall = time.monotonic() - start
+        left = _kill_tagged(tag, 3.0 if signalled else 0.0)
+        err.seek(0)
+        text = err.read().decode(errors='replace')
+    return {'rc': proc.returncode, 'stderr': text, 'signalled': signalled, 'wall_s': wall,
+            'left': left}  # fmt: skip
 
 
 @functools.cache
@@ -248,16 +269,21 @@ def _check(
     left = [p.name for p in cwd.glob(f'.*{PARTIAL_SUFFIX}')]
     if not run['signalled'] or kill[0] != signal.SIGINT:
         return problems
-    lines = run['stderr'].strip().splitlines()
-    if run['rc'] != 130:
-        problems.append(f'Ctrl-C exit {run["rc"]}, not 130')
-    if kill[1] > STARTUP_S and (not lines or lines[-1] != 'motorace: interrupted'):
-        problems.append(f'Ctrl-C: last line {lines[-1:]}')
-    own = run['stderr'] if command.name != 'rehearse' else ''  # nodes print their own
-    if kill[1] > STARTUP_S and ('Traceback' in own or 'motorace/cli.py' in run['stderr']):
-        problems.append('Ctrl-C printed a traceback')
     if left:
         problems.append(f'Ctrl-C left temporaries {left}')
+    if run['left']:
+        problems.append(f'Ctrl-C left {run["left"]} processes running')
+    lines = run['stderr'].strip().splitlines()
+    done = all((cwd / name).exists() for name in command.outputs)
+    if kill[1] < STARTUP_S or (done and run['rc'] == -signal.SIGINT and not lines):
+        return problems  # in the interpreter's own start-up or exit: not motorace's code
+    if run['rc'] != 130:
+        problems.append(f'Ctrl-C exit {run["rc"]}, not 130')
+    if not lines or lines[-1] != 'motorace: interrupted':
+        problems.append(f'Ctrl-C: last line {lines[-1:]}')
+    own = run['stderr'] if command.name != 'rehearse' else ''  # nodes print their own
+    if 'Traceback' in own or 'motorace/cli.py' in run['stderr']:
+        problems.append('Ctrl-C printed a traceback')
     return problems
 
 
@@ -283,8 +309,12 @@ def test_interrupts_leave_nothing_truncated_and_inputs_untouched(name, inputs, t
     for (sig, _), run, _ in results:
         kind = 'SIGINT' if sig == signal.SIGINT else 'SIGKILL'
         outcomes[f'{kind} {"interrupted" if run["signalled"] else "finished first"}'] += 1
+    orphans = sum(run['left'] for (sig, _), run, _ in results if sig == signal.SIGKILL)
+    partials = len(list(tmp_path.glob(f'point*/.*{PARTIAL_SUFFIX}')))
     print(
-        f'\n{name}: {len(results)} points, complete run {full["wall_s"]:.1f} s: {dict(outcomes)}'
+        f'\n{name}: {len(results)} points, complete run {full["wall_s"]:.1f} s:',
+        dict(outcomes),
+        f'after kill -9: {orphans} orphaned processes, {partials} hidden temporaries',
     )
     failures = [f'{sig.name} at {t:.2f} s: {p}' for (sig, t), _, p in results if p]
     assert not failures, '\n'.join(failures)

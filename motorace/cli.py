@@ -116,8 +116,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return _main(argv)
     except KeyboardInterrupt:  # at any point: parsing, the command, printing its result
-        print('motorace: interrupted', file=sys.stderr)
-        return 130
+        pass
+    except Exception as exc:  # e.g. a RuntimeError raised for an interrupted class creation
+        if not _caused_by_interrupt(exc):
+            raise
+    print('motorace: interrupted', file=sys.stderr)
+    return 130
+
+
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    """Whether a Ctrl-C is the cause (or context) of ``exc``."""
+    seen: set[int] = set()
+    cause: BaseException | None = exc
+    while cause is not None and id(cause) not in seen:
+        if isinstance(cause, KeyboardInterrupt):
+            return True
+        seen.add(id(cause))
+        cause = cause.__cause__ or cause.__context__
+    return False
 
 
 def _main(argv: Sequence[str] | None) -> int:

@@ -204,3 +204,15 @@ def test_rehearse_writes_only_where_asked_or_into_a_new_run_directory(
         args = rehearse._outputs(_rehearse_args(out='a.mcap'), work, stack)
         assert (args.out, args.report, args.bag) == ('a.mcap', None, Path('a.mcap'))
     assert _visible(tmp_path) == []
+
+
+def test_an_interrupt_wrapped_by_python_is_still_an_interrupt(monkeypatch, capsys):
+    def wrapped(self, path):  # as Python 3.11 wraps one raised in a class's __set_name__
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise RuntimeError('Error calling __set_name__') from exc
+
+    monkeypatch.setattr(bags.BagReader, '__init__', wrapped)
+    assert main(['log', 'info', 'x.mcap']) == 130
+    assert capsys.readouterr().err.strip() == 'motorace: interrupted'

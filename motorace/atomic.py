@@ -40,6 +40,9 @@ PARTIAL_SUFFIX = '.partial'
 """Suffix of the hidden temporary directory an output is written in."""
 
 PathLike = str | os.PathLike[str]
+_FILE_SUFFIXES = frozenset(
+    ('.csv', '.json', '.yaml', '.yml', '.png', '.mcap', '.db3', '.parquet', '.html', '.txt')
+)
 
 
 def _resolved(path: PathLike) -> Path:
@@ -110,6 +113,8 @@ def check_outputs(
         seen[target] = label
         if target.exists() and not overwrite:
             raise OutputError(f'{label} {path}: exists already (use --force)')
+        if target.is_dir() and target.suffix.lower() in _FILE_SUFFIXES:
+            raise OutputError(f'{label} {path}: is a directory (a file is written there)')
         if reason := _unwritable(target):
             raise OutputError(f'{label} {path}: {reason}')
 

@@ -93,7 +93,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         min_gain_pct=args.min_gain,
         resolve_gain_pct=args.resolve_gain,
     )
-    out = {'log': str(args.log), 'vehicle': vehicle.name, **result.as_dict()}
+    out = {'log': str(args.log), 'vehicle': vehicle.name, 'damage': log.damage}
+    out |= result.as_dict()
     if args.track:
         out['lap_time'] = _lap_time(vehicle, log, track)
     if args.extend:
@@ -200,7 +201,8 @@ def render(result: dict[str, Any]) -> str:
         return f'wrote {result["vehicle_file"]}: ' + ', '.join(
             f'{k}={v}' for k, v in result.get('summary', {}).items()
         )
-    lines = ['baseline (nominal model, whole log):']
+    lines = [f'DAMAGED: {result["damage"]} (intact part diagnosed)'] if result['damage'] else []
+    lines.append('baseline (nominal model, whole log):')
     for name, s in result['baseline']['channels'].items():
         if s['rmse'] is not None:
             lines.append(f'  {name:22s} rmse {s["rmse"]:.4g}  bias {s["bias"]:+.4g}')

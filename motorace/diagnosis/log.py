@@ -18,6 +18,7 @@ present, or a ``/motor/temperature`` Temperature topic).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,6 +51,8 @@ class DiagLog:
     source: str
     t_s: Array
     signals: Mapping[str, Array] = field(repr=False)
+    damage: str | None = None
+    """The bag's damage (truncated, corrupt: only its intact part is here), else None."""
 
     @property
     def dt_s(self) -> float:
@@ -72,6 +75,7 @@ class DiagLog:
             source=self.source,
             t_s=self.t_s[lo:hi],
             signals={k: v[lo:hi] for k, v in self.signals.items()},
+            damage=self.damage,
         )
 
 
@@ -236,4 +240,5 @@ def load_log(path: str | Path, dt_s: float = 0.1) -> DiagLog:
 
     with BagReader(path) as reader:
         topics = [t for t in _TOPICS if t in reader.topics]
-        return log_from_messages(list(reader.raw_messages(topics)), str(path), dt_s)
+        log = log_from_messages(list(reader.raw_messages(topics)), str(path), dt_s)
+        return dataclasses.replace(log, damage=reader.damage) if reader.damage else log

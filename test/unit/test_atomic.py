@@ -132,6 +132,9 @@ def test_check_outputs_refuses_inputs_and_unwritable_places(tmp_path):
         atomic.check_outputs({'--plot': log / 'x.png'})
     with pytest.raises(OutputError, match='exists already'):
         atomic.check_outputs({'--out': log}, overwrite=False)
+    (tmp_path / 'lap.csv').mkdir()
+    with pytest.raises(OutputError, match=r'lap\.csv: is a directory'):
+        atomic.check_outputs({'--out': tmp_path / 'lap.csv'})
     with pytest.raises(OutputError, match=r'--truth .*the output of --out'):
         atomic.check_outputs({'--out': tmp_path / 'a.mcap', '--truth': tmp_path / 'a.mcap'})
     atomic.check_outputs({'--out': tmp_path / 'new' / 'deeper' / 'a.mcap', '--plot': None})

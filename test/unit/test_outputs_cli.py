@@ -216,3 +216,16 @@ def test_an_interrupt_wrapped_by_python_is_still_an_interrupt(monkeypatch, capsy
     monkeypatch.setattr(bags.BagReader, '__init__', wrapped)
     assert main(['log', 'info', 'x.mcap']) == 130
     assert capsys.readouterr().err.strip() == 'motorace: interrupted'
+
+
+def test_diagnose_reads_a_truncated_bag_as_damaged(log, tmp_path):
+    from motorace.diagnosis.log import load_log
+
+    cut = tmp_path / 'cut.mcap'
+    data = log.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    assert load_log(log).damage is None
+    damaged = load_log(cut)
+    assert 'truncated' in damaged.damage
+    assert damaged.window(0, 10).damage == damaged.damage
+    assert 0 < damaged.t_s[-1] < load_log(log).t_s[-1]

@@ -251,10 +251,16 @@ def _problem(path: Path, reference: Path, deterministic: bool) -> str | None:
 
 
 def _points(name: str, wall_s: float) -> list[tuple[int, float]]:
-    """Seeded kill points over the command's run, alternately SIGINT and SIGKILL."""
+    """Seeded kill points spread over the command's run, alternately SIGINT and SIGKILL.
+
+    Stratified: one random point in each of ``POINTS`` equal slices of the run (and a little
+    past it), so the short phases (writing the bag at the end) get their share.
+    """
     rng = random.Random(f'{SEED}:{name}')
     signals = (signal.SIGINT, signal.SIGKILL)
-    return [(signals[k % 2], rng.uniform(0.05, 1.05 * wall_s)) for k in range(POINTS)]
+    slices = [(k + rng.random()) / POINTS for k in range(POINTS)]
+    order = rng.sample(range(POINTS), POINTS)  # which signal a slice gets: seeded, mixed
+    return [(signals[order[k] % 2], (0.02 + 1.03 * f) * wall_s) for k, f in enumerate(slices)]
 
 
 def _check(

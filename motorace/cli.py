@@ -37,7 +37,10 @@ __all__ = ['INPUT_OPTIONS', 'OUTPUT_OPTIONS', 'build_parser', 'main', 'render_de
 OUTPUT_OPTIONS = ('out', 'report', 'plot', 'truth', 'extend', 'fit_vehicle')
 """Argument names that are output paths, in every command."""
 
-INPUT_OPTIONS = ('log', 'file', 'pulse', 'test', 'cycle', 'map', 'study', 'sensors')
+INPUT_OPTIONS = (
+    'log', 'file', 'pulse', 'test', 'cycle', 'map', 'study', 'sensors', 'torque_limits',
+    'demand_map', 'params_file', 'bag', 'plan', 'reference',
+)  # fmt: skip
 """Argument names that are input paths (a name that is no existing path is no input)."""
 
 _USER_ERRNOS = frozenset(

@@ -253,14 +253,14 @@ def _problem(path: Path, reference: Path, deterministic: bool) -> str | None:
 def _points(name: str, wall_s: float) -> list[tuple[int, float]]:
     """Seeded kill points spread over the command's run, alternately SIGINT and SIGKILL.
 
-    Stratified: one random point in each of ``POINTS`` equal slices of the run (and a little
-    past it), so the short phases (writing the bag at the end) get their share.
+    Stratified: one random point in each of ``POINTS`` equal slices of the run (and past its
+    end, as runs vary), so the short phases (writing the bag at the end) get their share.
     """
     rng = random.Random(f'{SEED}:{name}')
     signals = (signal.SIGINT, signal.SIGKILL)
     slices = [(k + rng.random()) / POINTS for k in range(POINTS)]
     order = rng.sample(range(POINTS), POINTS)  # which signal a slice gets: seeded, mixed
-    return [(signals[order[k] % 2], (0.02 + 1.03 * f) * wall_s) for k, f in enumerate(slices)]
+    return [(signals[order[k] % 2], (0.02 + 1.2 * f) * wall_s) for k, f in enumerate(slices)]
 
 
 def _check(
@@ -298,10 +298,14 @@ def test_interrupts_leave_nothing_truncated_and_inputs_untouched(name, inputs, t
     command = COMMANDS[name]
     before = {p: _digest(p) for p in _input_files(inputs)}
     reference = tmp_path / 'complete'
-    full = _run(command, inputs, reference, None)
-    assert full['rc'] == 0, full['stderr'][-2000:]
+    with concurrent.futures.ThreadPoolExecutor(2) as pool:  # timed as the points run: two
+        dirs = [reference, tmp_path / 'complete2']
+        runs = list(pool.map(lambda d: _run(command, inputs, d, None), dirs))
+    for run in runs:
+        assert run['rc'] == 0, run['stderr'][-2000:]
     for output in command.outputs:
         assert _problem(reference / output, reference / output, True) is None
+    full = max(runs, key=lambda run: run['wall_s'])
 
     def one(point: tuple[int, tuple[int, float]]) -> tuple[tuple[int, float], dict, list[str]]:
         k, kill = point

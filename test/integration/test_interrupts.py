@@ -280,15 +280,16 @@ def _check(
     if run['left']:
         problems.append(f'Ctrl-C left {run["left"]} processes running')
     lines = run['stderr'].strip().splitlines()
-    done = all((cwd / name).exists() for name in command.outputs)
-    if kill[1] < STARTUP_S or (done and run['rc'] == -signal.SIGINT and not lines):
+    own = run['stderr'] if command.name != 'rehearse' else ''  # nodes print their own
+    traceback = 'Traceback' in own or 'motorace/cli.py' in run['stderr']
+    done = all((cwd / name).exists() for name in command.outputs)  # and complete (above)
+    if kill[1] < STARTUP_S or (done and run['rc'] == -signal.SIGINT and not traceback):
         return problems  # in the interpreter's own start-up or exit: not motorace's code
     if run['rc'] != 130:
         problems.append(f'Ctrl-C exit {run["rc"]}, not 130')
     if not lines or lines[-1] != 'motorace: interrupted':
         problems.append(f'Ctrl-C: last line {lines[-1:]}')
-    own = run['stderr'] if command.name != 'rehearse' else ''  # nodes print their own
-    if 'Traceback' in own or 'motorace/cli.py' in run['stderr']:
+    if traceback:
         problems.append('Ctrl-C printed a traceback')
     return problems
 

@@ -22,11 +22,19 @@ Exit codes:
   ``warnings`` (e.g. ``simulate --torque-limits`` of a plan marked infeasible) are printed
   on stderr whatever the exit code;
 - 130: interrupted (Ctrl-C).
+
+Outputs: the options in :data:`OUTPUT_OPTIONS` (``--out``, ``--report``, ``--plot``, ...)
+name outputs, checked before the command runs (:func:`motorace.atomic.check_outputs`): a
+directory that cannot be written, an existing ``--out`` without ``--force``, or an output
+that is, is inside, or contains an input (:data:`INPUT_OPTIONS`) is refused with exit 2
+before any work. An ``OSError`` on a named file that still escapes a command (permission,
+missing or full disk, ...) is one line and exit 2 too.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import json
 import os
@@ -38,10 +46,35 @@ from typing import Any, NoReturn
 from motorace import __version__, commands
 from motorace.errors import MotoraceError
 
-__all__ = ['EXIT_BAD_INPUT', 'EXIT_VIOLATED', 'build_parser', 'main', 'render_default']
+__all__ = [
+    'EXIT_BAD_INPUT',
+    'EXIT_VIOLATED',
+    'INPUT_OPTIONS',
+    'OUTPUT_OPTIONS',
+    'build_parser',
+    'main',
+    'render_default',
+]
 
 EXIT_BAD_INPUT = 2
 EXIT_VIOLATED = 3
+
+OUTPUT_OPTIONS = ('out', 'report', 'plot', 'truth', 'extend', 'fit_vehicle')
+"""Argument names that are output paths, in every command."""
+
+INPUT_OPTIONS = (
+    'log', 'file', 'pulse', 'test', 'cycle', 'map', 'study', 'sensors', 'torque_limits',
+    'demand_map', 'params_file', 'bag', 'plan', 'reference',
+)  # fmt: skip
+"""Argument names that are input paths (a name that is no existing path is no input)."""
+
+_USER_ERRNOS = frozenset(
+    {
+        errno.EACCES, errno.EPERM, errno.ENOENT, errno.ENOTDIR, errno.EISDIR, errno.EROFS,
+        errno.ENOSPC, errno.EDQUOT, errno.EEXIST, errno.ENAMETOOLONG, errno.ELOOP,
+        errno.ENOTEMPTY,
+    }
+)  # fmt: skip
 
 
 def render_default(result: Any, indent: int = 0) -> str:
@@ -104,8 +137,56 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Refuse unwritable outputs and outputs that are inputs before the command runs."""
+    from motorace.atomic import check_outputs
+
+    outputs = {f'--{name.replace("_", "-")}': getattr(args, name, None) for name in OUTPUT_OPTIONS}
+    inputs: list[Any] = []
+    for name in (*INPUT_OPTIONS, 'vehicle', 'track'):
+        value = getattr(args, name, None)
+        inputs.extend(value if isinstance(value, list) else [value])
+    inputs = [v for v in inputs if isinstance(v, str) and v and os.path.exists(v)]
+    if 'force' in args and getattr(args, 'out', None) is not None:  # refused without --force
+        check_outputs({'--out': args.out}, overwrite=args.force)
+    check_outputs(outputs, inputs)
+
+
+def _os_error(exc: OSError) -> str | None:
+    """One line for an OSError a user causes (on a named file, or a full disk), else None."""
+    if exc.errno not in _USER_ERRNOS:
+        return None
+    if exc.filename is None:
+        return exc.strerror if exc.errno in (errno.ENOSPC, errno.EDQUOT) else None
+    return f'{exc.filename}: {exc.strerror or exc}'
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the CLI; returns the process exit code."""
+    """Run the CLI; returns the process exit code (130 and one line when interrupted)."""
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # at any point: parsing, the command, printing its result
+        pass
+    except Exception as exc:  # e.g. a RuntimeError raised for an interrupted class creation
+        if not _caused_by_interrupt(exc):
+            raise
+    print('motorace: interrupted', file=sys.stderr)
+    return 130
+
+
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    """Whether a Ctrl-C is the cause (or context) of ``exc``."""
+    seen: set[int] = set()
+    cause: BaseException | None = exc
+    while cause is not None and id(cause) not in seen:
+        if isinstance(cause, KeyboardInterrupt):
+            return True
+        seen.add(id(cause))
+        cause = cause.__cause__ or cause.__context__
+    return False
+
+
+def _main(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -116,13 +197,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return EXIT_BAD_INPUT
     try:
+        _check_outputs(args)
         result = run(args)
     except MotoraceError as exc:
         print(f'motorace: error: {exc}', file=sys.stderr)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print('motorace: interrupted', file=sys.stderr)
-        return 130
+    except OSError as exc:
+        line = _os_error(exc)
+        if line is None:
+            raise
+        print(f'motorace: error: {line}', file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         if args.json:
             json.dump(result, sys.stdout, indent=None, default=str)

@@ -7,6 +7,7 @@ import csv
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from motorace import atomic
 from motorace.commands._args import CELL_TEMP_C, SOC, integer, number
 from motorace.commands.track import add_track_arguments, track_from_args
 
@@ -203,7 +204,7 @@ def _plot(result: Any, track: Any, path: str) -> None:
         color='k' if result.valid else 'C3',
     )
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic.savefig(fig, path, dpi=110)
     plt.close(fig)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from motorace import atomic
 from motorace.commands._args import integer, number
 
 NAME = 'stability'
@@ -124,11 +125,7 @@ def _plot(table, reference, args: argparse.Namespace, path: str) -> None:
     ax_re.legend(fontsize=7)
     fig.tight_layout()
     try:
-        fig.savefig(path, dpi=120)
-    except OSError as exc:
-        from motorace.errors import UsageError
-
-        raise UsageError(f'{path}: cannot write plot: {exc.strerror or exc}') from exc
+        atomic.savefig(fig, path, dpi=120)
     finally:
         plt.close(fig)
 

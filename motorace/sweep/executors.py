@@ -17,6 +17,7 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol, TypeVar
 
+from motorace import interrupts
 from motorace.errors import MotoraceError, UsageError
 from motorace.sweep.cache import PointCache, code_version
 
@@ -108,8 +109,10 @@ class Executor(Protocol):
 
 
 def _init_worker(context: Any) -> None:
+    """A pool worker: the context; Ctrl-C ends it at once, quietly (the parent reports it)."""
     global _CONTEXT
     _CONTEXT = context
+    interrupts.worker_start(exit_code=130)
 
 
 def _run_in_worker(evaluate: Evaluate, point: Any) -> Outcome:
@@ -151,7 +154,10 @@ class LocalExecutor:
             initargs=(context,),
         )
         try:
-            futures = {pool.submit(_run_in_worker, evaluate, p): j for j, p in enumerate(points)}
+            with interrupts.forking():  # the workers start at the first submits
+                futures = {
+                    pool.submit(_run_in_worker, evaluate, p): j for j, p in enumerate(points)
+                }
             for future in concurrent.futures.as_completed(futures):
                 yield futures[future], _collect(future)
         finally:

@@ -555,7 +555,10 @@ class TelemetryStage(_LapStage):
                 elif kind == 2:
                     core.wheel_update(t_ns, ev[2])
                 else:
-                    progress, odom, status = core.fix(t_ns, ev[2], ev[3])
+                    matched = core.fix(t_ns, ev[2], ev[3])
+                    if matched is None:  # the track filter re-initialises (core.faults)
+                        continue
+                    progress, odom, status = matched
                     self.fix_status[status] = self.fix_status.get(status, 0) + 1
                     emit(ODOM, _odometry_cdr(odom), t_ns)
                     emit(PROGRESS, _encoder(PROGRESS).encode(list(progress.values())), t_ns)
@@ -565,7 +568,7 @@ class TelemetryStage(_LapStage):
                         self.bus.publish('crossings', round(c * _NS), c)
                     self._crossings = len(core.crossings_s)
             except MotoraceError as exc:  # the node counts an estimator refusal, goes on
-                self._error(type(exc).__name__)
+                self._error(getattr(exc, 'reason', type(exc).__name__))
 
     def _process_recorded(self, window: Any) -> None:
         for raw in window.raw.get(PROGRESS, []):
@@ -654,6 +657,7 @@ class TelemetryStage(_LapStage):
             'fix_status': self.fix_status,
             'out_of_order': self.out_of_order,
             'errors': self.errors,
+            'filter_resets': dict(self.core.faults.counts) if self.core else {},
         }
         if roll:
             r = np.array([v[0] for _, v in roll])
@@ -763,8 +767,10 @@ class BatteryStateStage(_LapStage):
                 self.core.speed_mps = max(progress[-1][1]['speed_mps'], 0.0)
             try:
                 est = self.core.measured(t_ns, v, i, temp)
-            except MotoraceError as exc:
-                self._error(type(exc).__name__)
+            except MotoraceError as exc:  # gated, as the node counts it
+                self._error(getattr(exc, 'reason', type(exc).__name__))
+                continue
+            if est is None:  # the EKF re-initialises (core.faults)
                 continue
             self.bus.publish('battery', t_ns, est)
             emit(STATE, _state_cdr(t_ns, v, -i, est, self.core.capacity_ah), t_ns)
@@ -801,6 +807,7 @@ class BatteryStateStage(_LapStage):
             'energy_used_kwh': self._e_total / 1e3,
             'peak_measured_temp_c': self.peak_measured_c(),
             'errors': self.errors,
+            'filter_resets': dict(self.core.faults.counts),
         }
         if rows:
             temp = _rows(rows, 'cell_temp_c')[1]

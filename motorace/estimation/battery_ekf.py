@@ -32,12 +32,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from motorace.errors import DataError
-from motorace.estimation.kalman import Gaussian, UpdateInfo, ekf_update, iterated_update
+from motorace.estimation.kalman import (
+    Gaussian,
+    StateBox,
+    UpdateInfo,
+    ekf_update,
+    iterated_update,
+)
 from motorace.model.battery import Pack, resistance_map
 from motorace.model.cooling import duct_conductance_wpk
 from motorace.model.thermal import KELVIN_OFFSET, cooling_conductance_wpk
 
 __all__ = [
+    'STATE_BOX',
     'BatteryEKF',
     'BatteryEstimate',
     'BatteryOptions',
@@ -50,6 +57,13 @@ SOC, IRC, HYS, TEMP, RHO = range(5)
 _GRID = 4001
 _LOWER = np.array([-0.05, -np.inf, -1.0, -50.0, 0.3])  # physical bounds of the state
 _UPPER = np.array([1.05, np.inf, 1.0, 150.0, 5.0])
+STATE_BOX = StateBox(
+    names=('SOC', 'RC current', 'hysteresis', 'cell temperature', 'resistance factor'),
+    lower=tuple(_LOWER),
+    upper=tuple(_UPPER),
+    max_var=(1.0, 1e8, 10.0, 1e4, 100.0),
+)
+"""Where the filter state may be; outside it the estimate is re-initialised."""
 
 
 def map_and_slopes(

@@ -7,6 +7,9 @@ Every estimator in :mod:`motorace.estimation` keeps an explicit, frozen :class:`
 - gates it on the normalised innovation squared (NIS, the squared Mahalanobis distance
   of the innovation) against a chi-square quantile (status ``'gated'``),
 - otherwise applies the Joseph-form update, which keeps ``P`` symmetric positive definite.
+
+:class:`StateBox` tells a filter whose state went non-finite or out of its physical box
+(after a numerically hopeless step), so that it re-initialises from the next good sample.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from scipy import stats
 
 __all__ = [
     'Gaussian',
+    'StateBox',
     'UpdateInfo',
     'chi2_bound',
     'ekf_update',
@@ -126,6 +130,33 @@ def ekf_update(
     return Gaussian(x=state.x + K @ y, P=0.5 * (P + P.T)), UpdateInfo(
         status='ok', innovation=y, nis=nis
     )
+
+
+@dataclass(frozen=True, kw_only=True)
+class StateBox:
+    """Where a filter state may be: per-state bounds of the mean and largest variance."""
+
+    names: tuple[str, ...]
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+    max_var: tuple[float, ...]
+
+    def fault(self, state: Gaussian) -> str | None:
+        """Why ``state`` is unusable (non-finite, outside the box, a bad variance), or None."""
+        x, P = state.x, state.P
+        if not (np.isfinite(x).all() and np.isfinite(P).all()):
+            return 'non-finite state'
+        lo, hi = np.asarray(self.lower), np.asarray(self.upper)
+        out = np.flatnonzero((x < lo) | (x > hi))
+        if out.size:
+            k = int(out[0])
+            return f'{self.names[k]} {x[k]:.6g} outside [{lo[k]:.6g}, {hi[k]:.6g}]'
+        var = np.diag(P)
+        bad = np.flatnonzero((var < 0.0) | (var > np.asarray(self.max_var)))
+        if bad.size:
+            k = int(bad[0])
+            return f'{self.names[k]} variance {var[k]:.6g} out of range'
+        return None
 
 
 def iterated_update(

@@ -11,6 +11,11 @@ line is right) is simulated.
 Approximations: the run starts at the first course point at or after ``s`` (the gap is
 covered at the current speed); the pack state needs only SOC and cell temperature (RC
 current and hysteresis default to rest unless a full :class:`PackState` is given).
+
+Inputs pass the range gates of the vehicle (:class:`~motorace.estimation.gates.InputGates`:
+speed, SOC, cell temperature; distances and times finite and not negative) and raise
+:class:`~motorace.estimation.gates.RejectedError`; a prediction that would have a
+non-finite field raises :class:`~motorace.errors.DataError` instead of being returned.
 """
 
 from __future__ import annotations
@@ -24,12 +29,15 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from motorace.errors import DataError
+from motorace.estimation.gates import Gate, InputGates, RejectedError
 from motorace.model.battery import PackState
 from motorace.model.lapsim import LapOptions, LapResult, LapSimulator
 from motorace.model.track import Track
 from motorace.model.vehicle import Vehicle
 
 __all__ = ['LapPrediction', 'LapPredictor']
+
+_ELAPSED = Gate(field='elapsed lap time', unit='s', lo=0.0, hi=1.0e6)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -93,6 +101,7 @@ class LapPredictor:
     ) -> None:
         self.track = track
         self.sim = simulator or LapSimulator(vehicle)
+        self.gates = InputGates.from_vehicle(vehicle)
         n = track.n_points
         self.torque = _per_point(torque_limit_nm, n, 'torque_limit_nm')
         self.speed = _per_point(speed_limit_mps, n, 'speed_limit_mps')
@@ -148,9 +157,16 @@ class LapPredictor:
         ``energy_used_kwh`` and ``peak_cell_temp_c`` are what the lap has used and reached
         so far (from telemetry); they are added to the simulated remainder.
         """
-        for name, value in (('s_m', s_m), ('elapsed_s', elapsed_s), ('speed_mps', speed_mps)):
-            if not math.isfinite(value):
-                raise DataError(f'lap predictor: {name} must be finite, got {value!r}')
+        g = self.gates
+        s_m = g.distance_m.check(s_m)
+        elapsed_s = _ELAPSED.check(elapsed_s)
+        speed_mps = g.road_speed_mps.check(speed_mps)
+        g.soc.check(pack_state.soc)
+        g.temperature_c.check(pack_state.t_cell_c)
+        if peak_cell_temp_c is not None:
+            g.temperature_c.check(peak_cell_temp_c)
+        if not math.isfinite(energy_used_kwh):
+            raise RejectedError('nan', f'energy used so far is {energy_used_kwh}')
         tr = self.track
         s = s_m % tr.length_m if tr.closed else min(max(s_m, 0.0), tr.length_m)
         k = int(np.searchsorted(tr.s_m, s))
@@ -176,7 +192,7 @@ class LapPredictor:
         plan = self.plan
         plan_elapsed = float(np.interp(s, plan.s_m, plan.t_s))
         total_energy = energy_used_kwh + energy
-        return LapPrediction(
+        out = LapPrediction(
             s_m=s,
             elapsed_s=elapsed_s,
             finish_time_s=finish,
@@ -189,3 +205,7 @@ class LapPredictor:
             delta_energy_kwh=total_energy - plan.energy_kwh,
             delta_peak_temp_c=peak - plan.max_cell_temp_c,
         )
+        bad = [k for k, v in out.summary().items() if not math.isfinite(v)]
+        if bad:
+            raise DataError(f'lap predictor: non-finite {", ".join(bad)} (not published)')
+        return out

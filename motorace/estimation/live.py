@@ -11,17 +11,31 @@ dropout, start SOC from the first voltage read through the R0 drop at its curren
 plain values (int ns, SI, REP-103 ``base_link``, ENU track plane) and return plain dicts; the
 nodes run them in their callbacks and the offline replay (:mod:`motorace.replay_stages`)
 over a bag, so both publish the same fields from the same code.
+
+Robustness (the same in the nodes and the replay): every input passes its range gate
+(:class:`~motorace.estimation.gates.InputGates` from the vehicle) first; a sample outside
+it raises :class:`~motorace.estimation.gates.RejectedError` and touches no filter. After
+every step the filter state is checked against its physical box
+(:class:`~motorace.estimation.kalman.StateBox`); a non-finite or impossible state (or an
+output that would be non-finite, or time running backwards by more than
+:data:`BACKWARDS_S`) re-initialises that filter from the next good sample, is counted in
+:attr:`FaultLog.counts` and the output is withheld (``None``).
 """
 
 from __future__ import annotations
 
 import math
+from collections import Counter
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from motorace.estimation.battery_ekf import SOC, TEMP, BatteryEKF, BatteryEstimate
+from motorace.estimation.battery_ekf import SOC, STATE_BOX, TEMP, BatteryEKF, BatteryEstimate
+from motorace.estimation.gates import InputGates, RejectedError
 from motorace.estimation.imu import ImuToCog
+from motorace.estimation.kalman import StateBox
 from motorace.estimation.roll import PITCH, ROLL, RollEstimator
 from motorace.estimation.sensors import SensorParams
 from motorace.estimation.trackpos import CoursePath, TrackPosition
@@ -29,7 +43,15 @@ from motorace.model.battery import Pack
 from motorace.model.track import Track
 from motorace.model.vehicle import Vehicle
 
-__all__ = ['PREDICTION_FIELDS', 'PROGRESS_FIELDS', 'BatteryCore', 'TelemetryCore']
+__all__ = [
+    'BACKWARDS_S',
+    'PREDICTION_FIELDS',
+    'PROGRESS_FIELDS',
+    'BatteryCore',
+    'FaultLog',
+    'TelemetryCore',
+    'finite_values',
+]
 
 PROGRESS_FIELDS = (
     'lap',
@@ -58,6 +80,62 @@ PREDICTION_FIELDS = (
 )
 """Fields of ``/lap/prediction`` (labelled ``Float64MultiArray``), in order."""
 _S, _V = 0, 1  # TrackPosition state indices
+BACKWARDS_S = 1.0
+"""A sample this much older than the filter state means time restarted: re-initialise."""
+OPTIONAL_NAN = frozenset({'lap_time_s'})
+"""Output fields that are NaN by contract when unknown (``lap_time_s`` before a crossing)."""
+
+
+@dataclass
+class FaultLog:
+    """Filter re-initialisations of a core: count per filter and the last reason."""
+
+    counts: Counter[str] = field(default_factory=Counter)
+    last: str = ''
+
+    def record(self, name: str, why: str) -> None:
+        """Count a re-initialisation of filter ``name`` because of ``why``."""
+        self.counts[name] += 1
+        self.last = f'{name}: {why}'
+
+    @property
+    def total(self) -> int:
+        """Re-initialisations so far, over every filter."""
+        return sum(self.counts.values())
+
+
+def finite_values(values: Mapping[str, Any], optional: frozenset[str] = OPTIONAL_NAN) -> str:
+    """The first non-finite field of an output dict (arrays too), or ``''`` if all are finite.
+
+    Fields in ``optional`` may be NaN (unknown by contract), never ±inf.
+    """
+    for key, value in values.items():
+        arr = np.asarray(value)
+        if arr.dtype.kind not in 'fiu':
+            continue
+        if key in optional and arr.size == 1 and math.isnan(float(arr)):
+            continue
+        if not np.isfinite(arr).all():
+            return key
+    return ''
+
+
+def _roll_box(v_max: float) -> StateBox:
+    return StateBox(
+        names=('roll', 'pitch', 'speed', 'roll-rate bias', 'pitch-rate bias', 'yaw-rate bias'),
+        lower=(-1.5, -1.0, -0.2 * v_max, -1.0, -1.0, -1.0),
+        upper=(1.5, 1.0, 1.2 * v_max, 1.0, 1.0, 1.0),
+        max_var=(10.0, 10.0, 1e4, 1.0, 1.0, 1.0),
+    )
+
+
+def _track_box(v_max: float) -> StateBox:
+    return StateBox(
+        names=('distance', 'speed', 'acceleration', 'wheel scale'),
+        lower=(-1e3, -1.0, -200.0, 0.2),
+        upper=(1e9, 1.2 * v_max, 200.0, 5.0),
+        max_var=(1e10, 1e4, 1e6, 10.0),
+    )
 
 
 class TelemetryCore:
@@ -81,6 +159,10 @@ class TelemetryCore:
         self.trackpos = TrackPosition(self.path, sensors.gps)
         self.wheel_m_per_rad = vehicle.tyres.rear_rolling_radius_m / vehicle.driveline.gear_ratio
         self.gyro_std = sensors.imu.gyro_noise_radps
+        self.gates = InputGates.from_vehicle(vehicle)
+        v_max = self.gates.road_speed_mps.hi
+        self.roll_box, self.track_box = _roll_box(v_max), _track_box(v_max)
+        self.faults = FaultLog()
         self.buf = self.cog.initial()
         self.roll = None
         self.pos = None
@@ -92,8 +174,11 @@ class TelemetryCore:
         """One IMU sample (``imu_link``); the CoG sample with the lean estimate, or None.
 
         None until the derivative window is full and a first GPS speed has started the lean
-        filter. The output is the ``/imu/cog`` content (``t_ns`` is the CoG sample time).
+        filter, and while a filter re-initialises. The output is the ``/imu/cog`` content
+        (``t_ns`` is the CoG sample time). Gated: :class:`RejectedError`.
         """
+        gyro = self.gates.gyro_radps.check_all(gyro)
+        accel = self.gates.accel_mps2.check_all(accel)
         self.buf, out = self.cog.step(self.buf, t_ns * 1e-9, gyro, accel)
         if out is None:
             return None
@@ -103,6 +188,8 @@ class TelemetryCore:
         self, t_s: float, gyro_radps: np.ndarray, accel_mps2: np.ndarray, accel_std: np.ndarray
     ) -> dict[str, Any] | None:
         """One CoG sample (from :meth:`imu` or a whole-array ``ImuToCog.transform``)."""
+        if self.roll is not None and t_s < self.roll.t_s - BACKWARDS_S:
+            self._reset_roll('time went backwards')
         if self.roll is None:
             if self.gps_speed is None:  # the lean filter needs a first speed
                 return None
@@ -111,9 +198,13 @@ class TelemetryCore:
             )
         else:
             self.roll = self.roll_ekf.step(self.roll, t_s - self.roll.t_s, gyro_radps, accel_mps2)
+        fault = self.roll_box.fault(self.roll.filt)
+        if fault:
+            self._reset_roll(fault)
+            return None
         self.yaw_rate = float(gyro_radps[2])
         filt = self.roll.filt
-        return {
+        out = {
             't_ns': round(t_s * 1e9),
             'gyro_radps': gyro_radps,
             'accel_mps2': accel_mps2,
@@ -123,40 +214,73 @@ class TelemetryCore:
             'pitch_rad': float(filt.x[PITCH]),
             'roll_pitch_cov': filt.P[:2, :2],
         }
+        bad = finite_values(out, frozenset())
+        if bad:  # a CoG sample out of a finite window: restart it (and the lean filter)
+            self.buf = self.cog.initial()
+            self._reset_roll(f'non-finite {bad}')
+            return None
+        return out
+
+    def _reset_roll(self, why: str) -> None:
+        self.roll = None
+        self.faults.record('roll', why)
+
+    def _reset_track(self, why: str) -> None:
+        self.pos = None
+        self.faults.record('track_position', why)
 
     def gps_speed_update(self, t_ns: int, speed_mps: float, v_enu: np.ndarray) -> None:
         """GPS ground speed into the lean and track filters; heading above 1 m/s."""
+        speed_mps = self.gates.road_speed_mps.check(speed_mps)
         self.gps_speed = speed_mps
-        if speed_mps > 1.0:
+        if speed_mps > 1.0 and np.isfinite(v_enu[:2]).all():
             self.yaw = float(math.atan2(v_enu[1], v_enu[0]))
         if self.roll is not None:
             self.roll, _ = self.roll_ekf.update_gps_speed(self.roll, speed_mps)
-        if self.pos is not None:
-            self._predict(t_ns)
+            fault = self.roll_box.fault(self.roll.filt)
+            if fault:
+                self._reset_roll(fault)
+        if self._predict(t_ns):
             self.pos, _ = self.trackpos.update_gps_speed(self.pos, speed_mps)
+            self._check_track()
 
     def wheel_update(self, t_ns: int, motor_speed_radps: float) -> None:
         """Motor speed (through the gearing and rolling radius) as wheel speed."""
-        if self.pos is None:
-            return
-        self._predict(t_ns)
-        self.pos, _ = self.trackpos.update_wheel_speed(
-            self.pos, motor_speed_radps * self.wheel_m_per_rad
-        )
+        motor_speed_radps = self.gates.motor_speed_radps.check(motor_speed_radps)
+        if self._predict(t_ns):
+            self.pos, _ = self.trackpos.update_wheel_speed(
+                self.pos, motor_speed_radps * self.wheel_m_per_rad
+            )
+            self._check_track()
 
-    def fix(self, t_ns: int, east_m: float, north_m: float) -> tuple[dict, dict, str]:
-        """Map-match a fix (track ENU plane): ``(progress, odometry, status)``.
+    def fix(self, t_ns: int, east_m: float, north_m: float) -> tuple[dict, dict, str] | None:
+        """Map-match a fix (track ENU plane): ``(progress, odometry, status)``, or None.
 
         ``progress`` has :data:`PROGRESS_FIELDS`; ``odometry`` the ``/vehicle/odom`` values;
-        ``status`` is the track filter's update status (``'ok'``, ``'gated'``, ...).
+        ``status`` is the track filter's update status (``'ok'``, ``'gated'``, ...). None
+        when the track filter had to re-initialise (the next fix starts it again).
         """
+        if not (math.isfinite(east_m) and math.isfinite(north_m)):
+            raise RejectedError('nan', 'GPS fix position is NaN/inf')
         status = 'ok'
+        if self.pos is not None and t_ns * 1e-9 < self.pos.t_s - BACKWARDS_S:
+            self._reset_track('time went backwards')
         if self.pos is None:
             self.pos = self.trackpos.initial(t_ns * 1e-9, east_m, north_m, self.gps_speed or 0.0)
         else:
             self._predict(t_ns)
             self.pos, info = self.trackpos.update_gps_position(self.pos, east_m, north_m)
             status = info.status
+        if not self._check_track():
+            return None
+        progress, odom = self._outputs(t_ns)
+        bad = finite_values(progress) or finite_values(odom, frozenset())
+        if bad:
+            self._reset_track(f'non-finite {bad}')
+            return None
+        return progress, odom, status
+
+    def _outputs(self, t_ns: int) -> tuple[dict, dict]:
         x, std = self.pos.filt.x, self.pos.filt.std()
         s_lap = float(self.path.wrap(x[_S] - self.trackpos.opt.s_line_m))
         east, north = self.path.position(x[_S])
@@ -184,15 +308,25 @@ class TelemetryCore:
             t_ns * 1e-9 - laps[-1] if laps else math.nan,
             t_ns * 1e-9,
         )
-        return dict(zip(PROGRESS_FIELDS, values, strict=True)), odom, status
+        return dict(zip(PROGRESS_FIELDS, values, strict=True)), odom
 
     @property
     def crossings_s(self) -> tuple[float, ...]:
         """Lap-line crossing times so far [s]."""
         return () if self.pos is None else self.pos.laps
 
-    def _predict(self, t_ns: int) -> None:
+    def _predict(self, t_ns: int) -> bool:
+        """Predict the track filter to ``t_ns``; False if it has not started."""
+        if self.pos is None:
+            return False
         self.pos = self.trackpos.predict(self.pos, t_ns * 1e-9 - self.pos.t_s)
+        return self._check_track()
+
+    def _check_track(self) -> bool:
+        fault = self.track_box.fault(self.pos.filt)
+        if fault:
+            self._reset_track(fault)
+        return self.pos is not None
 
 
 class BatteryCore:
@@ -224,10 +358,12 @@ class BatteryCore:
     ) -> None:
         self.pack = Pack.from_vehicle(vehicle)
         self.ekf = BatteryEKF(self.pack)
+        self.gates = InputGates.from_vehicle(vehicle)
         self.capacity_ah = vehicle.battery.cell_capacity_ah * vehicle.battery.cells_parallel
         self.air_c = air_temp_c
         self.soc0, self.soc0_std, self.dropout_s = initial_soc, initial_soc_std, dropout_after_s
         self.est: BatteryEstimate | None = None
+        self.faults = FaultLog()
         self.t_ns = 0
         self.current_a = 0.0
         self.speed_mps = 0.0
@@ -235,23 +371,43 @@ class BatteryCore:
 
     def measured(
         self, t_ns: int, voltage_v: float, current_a: float, temperature_c: float
-    ) -> dict[str, float]:
+    ) -> dict[str, float] | None:
         """One pack measurement (current **positive while discharging**); the estimate.
 
         Returns SOC (clipped to [0, 1], the ``BatteryState.percentage`` range: the filter's
         own state may stray past a full pack by its noise) and cell temperature with their
-        1σ, energy remaining ± 1σ [Wh].
+        1σ, energy remaining ± 1σ [Wh]; None when the filter had to re-initialise (from the
+        next measurement's voltage). Gated (NaN temperature: not measured):
+        :class:`RejectedError`.
         """
+        g = self.gates
+        voltage_v = g.pack_voltage_v.check(voltage_v)
+        current_a = g.pack_current_a.check(current_a)
+        if not math.isnan(temperature_c):
+            temperature_c = g.temperature_c.check(temperature_c)
+        if self.est is not None and t_ns < self.t_ns - BACKWARDS_S * 1e9:
+            self._reset('time went backwards')
+        self._step(t_ns, voltage_v, current_a, temperature_c)
+        fault = STATE_BOX.fault(self.est.filt)
+        out = None if fault else self._outputs()
+        if out is not None and finite_values(out, frozenset()):
+            fault = f'non-finite {finite_values(out, frozenset())}'
+        if fault:
+            self._reset(fault)
+            return None
+        return out
+
+    def _step(self, t_ns: int, voltage_v: float, current_a: float, temperature_c: float) -> None:
         if self.est is None:
             t0 = temperature_c if math.isfinite(temperature_c) else self.air_c
             soc0 = (
                 self.soc0
-                if self.soc0 >= 0.0
+                if self.soc0 >= 0.0 and not self.faults.total
                 else self.pack.rested_state_for(voltage_v, current_a, t0).soc
             )
             self.est = self.ekf.initial(soc0, t0, soc_std=self.soc0_std)
         else:
-            dt = (t_ns - self.t_ns) * 1e-9
+            dt = max(t_ns - self.t_ns, 0) * 1e-9  # a slightly older sample: no predict
             held = self.current_a if dt <= self.dropout_s else math.nan
             self.est = self.ekf.predict(self.est, held, dt, self.air_c, self.speed_mps)
         self.t_ns, self.current_a = t_ns, current_a
@@ -259,6 +415,8 @@ class BatteryCore:
         self.voltage_status[info.status] = self.voltage_status.get(info.status, 0) + 1
         if math.isfinite(temperature_c):
             self.est, _ = self.ekf.update_temperature(self.est, temperature_c)
+
+    def _outputs(self) -> dict[str, float]:
         x, P = self.est.filt.x, self.est.filt.P
         energy, energy_std = self.ekf.energy_remaining_wh(self.est)
         return {
@@ -269,3 +427,8 @@ class BatteryCore:
             'energy_remaining_wh': energy,
             'energy_remaining_std_wh': energy_std,
         }
+
+    def _reset(self, why: str) -> None:
+        """Drop the estimate: the next measurement starts it again from its voltage."""
+        self.est = None
+        self.faults.record('battery_ekf', why)

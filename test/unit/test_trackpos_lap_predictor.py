@@ -81,5 +81,5 @@ def test_bad_inputs(setup):
     predictor, outcome, n = setup
     state = _state_at(outcome, n // 2)
     state['speed_mps'] = float('nan')
-    with pytest.raises(DataError, match='speed_mps'):
+    with pytest.raises(DataError, match='road speed is nan'):
         predictor.predict(**state)

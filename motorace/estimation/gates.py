@@ -27,6 +27,7 @@ limits. The nodes count these per topic on ``/diagnostics`` and the offline repl
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -151,3 +152,15 @@ class InputGates:
             ),
             distance_m=Gate(field='distance', unit='m', lo=0.0, hi=o.max_distance_m),
         )
+
+    def straights(
+        self, segments: Iterable[tuple[float, float, float]]
+    ) -> list[tuple[float, float, float]]:
+        """Plan segments ``(start_m, end_m, torque_nm)`` with their distances and limits gated."""
+        out = []
+        for start, end, torque in segments:
+            start, end = self.distance_m.check(start), self.distance_m.check(end)
+            if not start < end:
+                raise RejectedError('range', f'plan segment {start:.6g}-{end:.6g} m is empty')
+            out.append((start, end, self.torque_limit_nm.check(torque)))
+        return out

@@ -1,9 +1,11 @@
 """The one place where ROS messages become plain values and plain values become messages.
 
 Inputs are checked here: a message that cannot be used raises :class:`RejectedError` with a
-short ``reason`` (``'nan'``, ``'malformed'``, ``'no_fix'``) that the nodes count on
-``/diagnostics``. Times are integer nanoseconds (``stamp_ns``) on the node side and float
-seconds inside the estimators.
+short ``reason`` (``'nan'``, ``'malformed'``, ``'no_fix'``; the estimation cores add
+``'range'`` from their gates, :mod:`motorace.estimation.gates`) that the nodes count on
+``/diagnostics``. :func:`nonfinite_field` is the last check of every outgoing message.
+Times are integer nanoseconds (``stamp_ns``) on the node side and float seconds inside
+the estimators.
 
 Axes: the estimators (:mod:`motorace.estimation`) already work in REP-103 ``base_link``
 (x forward, y left, z up) and the ENU plane of the track (``east_m``, ``north_m``), so body
@@ -36,7 +38,8 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import BatteryState, Imu, JointState, NavSatFix
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from motorace.errors import DataError
+from motorace.estimation.gates import RejectedError
+from motorace.estimation.live import OPTIONAL_NAN
 from motorace.frames import quaternion_rpy
 
 __all__ = [
@@ -52,6 +55,7 @@ __all__ = [
     'labelled_in',
     'labelled_msg',
     'motor_in',
+    'nonfinite_field',
     'odometry_msg',
     'speed_in',
     'stamp_ns',
@@ -71,14 +75,6 @@ LEVELS = {
     'STALE': DiagnosticStatus.STALE,
 }
 _STRAIGHT = re.compile(r'^\s*(?P<name>[^:]+):(?P<start>[-+0-9.eE]+)-(?P<end>[-+0-9.eE]+)\s*$')
-
-
-class RejectedError(DataError):
-    """An input message that cannot be used; ``reason`` is its diagnostics counter."""
-
-    def __init__(self, reason: str, detail: str) -> None:
-        self.reason = reason
-        super().__init__(f'{reason}: {detail}')
 
 
 # ---- time ---------------------------------------------------------------------------------
@@ -194,6 +190,39 @@ def straights_in(msg: Float64MultiArray) -> list[tuple[float, float, float]]:
 
 
 # ---- outputs ------------------------------------------------------------------------------
+def nonfinite_field(msg: Any, prefix: str = '') -> str:
+    """The first non-finite float field of a ROS message (nested, arrays), or ``''``.
+
+    A labelled ``Float64MultiArray`` names its values by label; the contract's unknown
+    values (:data:`~motorace.estimation.live.OPTIONAL_NAN`, e.g. ``lap_time_s`` before the
+    first crossing) may be NaN.
+    """
+    if isinstance(msg, Float64MultiArray):
+        labels = [s.strip() for s in msg.layout.dim[0].label.split(',')] if msg.layout.dim else []
+        for k, v in enumerate(msg.data):
+            name = labels[k] if k < len(labels) else f'data[{k}]'
+            if not math.isfinite(v) and not (name in OPTIONAL_NAN and math.isnan(v)):
+                return f'{prefix}{name}'
+        return ''
+    for name in msg.get_fields_and_field_types():
+        value = getattr(msg, name)
+        if isinstance(value, float):
+            bad = not math.isfinite(value)
+        elif hasattr(value, 'get_fields_and_field_types'):
+            inner = nonfinite_field(value, f'{prefix}{name}.')
+            if inner:
+                return inner
+            continue
+        elif isinstance(value, (str, bytes, int)) or not len(value):
+            continue
+        else:
+            arr = np.asarray(value)
+            bad = arr.dtype.kind == 'f' and not np.isfinite(arr).all()
+        if bad:
+            return f'{prefix}{name}'
+    return ''
+
+
 def _set_quaternion(target, roll: float, pitch: float, yaw: float) -> None:
     target.x, target.y, target.z, target.w = quaternion_rpy(roll, pitch, yaw)
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import threading
 import time
+import traceback
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -97,8 +98,14 @@ class BagPlayer(Node):
                 self._play_once(start_ns)
                 if not self._loop or self.error or not self.context.ok():
                     break
-            self._report()
+        except Exception as exc:  # an unreadable part: report it, stop playing, never hang
+            if not self.context.ok():
+                return
+            self.error = f'playback failed after {self.played} messages: {exc}'
+            self.get_logger().error(f'{self.error}\n{traceback.format_exc()}')
         finally:
+            if self.context.ok():
+                self._report()
             if self._exit and self.context.ok():
                 self.context.try_shutdown()
 

@@ -16,11 +16,15 @@ measured (BatteryState sign), ``temperature`` = estimated cell temperature [°C]
 ``charge``/``capacity`` [Ah]. ``/diagnostics`` carries the SOC and temperature covariance,
 energy remaining ± 1σ [Wh] and the available discharge/regen power [W] over
 ``power_horizon_s`` under the voltage and temperature limits.
+
+Robustness (:mod:`motorace.estimation.live`): measurements outside the vehicle's gates
+(pack voltage, current, temperature; :mod:`motorace.estimation.gates`) are rejected and
+counted (WARN); an EKF state that goes non-finite or impossible re-initialises from the next
+measurement's voltage, its output is not published and the beat says so (ERROR).
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -71,16 +75,17 @@ class BatteryEstimator(Node):
         )
         self.pub = self.create_publisher(BatteryState, '/battery/state', STATE)
         self.health = Health(self, (_IN,), self._status, rate_hz=rate, stale_after_s=stale)
+        self.health.watch('battery', self.core.faults)
         self.create_subscription(
             BatteryState, _IN, self.health.guard(_IN, self.on_measured), SENSOR
         )
         self.create_subscription(Odometry, _ODOM, self.health.guard(_ODOM, self.on_odom), STATE)
 
     def on_odom(self, msg: Odometry) -> None:
-        """Road speed for the cooling model."""
-        speed = float(msg.twist.twist.linear.x)
-        if self.health.accept(_ODOM, stamp_ns(msg.header.stamp)) and math.isfinite(speed):
-            self.core.speed_mps = speed
+        """Road speed for the cooling model (gated)."""
+        speed = self.core.gates.road_speed_mps.check(msg.twist.twist.linear.x)
+        if self.health.accept(_ODOM, stamp_ns(msg.header.stamp)):
+            self.core.speed_mps = max(speed, 0.0)
 
     def on_measured(self, msg: BatteryState) -> None:
         """Predict to this measurement, update with its voltage and temperature, publish.
@@ -91,7 +96,11 @@ class BatteryEstimator(Node):
         if not self.health.accept(_IN, r.t_ns):
             return
         out = self.core.measured(r.t_ns, r.voltage_v, r.current_a, r.temperature_c)
-        self.pub.publish(
+        if out is None:  # the EKF re-initialises from the next measurement (ERROR beat)
+            return
+        self.health.publish(
+            self.pub,
+            '/battery/state',
             battery_state_msg(
                 r.t_ns,
                 soc=out['soc'],
@@ -99,7 +108,7 @@ class BatteryEstimator(Node):
                 current_a=r.current_a,
                 temperature_c=out['cell_temp_c'],
                 capacity_ah=self.core.capacity_ah,
-            )
+            ),
         )
 
     def _status(self) -> NodeStatus:
@@ -110,7 +119,8 @@ class BatteryEstimator(Node):
         energy, energy_std = ekf.energy_remaining_wh(est)
         power = ekf.available_power(est, self.horizon_s, self.air_c)
         values = {
-            'soc': float(x[SOC]),
+            'soc': min(max(float(x[SOC]), 0.0), 1.0),
+            'soc_state': float(x[SOC]),
             'soc_var': float(P[SOC, SOC]),
             'cell_temp_c': float(x[TEMP]),
             'cell_temp_var_c2': float(P[TEMP, TEMP]),
@@ -125,7 +135,7 @@ class BatteryEstimator(Node):
         }
         if est.n_gated >= ekf.opt.max_gated:
             return 'ERROR', 'pack voltage disagrees with the model (SOC re-acquiring)', values
-        return 'OK', f'SOC {100 * x[SOC]:.1f} ± {100 * est.soc_std:.1f} %', values
+        return 'OK', f'SOC {100 * values["soc"]:.1f} ± {100 * est.soc_std:.1f} %', values
 
 
 def create_node() -> Node:

@@ -12,6 +12,10 @@ under the state's lock); aiohttp runs on its own asyncio loop in a daemon thread
 (:class:`motorace.dashboard.server.DashboardServer`). Staleness uses the monotonic receive
 time, so a paused ``/clock`` cannot make dead data look live.
 
+A message the state cannot convert is counted as rejected (WARN); an exception in a
+callback or the heartbeat is logged and counted (ERROR on ``/diagnostics``), never stops
+the node.
+
 Parameters: see ``params/nodes/dashboard.yaml``.
 """
 
@@ -31,7 +35,7 @@ from motorace.dashboard.server import ServerConfig
 from motorace.dashboard.session import build_state, start_server
 from motorace.errors import ConfigError
 from motorace.nodes._qos import PLAN, STATE, message_class
-from motorace.nodes._runtime import declare, spin_node
+from motorace.nodes._runtime import declare, guarded, spin_node
 
 __all__ = ['Dashboard', 'main']
 
@@ -62,7 +66,7 @@ class Dashboard(Node):
             self.create_subscription(
                 message_class(msgtype),
                 topic,
-                self._callback(topic, message_class(msgtype)),
+                guarded(self, topic, self._callback(topic, message_class(msgtype)), self._bug),
                 PLAN if topic.startswith('/strategy/') else STATE,
                 raw=self.foxglove is not None,
             )
@@ -72,7 +76,10 @@ class Dashboard(Node):
         if self.foxglove is not None:
             self.get_logger().info(f'foxglove at ws://{host}:{self.foxglove.port}')
         self._diag = self.create_publisher(DiagnosticArray, '/diagnostics', STATE)
-        self.create_timer(1.0 / diag_rate, self._beat)
+        self.failures = 0
+        self._failures_at_beat = 0
+        self.last_failure = ''
+        self.create_timer(1.0 / diag_rate, guarded(self, 'diagnostics', self._beat, self._bug))
 
     def _callback(self, topic: str, cls: type) -> Callable[[Any], None]:
         """Store each message; with Foxglove, forward its CDR bytes and decode it here."""
@@ -85,16 +92,28 @@ class Dashboard(Node):
 
         return forward
 
+    def _bug(self, detail: str) -> None:
+        self.failures += 1
+        self.last_failure = detail
+
     def _beat(self) -> None:
         rejected = sum(self.state.rejected.values())
+        level, message = DiagnosticStatus.OK, f'serving {self.server.url}'
+        if rejected:
+            level = DiagnosticStatus.WARN
+        if self.failures > self._failures_at_beat:
+            n = self.failures - self._failures_at_beat
+            level, message = DiagnosticStatus.ERROR, f'{n} callback(s) failed: {self.last_failure}'
+        self._failures_at_beat = self.failures
         status = DiagnosticStatus(
-            level=DiagnosticStatus.WARN if rejected else DiagnosticStatus.OK,
+            level=level,
             name='dashboard',
-            message=f'serving {self.server.url}',
+            message=message,
             hardware_id='motorace',
             values=[
                 KeyValue(key='received', value=str(sum(self.state.received.values()))),
                 KeyValue(key='rejected', value=str(rejected)),
+                KeyValue(key='exceptions', value=str(self.failures)),
             ],
         )
         msg = DiagnosticArray(status=[status])

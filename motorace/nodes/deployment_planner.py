@@ -39,6 +39,7 @@ from rclpy.node import Node
 from std_msgs.msg import Float64, Float64MultiArray
 
 from motorace.errors import ConfigError, MotoraceError
+from motorace.estimation.gates import InputGates
 from motorace.io.params import load_vehicle
 from motorace.nodes._msgs import straights_msg
 from motorace.nodes._qos import PLAN
@@ -115,7 +116,7 @@ class DeploymentPlanner(Node):
         self.error = ''
         required = (RaceInputs.PROGRESS, RaceInputs.BATTERY)
         self.health = Health(self, required, self._status, rate_hz=rate, stale_after_s=stale)
-        self.inputs = RaceInputs(self, self.health)
+        self.inputs = RaceInputs(self, self.health, InputGates.from_vehicle(self.vehicle))
         self.inputs.on_progress = self.on_state
         self.inputs.on_battery = self.on_state
         self._work(self._plan_lap, None)
@@ -217,7 +218,7 @@ class DeploymentPlanner(Node):
             if self.current is not None and abs(limit - self.current) < REPUBLISH_NM:
                 return
             self.current = limit
-        self.pub_limit.publish(Float64(data=float(limit)))
+        self.health.publish(self.pub_limit, '/strategy/torque_limit', Float64(data=float(limit)))
 
     def _status(self) -> NodeStatus:
         plan = self.plan

@@ -18,6 +18,10 @@ used so far + rest), ``delta_energy_kwh``, ``end_soc``, ``peak_temp_c`` (hottest
 the lap), ``delta_peak_temp_c``, ``plan_lap_time_s``, ``plan_elapsed_s`` (planned time to
 here), ``elapsed_s``, ``distance_m`` and ``stamp_s`` (of the ``/lap/progress`` used).
 Before the first lap-line crossing the elapsed time is the plan's time to here.
+
+Robustness: ``/lap/progress``, ``/battery/state`` and plan values outside the vehicle's
+gates (:mod:`motorace.estimation.gates`) are rejected and counted (WARN); a prediction with
+a non-finite field is not published (ERROR on ``/diagnostics``).
 """
 
 from __future__ import annotations
@@ -81,7 +85,7 @@ class LapPredictor(Node):
         self.pub = self.create_publisher(Float64MultiArray, '/lap/prediction', STATE)
         required = (RaceInputs.PROGRESS, RaceInputs.BATTERY)
         self.health = Health(self, required, self._status, rate_hz=diag, stale_after_s=stale)
-        self.inputs = RaceInputs(self, self.health)
+        self.inputs = RaceInputs(self, self.health, self.predictor.gates)
         self.inputs.on_battery = self._track_lap
         self.create_subscription(
             Float64MultiArray, _PLAN, self.health.guard(_PLAN, self.on_plan), PLAN
@@ -106,7 +110,7 @@ class LapPredictor(Node):
 
     def on_plan(self, msg: Float64MultiArray) -> None:
         """A new plan: its per-point torque caps, its whole lap simulated once."""
-        self.predictor = self._predictor(straights_in(msg))
+        self.predictor = self._predictor(self.predictor.gates.straights(straights_in(msg)))
         self.has_plan = True
 
     def _track_lap(self) -> None:
@@ -160,7 +164,7 @@ class LapPredictor(Node):
                 strict=True,
             )
         )
-        self.pub.publish(labelled_msg(self.last))
+        self.health.publish(self.pub, '/lap/prediction', labelled_msg(self.last))
 
     def _status(self) -> NodeStatus:
         values: dict[str, object] = {

@@ -24,6 +24,13 @@ Publishes (STATE QoS, reliable):
 Sensor mounting and noise are node parameters (``params/nodes/telemetry.yaml``), built into
 :class:`motorace.estimation.sensors.SensorParams` and validated; ``vehicle`` gives the CoG
 height, rolling radius and gear ratio, ``track`` the course to map-match on.
+
+Robustness (:mod:`motorace.estimation.live`): samples outside the vehicle's gates (IMU
+rates and accelerations, GPS and motor speeds; :mod:`motorace.estimation.gates`) are
+rejected and counted (WARN); a lean, CoG or track filter whose state goes non-finite or
+impossible re-initialises from the next good sample, its output is not published and the
+beat says so (ERROR); no message with a non-finite field is published (``lap_time_s`` is
+NaN before the first crossing by contract).
 """
 
 from __future__ import annotations
@@ -82,6 +89,7 @@ class Telemetry(Node):
         self.health = Health(
             self, (_IMU, _FIX, _VEL), self._status, rate_hz=rate, stale_after_s=stale
         )
+        self.health.watch('filters', self.core.faults)
         for cls, topic, cb in (
             (Imu, _IMU, self.on_imu),
             (NavSatFix, _FIX, self.on_fix),
@@ -132,7 +140,7 @@ class Telemetry(Node):
             return
         out = self.core.imu(t_ns, gyro, accel)
         if out is not None:
-            self.pub_cog.publish(cog_imu_msg(out.pop('t_ns'), **out))
+            self.health.publish(self.pub_cog, '/imu/cog', cog_imu_msg(out.pop('t_ns'), **out))
 
     def on_vel(self, msg: TwistStamped) -> None:
         """GPS speed into the roll EKF and the track filter; heading for the odometry."""
@@ -154,11 +162,14 @@ class Telemetry(Node):
         east, north = azimuthal_equidistant(
             np.array(lat), np.array(lon), self.track.centre_lat_deg, self.track.centre_lon_deg
         )
-        progress, odom, status = self.core.fix(t_ns, float(east), float(north))
+        matched = self.core.fix(t_ns, float(east), float(north))
+        if matched is None:  # the track filter re-initialises from the next fix (ERROR beat)
+            return
+        progress, odom, status = matched
         if status != 'ok':
             self.health.reject(_FIX, f'gps_{status}')
-        self.pub_odom.publish(odometry_msg(odom.pop('t_ns'), **odom))
-        self.pub_progress.publish(labelled_msg(progress))
+        self.health.publish(self.pub_odom, '/vehicle/odom', odometry_msg(odom.pop('t_ns'), **odom))
+        self.health.publish(self.pub_progress, '/lap/progress', labelled_msg(progress))
 
     def _status(self) -> NodeStatus:
         values: dict[str, object] = {'track': self.track.name}
@@ -173,6 +184,8 @@ class Telemetry(Node):
         if pos is None:
             return 'WARN', 'waiting for the first GPS fix on the course', values
         values.update(laps=len(pos.laps), distance_m=float(pos.filt.x[_S]))
+        if roll is None:
+            return 'WARN', 'tracking; lean filter waiting for IMU and GPS speed', values
         return 'OK', 'tracking', values
 
 

@@ -24,16 +24,24 @@ rates for fast rehearsals: the Python nodes take about 1000 messages per wall se
 ``initial_soc``, ``initial_cell_temp_c``, ``obey``, ``plan_file``, ``start_delay_s``,
 ``wait_for_plan_s`` (hold at the start line until the planner's first
 ``/strategy/torque_limits``), ``tick_hz``, ``summary_path``, ``truth_path``, ``exit_at_end``.
+
+Robustness: a torque limit or plan outside the vehicle's gates (NaN, negative, above twice
+the motor's peak torque, an empty or out-of-course segment; ``inf`` is no limit) is ignored
+and counted (WARN on ``/diagnostics``); an exception in a callback or timer is logged and
+counted (ERROR), never stops the ride.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import time
-from collections.abc import Sequence
+from collections import Counter
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -43,9 +51,10 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64, Float64MultiArray
 
 from motorace.errors import ConfigError, DataError, MotoraceError
+from motorace.estimation.gates import InputGates
 from motorace.nodes._msgs import straights_in
 from motorace.nodes._qos import CLOCK, PLAN, SENSOR, message_class
-from motorace.nodes._runtime import declare, spin_node
+from motorace.nodes._runtime import declare, guarded, spin_node
 from motorace.strategy.limits import read_limits
 
 __all__ = ['VirtualBike', 'create_node', 'main']
@@ -111,9 +120,9 @@ class VirtualBike(Node):
         if imu_hz > 0.0:
             imu = dataclasses.replace(params.imu, rate_hz=float(imu_hz))
             params = dataclasses.replace(params, imu=imu)
-        bike = apply_effects(
-            load_vehicle(vehicle), parse_effects(e for e in effects if e), sensors=params
-        )
+        base = load_vehicle(vehicle)
+        self._gates = InputGates.from_vehicle(base)
+        bike = apply_effects(base, parse_effects(e for e in effects if e), sensors=params)
         self.ride = LiveRide(
             bike,
             load_track(track),
@@ -129,33 +138,59 @@ class VirtualBike(Node):
         }
         self._clock_pub = self.create_publisher(ClockMsg, '/clock', CLOCK)
         self._diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(Float64, '/strategy/torque_limit', self._on_limit, PLAN)
-        self.create_subscription(Float64MultiArray, '/strategy/torque_limits', self._on_plan, PLAN)
         self.limits_received = 0
         self.plans_received = 0
         self.published = 0
+        self.rejected: Counter[str] = Counter()  # per input topic
+        self.failures: Counter[str] = Counter()  # exceptions per callback
+        self._at_report = (0, 0)
+        self.last_problem = ''
+        self.create_subscription(
+            Float64, '/strategy/torque_limit', self._guard('limit', self._on_limit), PLAN
+        )
+        self.create_subscription(
+            Float64MultiArray, '/strategy/torque_limits', self._guard('plan', self._on_plan), PLAN
+        )
         self._wall0: float | None = None
         self._created = time.monotonic()
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(1.0 / tick_hz, self._tick, clock=self._steady)
-        self.create_timer(1.0, self._report, clock=self._steady)
+        tick = guarded(self, 'tick', self._tick, self._bug('tick'), fatal=(MotoraceError,))
+        self.create_timer(1.0 / tick_hz, tick, clock=self._steady)
+        self.create_timer(1.0, self._guard('report', self._report), clock=self._steady)
         self._clock_pub.publish(ClockMsg(clock=_stamp(0.0)))
+
+    def _bug(self, name: str) -> Callable[[str], None]:
+        def bug(detail: str) -> None:
+            self.failures[name] += 1
+            self.last_problem = f'{name}: {detail}'
+
+        return bug
+
+    def _guard(self, name: str, callback: Callable[..., None]) -> Callable[..., None]:
+        """``callback`` counting rejected input and exceptions instead of raising."""
+
+        def counted(*args: Any) -> None:
+            try:
+                callback(*args)
+            except MotoraceError as exc:  # a bad plan or limit: ignored, counted (WARN)
+                self.rejected[name] += 1
+                self.last_problem = f'{name} ignored: {exc}'
+
+        return guarded(self, name, counted, self._bug(name))
 
     def _on_plan(self, msg: Float64MultiArray) -> None:
         self.plans_received += 1
         if self._obey != 'plan' or self._plan_file:
             return
-        try:
-            segments = straights_in(msg)
-        except MotoraceError as exc:
-            self.get_logger().warning(f'/strategy/torque_limits ignored: {exc}')
-            return
-        self.ride.set_torque_plan(segments)
+        self.ride.set_torque_plan(self._gates.straights(straights_in(msg)))
 
     def _on_limit(self, msg: Float64) -> None:
         self.limits_received += 1
-        if self._obey == 'limit' and self.ride.set_torque_limit(float(msg.data)):
-            self.get_logger().debug(f'torque limit {msg.data:.1f} N·m at t = {self.ride.t_s:.1f}')
+        limit = float(msg.data)
+        if limit != math.inf:  # inf: no limit
+            limit = self._gates.torque_limit_nm.check(limit)
+        if self._obey == 'limit' and self.ride.set_torque_limit(limit):
+            self.get_logger().debug(f'torque limit {limit:.1f} N·m at t = {self.ride.t_s:.1f}')
 
     def _load_plan_file(self) -> None:
         """obey:=plan with a plan file: adopt it whenever the planner rewrites it."""
@@ -203,11 +238,23 @@ class VirtualBike(Node):
             'replans': str(r.replans),
             'messages_published': str(self.published),
             'finished': str(r.finished).lower(),
+            **{f'rejected.{k}': str(n) for k, n in sorted(self.rejected.items())},
+            **{f'exceptions.{k}': str(n) for k, n in sorted(self.failures.items())},
         }
+        counts = (self.rejected.total(), self.failures.total())
+        new = (counts[0] - self._at_report[0], counts[1] - self._at_report[1])
+        self._at_report = counts
+        level, message = DiagnosticStatus.OK, 'race finished' if r.finished else 'riding'
+        if new[1]:
+            level, message = DiagnosticStatus.ERROR, f'{new[1]} callback(s) failed: '
+        elif new[0]:
+            level, message = DiagnosticStatus.WARN, f'{new[0]} input(s) rejected: '
+        if new[0] or new[1]:
+            message += self.last_problem
         return DiagnosticStatus(
-            level=DiagnosticStatus.OK,
+            level=level,
             name='virtual_bike',
-            message='race finished' if r.finished else 'riding',
+            message=message,
             hardware_id='motorace',
             values=[KeyValue(key=k, value=v) for k, v in values.items()],
         )

@@ -13,7 +13,8 @@ margins, so no real sample of the bike is ever rejected:
   rolling radius); motor speed: ± ``speed_factor`` × the maximum motor speed;
 - IMU: each gyro axis within ± ``gyro_range_radps``, each accelerometer axis within
   ± ``accel_range_mps2`` (the range of a motorsport IMU with margin);
-- GPS latitude/longitude in [−90, 90] / [−180, 180] degrees;
+- GPS latitude/longitude in [−90, 90] / [−180, 180] degrees, a position on the track's
+  ENU plane within half the Earth's circumference of the course centre;
 - SOC in [0, 1]; torque limits in [0, ``torque_factor`` × the motor's peak torque];
   distances along the course in [0, ``max_distance_m``].
 
@@ -40,6 +41,7 @@ from motorace.model.vehicle import Vehicle
 __all__ = ['Gate', 'GateOptions', 'InputGates', 'RejectedError']
 
 _RPM = 2.0 * math.pi / 60.0
+_HALF_EARTH = math.pi * 6371008.8  # the farthest point of an azimuthal-equidistant plane
 
 
 class RejectedError(DataError):
@@ -113,6 +115,7 @@ class InputGates:
     accel_mps2: Gate
     latitude_deg: Gate
     longitude_deg: Gate
+    plane_m: Gate
     soc: Gate
     torque_limit_nm: Gate
     distance_m: Gate
@@ -143,6 +146,7 @@ class InputGates:
             accel_mps2=Gate(field='IMU acceleration', unit='m/s²', lo=-a, hi=a),
             latitude_deg=Gate(field='latitude', unit='°', lo=-90.0, hi=90.0),
             longitude_deg=Gate(field='longitude', unit='°', lo=-180.0, hi=180.0),
+            plane_m=Gate(field='track-plane position', unit='m', lo=-_HALF_EARTH, hi=_HALF_EARTH),
             soc=Gate(field='SOC', unit='', lo=0.0, hi=1.0),
             torque_limit_nm=Gate(
                 field='torque limit',

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from motorace.estimation.battery_ekf import SOC, STATE_BOX, TEMP, BatteryEKF, BatteryEstimate
-from motorace.estimation.gates import InputGates, RejectedError
+from motorace.estimation.gates import InputGates
 from motorace.estimation.imu import ImuToCog
 from motorace.estimation.kalman import StateBox
 from motorace.estimation.roll import PITCH, ROLL, RollEstimator
@@ -45,6 +45,7 @@ from motorace.model.vehicle import Vehicle
 
 __all__ = [
     'BACKWARDS_S',
+    'NUMERIC_FAILURES',
     'PREDICTION_FIELDS',
     'PROGRESS_FIELDS',
     'BatteryCore',
@@ -82,6 +83,8 @@ PREDICTION_FIELDS = (
 _S, _V = 0, 1  # TrackPosition state indices
 BACKWARDS_S = 1.0
 """A sample this much older than the filter state means time restarted: re-initialise."""
+NUMERIC_FAILURES = (ArithmeticError, ValueError, np.linalg.LinAlgError)
+"""What a filter step on a broken state raises; the filter re-initialises instead."""
 OPTIONAL_NAN = frozenset({'lap_time_s'})
 """Output fields that are NaN by contract when unknown (``lap_time_s`` before a crossing)."""
 
@@ -188,6 +191,15 @@ class TelemetryCore:
         self, t_s: float, gyro_radps: np.ndarray, accel_mps2: np.ndarray, accel_std: np.ndarray
     ) -> dict[str, Any] | None:
         """One CoG sample (from :meth:`imu` or a whole-array ``ImuToCog.transform``)."""
+        try:
+            return self._lean(t_s, gyro_radps, accel_mps2, accel_std)
+        except NUMERIC_FAILURES as exc:
+            self._reset_roll(f'{type(exc).__name__}: {exc}')
+            return None
+
+    def _lean(
+        self, t_s: float, gyro_radps: np.ndarray, accel_mps2: np.ndarray, accel_std: np.ndarray
+    ) -> dict[str, Any] | None:
         if self.roll is not None and t_s < self.roll.t_s - BACKWARDS_S:
             self._reset_roll('time went backwards')
         if self.roll is None:
@@ -236,22 +248,30 @@ class TelemetryCore:
         if speed_mps > 1.0 and np.isfinite(v_enu[:2]).all():
             self.yaw = float(math.atan2(v_enu[1], v_enu[0]))
         if self.roll is not None:
-            self.roll, _ = self.roll_ekf.update_gps_speed(self.roll, speed_mps)
-            fault = self.roll_box.fault(self.roll.filt)
+            try:
+                self.roll, _ = self.roll_ekf.update_gps_speed(self.roll, speed_mps)
+                fault = self.roll_box.fault(self.roll.filt)
+            except NUMERIC_FAILURES as exc:
+                fault = f'{type(exc).__name__}: {exc}'
             if fault:
                 self._reset_roll(fault)
-        if self._predict(t_ns):
-            self.pos, _ = self.trackpos.update_gps_speed(self.pos, speed_mps)
-            self._check_track()
+        self._track_step(t_ns, self.trackpos.update_gps_speed, speed_mps)
 
     def wheel_update(self, t_ns: int, motor_speed_radps: float) -> None:
         """Motor speed (through the gearing and rolling radius) as wheel speed."""
         motor_speed_radps = self.gates.motor_speed_radps.check(motor_speed_radps)
-        if self._predict(t_ns):
-            self.pos, _ = self.trackpos.update_wheel_speed(
-                self.pos, motor_speed_radps * self.wheel_m_per_rad
-            )
-            self._check_track()
+        self._track_step(
+            t_ns, self.trackpos.update_wheel_speed, motor_speed_radps * self.wheel_m_per_rad
+        )
+
+    def _track_step(self, t_ns: int, update: Any, value: float) -> None:
+        """Predict the track filter to ``t_ns`` and apply ``update(state, value)``."""
+        try:
+            if self._predict(t_ns):
+                self.pos, _ = update(self.pos, value)
+                self._check_track()
+        except NUMERIC_FAILURES as exc:
+            self._reset_track(f'{type(exc).__name__}: {exc}')
 
     def fix(self, t_ns: int, east_m: float, north_m: float) -> tuple[dict, dict, str] | None:
         """Map-match a fix (track ENU plane): ``(progress, odometry, status)``, or None.
@@ -260,18 +280,21 @@ class TelemetryCore:
         ``status`` is the track filter's update status (``'ok'``, ``'gated'``, ...). None
         when the track filter had to re-initialise (the next fix starts it again).
         """
-        if not (math.isfinite(east_m) and math.isfinite(north_m)):
-            raise RejectedError('nan', 'GPS fix position is NaN/inf')
+        east_m = self.gates.plane_m.check(east_m)
+        north_m = self.gates.plane_m.check(north_m)
         status = 'ok'
         if self.pos is not None and t_ns * 1e-9 < self.pos.t_s - BACKWARDS_S:
             self._reset_track('time went backwards')
         if self.pos is None:
             self.pos = self.trackpos.initial(t_ns * 1e-9, east_m, north_m, self.gps_speed or 0.0)
         else:
-            self._predict(t_ns)
-            self.pos, info = self.trackpos.update_gps_position(self.pos, east_m, north_m)
-            status = info.status
-        if not self._check_track():
+            try:
+                if self._predict(t_ns):
+                    self.pos, info = self.trackpos.update_gps_position(self.pos, east_m, north_m)
+                    status = info.status
+            except NUMERIC_FAILURES as exc:
+                self._reset_track(f'{type(exc).__name__}: {exc}')
+        if self.pos is None or not self._check_track():
             return None
         progress, odom = self._outputs(t_ns)
         bad = finite_values(progress) or finite_values(odom, frozenset())
@@ -387,7 +410,13 @@ class BatteryCore:
             temperature_c = g.temperature_c.check(temperature_c)
         if self.est is not None and t_ns < self.t_ns - BACKWARDS_S * 1e9:
             self._reset('time went backwards')
-        self._step(t_ns, voltage_v, current_a, temperature_c)
+        if self.est is not None and STATE_BOX.fault(self.est.filt):
+            self._reset(STATE_BOX.fault(self.est.filt))
+        try:
+            self._step(t_ns, voltage_v, current_a, temperature_c)
+        except NUMERIC_FAILURES as exc:  # a numerically hopeless step: start again
+            self._reset(f'{type(exc).__name__}: {exc}')
+            return None
         fault = STATE_BOX.fault(self.est.filt)
         out = None if fault else self._outputs()
         if out is not None and finite_values(out, frozenset()):

@@ -183,9 +183,12 @@ def straights_in(msg: Float64MultiArray) -> list[tuple[float, float, float]]:
     out = []
     for label, value in labelled_in(msg).items():
         m = _STRAIGHT.match(label)
-        if m is None:
-            raise RejectedError('malformed', f'straight label {label!r} is not S<k>:<start>-<end>')
-        out.append((float(m['start']), float(m['end']), value))
+        try:
+            out.append((float(m['start']), float(m['end']), value))
+        except (TypeError, ValueError):  # no match, or '1.0--5.0'
+            raise RejectedError(
+                'malformed', f'straight label {label!r} is not S<k>:<start>-<end>'
+            ) from None
     return out
 
 

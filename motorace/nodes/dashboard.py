@@ -43,8 +43,8 @@ __all__ = ['Dashboard', 'main']
 class Dashboard(Node):
     """Subscribes to the contract topics and serves the pit-wall page."""
 
-    def __init__(self) -> None:
-        super().__init__('dashboard')
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('dashboard', **kwargs)
         host = declare(self, 'host', '127.0.0.1', 'bind address (127.0.0.1: this laptop only)')
         port = declare(self, 'port', 8080, 'HTTP port (0: any free port)')
         rate = declare(self, 'update_rate_hz', 10.0, 'WebSocket push rate [Hz]')

@@ -70,8 +70,8 @@ def _stamp(t_s: float) -> Time:
 class VirtualBike(Node):
     """Publishes the sensor topics of a live simulated race and obeys the torque limit."""
 
-    def __init__(self) -> None:
-        super().__init__('virtual_bike')
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('virtual_bike', **kwargs)
         from motorace.commands.synth import load_sensors
         from motorace.io.params import load_vehicle
         from motorace.io.tracks import load_track

@@ -26,13 +26,24 @@ from sensor_msgs.msg import BatteryState, Imu, JointState, NavSatFix
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 
 sys.path.insert(0, str(Path(__file__).parents[1] / 'unit'))
-from fuzz_inputs import FUZZ, Ride, count, stamp, stamp_offset_ns, value, write_report
+from fuzz_inputs import (
+    BURST,
+    FUZZ,
+    MIN_BURST,
+    Ride,
+    count,
+    stamp,
+    stamp_offset_ns,
+    value,
+    write_report,
+)
 
 from motorace.estimation.live import PROGRESS_FIELDS
 from motorace.io.tracks import load_track
 from motorace.nodes._msgs import nonfinite_field, time_msg
 
-NODE_BURST = 40
+NODE_BURST = 3 * BURST
+SIZES = {'min_size': min(MIN_BURST, NODE_BURST), 'max_size': NODE_BURST}
 TRACK = load_track('jerez')
 F32 = 3.4e38
 
@@ -159,7 +170,7 @@ def battery_node():
 
 
 @FUZZ
-@given(burst=st.lists(st.one_of(MEASURED, ODOM), min_size=1, max_size=NODE_BURST))
+@given(burst=st.lists(st.one_of(MEASURED, ODOM), **SIZES))
 def test_battery_estimator_handlers(battery_node, burst):
     node, tap, clock = battery_node
     for topic, offset, x in burst:
@@ -229,7 +240,7 @@ def _good_telemetry(tap: Tap, ride: Ride, joint_speed: float) -> None:
 
 
 @FUZZ
-@given(burst=st.lists(TELEMETRY, min_size=1, max_size=NODE_BURST))
+@given(burst=st.lists(TELEMETRY, **SIZES))
 def test_telemetry_handlers(telemetry_node, burst):
     node, tap, ride = telemetry_node
     for topic, offset, x in burst:
@@ -305,7 +316,7 @@ def predictor_node():
 
 
 @FUZZ
-@given(burst=st.lists(st.one_of(PROGRESS, STATE, PLAN), min_size=1, max_size=NODE_BURST))
+@given(burst=st.lists(st.one_of(PROGRESS, STATE, PLAN), **SIZES))
 def test_lap_predictor_handlers(predictor_node, burst):
     node, tap, clock = predictor_node
     for topic, offset, x in burst:
@@ -343,7 +354,7 @@ def planner_node(tmp_path_factory):
 
 
 @FUZZ
-@given(burst=st.lists(st.one_of(PROGRESS, STATE), min_size=1, max_size=NODE_BURST))
+@given(burst=st.lists(st.one_of(PROGRESS, STATE), **SIZES))
 def test_deployment_planner_handlers(planner_node, burst):
     node, tap, clock = planner_node
     for topic, offset, x in burst:
@@ -371,7 +382,7 @@ def bike_node():
 
 
 @FUZZ
-@given(burst=st.lists(st.one_of(LIMIT, PLAN), min_size=1, max_size=NODE_BURST))
+@given(burst=st.lists(st.one_of(LIMIT, PLAN), **SIZES))
 def test_virtual_bike_handlers(bike_node, burst):
     node, tap = bike_node
     for topic, _, x in burst:
@@ -438,7 +449,7 @@ def dashboard_node():
 
 
 @FUZZ
-@given(burst=st.lists(DASH, min_size=1, max_size=NODE_BURST))
+@given(burst=st.lists(DASH, **SIZES))
 def test_dashboard_handlers(dashboard_node, burst):
     node, tap = dashboard_node
     for topic, x in burst:

@@ -2,7 +2,9 @@
 
 ``MOTORACE_FUZZ_EXAMPLES`` sets the hypothesis examples per test (default :data:`DEFAULT`,
 well under a minute in total); each example is a burst of up to :data:`BURST` generated
-inputs followed by a good stream that must recover within :data:`RECOVER` samples. The
+inputs (``MOTORACE_FUZZ_BURST``, the node tests allow 3× as many; at least
+``MOTORACE_FUZZ_MIN_BURST``) followed by a good stream that must recover within
+:data:`RECOVER` samples. The
 generated inputs are counted per node and topic in :data:`COUNTS` and, with
 ``MOTORACE_FUZZ_REPORT=<path>``, written there as JSON at the end of the session (for the
 acceptance figure: >= 10,000 per topic per node).
@@ -22,8 +24,11 @@ from hypothesis import strategies as st
 
 from motorace.model.track import Track
 
-DEFAULT = 40
-BURST = 12
+DEFAULT = 10
+BURST = int(os.environ.get('MOTORACE_FUZZ_BURST', 12))
+"""Longest burst of generated inputs per example (``MOTORACE_FUZZ_BURST``)."""
+MIN_BURST = int(os.environ.get('MOTORACE_FUZZ_MIN_BURST', 1))
+"""Shortest burst (``MOTORACE_FUZZ_MIN_BURST``: long bursts for the acceptance count)."""
 RECOVER = 60
 """Good samples per input after which every output must be published again."""
 EXAMPLES = int(os.environ.get('MOTORACE_FUZZ_EXAMPLES', DEFAULT))

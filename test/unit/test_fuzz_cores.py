@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 import pytest
-from fuzz_inputs import BURST, FUZZ, RECOVER, Ride, count, stamp, stamp_offset_ns, value
+from fuzz_inputs import BURST, FUZZ, MIN_BURST, RECOVER, Ride, count, stamp, stamp_offset_ns, value
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -44,7 +44,7 @@ def battery():
 
 
 @FUZZ
-@given(burst=st.lists(BATTERY, min_size=1, max_size=BURST))
+@given(burst=st.lists(BATTERY, min_size=min(MIN_BURST, BURST), max_size=BURST))
 def test_battery_core_never_breaks_and_recovers(battery, burst):
     core = battery
     t = core.t_ns + 20_000_000
@@ -149,7 +149,7 @@ def _good(core: TelemetryCore, ride: Ride) -> tuple[bool, bool]:
 
 
 @FUZZ
-@given(burst=st.lists(TELEMETRY, min_size=1, max_size=BURST))
+@given(burst=st.lists(TELEMETRY, min_size=min(MIN_BURST, BURST), max_size=BURST))
 def test_telemetry_core_never_breaks_and_recovers(telemetry, burst):
     core, ride = telemetry
     for kind, offset, a, b in burst:

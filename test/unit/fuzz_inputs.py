@@ -44,6 +44,7 @@ FUZZ = settings(
         HealthCheck.too_slow,
         HealthCheck.function_scoped_fixture,
         HealthCheck.data_too_large,
+        HealthCheck.large_base_example,
     ],
 )
 

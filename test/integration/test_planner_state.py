@@ -67,7 +67,8 @@ def test_a_corrupt_persisted_plan_is_ignored_with_a_warning(tmp_path, capfd):
     try:
         assert node.limits is None
         err = capfd.readouterr().err
-        assert f'ignoring the persisted plan {path}: UnicodeDecodeError' in err
+        assert f'ignoring the persisted plan {path}: ConfigError' in err
+        assert 'not UTF-8 text (byte 0xff at offset 0)' in err
         assert _planned(node)
         assert read_limits(path).track == 'jerez'  # the new plan took its place
     finally:

@@ -34,7 +34,7 @@ def _bike(tmp_path: Path) -> subprocess.Popen:
         'seed': 3,
         'imu_rate_hz': IMU_HZ,
         'battery_rate_hz': BMS_HZ,
-        'start_delay_s': 1.5,
+        'start_delay_s': 3.0,  # discovery of the limit's transient-local publisher
         'summary_path': tmp_path / 'summary.json',
     }
     args = [a for k, v in params.items() for a in ('-p', f'{k}:={v}')]

@@ -17,8 +17,9 @@ Robustness (the same in the nodes and the replay): every input passes its range 
 it raises :class:`~motorace.estimation.gates.RejectedError` and touches no filter. After
 every step the filter state is checked against its physical box
 (:class:`~motorace.estimation.kalman.StateBox`); a non-finite or impossible state (or an
-output that would be non-finite, or time running backwards by more than
-:data:`BACKWARDS_S`) re-initialises that filter from the next good sample, is counted in
+output that would be non-finite, time running backwards by more than
+:data:`BACKWARDS_S`, or a track-filter prediction longer than :data:`TRACK_GAP_S`)
+re-initialises that filter from the next good sample, is counted in
 :attr:`FaultLog.counts` and the output is withheld (``None``).
 """
 
@@ -48,6 +49,7 @@ __all__ = [
     'NUMERIC_FAILURES',
     'PREDICTION_FIELDS',
     'PROGRESS_FIELDS',
+    'TRACK_GAP_S',
     'BatteryCore',
     'FaultLog',
     'TelemetryCore',
@@ -83,6 +85,11 @@ PREDICTION_FIELDS = (
 _S, _V = 0, 1  # TrackPosition state indices
 BACKWARDS_S = 1.0
 """A sample this much older than the filter state means time restarted: re-initialise."""
+TRACK_GAP_S = 60.0
+"""A track input this much newer than the track filter re-initialises it instead of
+predicting: its distance (and the lap crossings counted on the way) would be a guess, and a
+far-future stamp would count millions of phantom laps (the box's distance variance limit
+is reached after about 70 s at any rate)."""
 NUMERIC_FAILURES = (ArithmeticError, ValueError, np.linalg.LinAlgError)
 """What a filter step on a broken state raises; the filter re-initialises instead."""
 OPTIONAL_NAN = frozenset({'lap_time_s'})
@@ -285,6 +292,7 @@ class TelemetryCore:
         status = 'ok'
         if self.pos is not None and t_ns * 1e-9 < self.pos.t_s - BACKWARDS_S:
             self._reset_track('time went backwards')
+        self._reset_after_gap(t_ns)
         if self.pos is None:
             self.pos = self.trackpos.initial(t_ns * 1e-9, east_m, north_m, self.gps_speed or 0.0)
         else:
@@ -339,11 +347,18 @@ class TelemetryCore:
         return () if self.pos is None else self.pos.laps
 
     def _predict(self, t_ns: int) -> bool:
-        """Predict the track filter to ``t_ns``; False if it has not started."""
+        """Predict the track filter to ``t_ns``; False if it has not started (or restarts)."""
+        self._reset_after_gap(t_ns)
         if self.pos is None:
             return False
         self.pos = self.trackpos.predict(self.pos, t_ns * 1e-9 - self.pos.t_s)
         return self._check_track()
+
+    def _reset_after_gap(self, t_ns: int) -> None:
+        """Re-initialise the track filter if ``t_ns`` is more than :data:`TRACK_GAP_S` ahead."""
+        gap_s = t_ns * 1e-9 - self.pos.t_s if self.pos is not None else 0.0
+        if gap_s > TRACK_GAP_S:
+            self._reset_track(f'time jumped forward {gap_s:.0f} s')
 
     def _check_track(self) -> bool:
         fault = self.track_box.fault(self.pos.filt)

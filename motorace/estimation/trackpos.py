@@ -283,9 +283,9 @@ class TrackPosition:
         if self.path.closed and x_new[S] > x[S]:
             n_before = math.floor((x[S] - line) / L)
             n_after = math.floor((x_new[S] - line) / L)
-            for n in range(n_before + 1, n_after + 1):
-                frac = (n * L + line - x[S]) / (x_new[S] - x[S])
-                laps = (*laps, state.t_s + frac * dt_s)
+            step = x_new[S] - x[S]  # every crossing at once: a long gap crosses many
+            crossings = range(n_before + 1, n_after + 1)
+            laps = (*laps, *(state.t_s + (n * L + line - x[S]) / step * dt_s for n in crossings))
         return replace(state, t_s=state.t_s + dt_s, filt=filt, laps=laps)
 
     def _update(

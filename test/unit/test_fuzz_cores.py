@@ -182,6 +182,30 @@ def test_telemetry_core_resets_a_broken_lean_filter(telemetry):
     assert any(_good(core, ride)[0] for _ in range(5))  # back from the next good sample
 
 
+@pytest.mark.parametrize('kind', ['fix', 'vel', 'motor'])
+def test_telemetry_core_restarts_the_track_filter_after_a_far_future_stamp(kind):
+    """A stamp 11.6 days ahead at top speed once counted 34,000 phantom laps (8.6 s in one
+    callback); now the track filter restarts, from this fix or the next."""
+    from motorace.estimation.sensors import SensorParams
+
+    core = TelemetryCore(SensorParams(), VEHICLE, TRACK)
+    east, north = float(TRACK.east_m[0]), float(TRACK.north_m[0])
+    v_top = core.gates.road_speed_mps.hi
+    core.gps_speed_update(10**12, v_top, np.array([v_top, 0.0, 0.0]))
+    assert core.fix(10**12, east, north) is not None
+    assert core.pos.filt.x[1] == pytest.approx(v_top)
+    later = 10**12 + 10**15
+    a, b = {'fix': (east, north), 'vel': (v_top, np.zeros(3)), 'motor': (1.0, None)}[kind]
+    outs = _feed(core, kind, later, a, b)
+    assert len(outs) == (2 if kind == 'fix' else 0)  # a fix starts it again at once
+    assert core.faults.counts['track_position'] == 1
+    assert 'jumped forward 1000000 s' in core.faults.last
+    assert core.crossings_s == ()
+    progress, _, _ = core.fix(later + 10**8, east, north)
+    assert progress['lap'] == 0.0
+    assert progress['distance_m'] == pytest.approx(0.0, abs=TRACK.length_m / 2)
+
+
 def test_fault_log_counts_per_filter():
     log = FaultLog()
     log.record('roll', 'non-finite state')

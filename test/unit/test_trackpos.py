@@ -10,6 +10,7 @@ from estimation_synth import gps_fixes, tt_like_lap
 from motorace.errors import TrackError
 from motorace.estimation.sensors import GpsParams
 from motorace.estimation.trackpos import CoursePath, TrackPosition
+from motorace.io.tracks import load_track
 
 LAPS = 3
 GPS = GpsParams(rate_hz=5.0, latency_s=0.25, position_noise_m=3.0, speed_noise_mps=0.1)
@@ -173,3 +174,16 @@ def test_from_track_and_bad_inputs(lap):
     tp = TrackPosition(circle, GPS)
     with pytest.raises(TrackError, match='from the course'):
         tp.initial(0.0, 500.0, 500.0, 10.0)
+
+
+def test_track_prediction_counts_every_crossing_of_a_long_gap():
+    track = load_track('jerez')
+    path = CoursePath.from_track(track)
+    tp = TrackPosition(path, GpsParams())
+    state = tp.initial(0.0, float(track.east_m[0]), float(track.north_m[0]), 30.0)
+    s0 = state.filt.x[0]
+    out = tp.predict(state, 10_000.0)  # 300 km: 68 laps of Jerez
+    n = math.floor((s0 + 300_000.0) / path.length_m)
+    assert len(out.laps) == n
+    want = [(k * path.length_m - s0) / 30.0 for k in range(1, n + 1)]
+    assert np.allclose(out.laps, want, rtol=1e-9)

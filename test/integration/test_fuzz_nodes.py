@@ -32,6 +32,7 @@ from fuzz_inputs import (
     MIN_BURST,
     Ride,
     count,
+    outcome,
     stamp,
     stamp_offset_ns,
     value,
@@ -62,9 +63,10 @@ def _f32(v: float) -> float:
 
 
 class Tap:
-    """Every publish of a node, checked finite as it happens."""
+    """Every publish of a node, checked finite as it happens (and counted if not)."""
 
     def __init__(self, node) -> None:
+        self.name = node.get_name()
         self.sent: list[tuple[str, object]] = []
         for pub in node.publishers:
             pub.publish = self._record(pub.topic_name)
@@ -73,6 +75,7 @@ class Tap:
     def _record(self, topic: str):
         def publish(msg) -> None:
             if not isinstance(msg, DiagnosticArray | bytes):
+                outcome(self.name, 'nonfinite', nonfinite_field(msg) != '')
                 assert nonfinite_field(msg) == '', f'{topic}: {msg}'
             self.sent.append((topic, msg))
 
@@ -80,6 +83,18 @@ class Tap:
 
     def since(self, k: int, topic: str) -> list:
         return [m for t, m in self.sent[k:] if t == topic]
+
+    def close(self, node) -> None:
+        """Count the node's callback exceptions and withheld outputs; destroy it."""
+        crashes, withheld = 0, 0
+        for c in getattr(getattr(node, 'health', None), 'counts', {}).values():
+            crashes, withheld = crashes + c['exception'], withheld + c['withheld']
+        failures = getattr(node, 'failures', 0)  # virtual_bike, dashboard: their own counts
+        crashes += failures if isinstance(failures, int) else failures.total()
+        outcome(self.name, 'crashes', crashes)
+        outcome(self.name, 'withheld', withheld)
+        outcome(self.name, 'nonfinite', 0)
+        node.destroy_node()
 
 
 def _header(msg, t_ns: int):
@@ -165,8 +180,9 @@ def battery_node():
     from motorace.nodes.battery_estimator import BatteryEstimator
 
     node = _node(BatteryEstimator)
-    yield node, Tap(node), [10**12]
-    node.destroy_node()
+    tap = Tap(node)
+    yield node, tap, [10**12]
+    tap.close(node)
 
 
 @FUZZ
@@ -226,8 +242,9 @@ def telemetry_node():
     from motorace.nodes.telemetry import Telemetry
 
     node = _node(Telemetry, track='jerez', imu_rate_hz=100.0)
-    yield node, Tap(node), Ride(TRACK, 100.0)
-    node.destroy_node()
+    tap = Tap(node)
+    yield node, tap, Ride(TRACK, 100.0)
+    tap.close(node)
 
 
 def _good_telemetry(tap: Tap, ride: Ride, joint_speed: float) -> None:
@@ -311,8 +328,9 @@ def predictor_node():
     from motorace.nodes.lap_predictor import LapPredictor
 
     node = _node(LapPredictor, track='jerez')
-    yield node, Tap(node), [10**12]
-    node.destroy_node()
+    tap = Tap(node)
+    yield node, tap, [10**12]
+    tap.close(node)
 
 
 @FUZZ
@@ -350,7 +368,7 @@ def planner_node(tmp_path_factory):
         time.sleep(0.1)
     assert node.plan is not None, node.error
     yield node, tap, [10**12]
-    node.destroy_node()
+    tap.close(node)
 
 
 @FUZZ
@@ -377,8 +395,9 @@ def bike_node():
     from motorace.nodes.virtual_bike import VirtualBike
 
     node = _node(VirtualBike, track='jerez', obey='plan', start_delay_s=1e6)
-    yield node, Tap(node)
-    node.destroy_node()
+    tap = Tap(node)
+    yield node, tap
+    tap.close(node)
 
 
 @FUZZ
@@ -444,8 +463,9 @@ def dashboard_node():
     from motorace.nodes.dashboard import Dashboard
 
     node = _node(Dashboard, port=0)
-    yield node, Tap(node)
-    node.destroy_node()
+    tap = Tap(node)
+    yield node, tap
+    tap.close(node)
 
 
 @FUZZ

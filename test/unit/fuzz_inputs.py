@@ -6,8 +6,11 @@ inputs (``MOTORACE_FUZZ_BURST``, the node tests allow 3× as many; at least
 ``MOTORACE_FUZZ_MIN_BURST``) followed by a good stream that must recover within
 :data:`RECOVER` samples. The
 generated inputs are counted per node and topic in :data:`COUNTS` and, with
-``MOTORACE_FUZZ_REPORT=<path>``, written there as JSON at the end of the session (for the
-acceptance figure: >= 10,000 per topic per node).
+``MOTORACE_FUZZ_REPORT=<path>``, written there as JSON at the end of the session with the
+outcomes per node (callback exceptions, non-finite publishes, withheld outputs; for the
+acceptance figure: >= 10,000 per topic per node, ``./scripts/bench fuzz``).
+``MOTORACE_FUZZ_SHRINK=0`` skips hypothesis' shrinking (a long run reports its first failure
+at once instead of minimising a 150-message burst).
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
-from hypothesis import HealthCheck, settings
+from hypothesis import HealthCheck, Phase, settings
 from hypothesis import strategies as st
 
 from motorace.model.track import Track
@@ -32,7 +35,11 @@ MIN_BURST = int(os.environ.get('MOTORACE_FUZZ_MIN_BURST', 1))
 RECOVER = 60
 """Good samples per input after which every output must be published again."""
 EXAMPLES = int(os.environ.get('MOTORACE_FUZZ_EXAMPLES', DEFAULT))
+SHRINK = os.environ.get('MOTORACE_FUZZ_SHRINK', '1') != '0'
 COUNTS: Counter[str] = Counter()
+"""Generated inputs per ``'node topic'``."""
+OUTCOMES: Counter[str] = Counter()
+"""``'node crashes'``, ``'node nonfinite'`` (published), ``'node withheld'`` (by the node)."""
 EARTH_R_M = 6371008.8
 
 FUZZ = settings(
@@ -40,6 +47,7 @@ FUZZ = settings(
     derandomize=True,
     deadline=None,
     database=None,
+    phases=tuple(p for p in Phase if SHRINK or p is not Phase.shrink),
     suppress_health_check=[
         HealthCheck.too_slow,
         HealthCheck.function_scoped_fixture,
@@ -80,14 +88,21 @@ def count(node: str, topic: str, n: int = 1) -> None:
     COUNTS[f'{node} {topic}'] += n
 
 
+def outcome(node: str, what: str, n: int = 1) -> None:
+    """Count ``n`` outcomes ``what`` of ``node`` (``crashes``, ``nonfinite``, ``withheld``)."""
+    OUTCOMES[f'{node} {what}'] += n
+
+
 def write_report() -> None:
-    """Write :data:`COUNTS` to ``MOTORACE_FUZZ_REPORT`` (if set)."""
+    """Add :data:`COUNTS` (``messages``) and :data:`OUTCOMES` (``outcomes``) to the JSON
+    file ``MOTORACE_FUZZ_REPORT`` (if set: each test module adds its own)."""
     path = os.environ.get('MOTORACE_FUZZ_REPORT')
     if path and COUNTS:
         out = Path(path)
-        old = json.loads(out.read_text()) if out.exists() else {}
-        old.update(COUNTS)
-        out.write_text(json.dumps(dict(sorted(old.items())), indent=1))
+        report = json.loads(out.read_text()) if out.exists() else {}
+        for key, counts in (('messages', COUNTS), ('outcomes', OUTCOMES)):
+            report[key] = dict(sorted((report.get(key, {}) | counts).items()))
+        out.write_text(json.dumps(report, indent=1))
 
 
 class Ride:

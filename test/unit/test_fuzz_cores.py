@@ -15,7 +15,18 @@ import math
 
 import numpy as np
 import pytest
-from fuzz_inputs import BURST, FUZZ, MIN_BURST, RECOVER, Ride, count, stamp, stamp_offset_ns, value
+from fuzz_inputs import (
+    BURST,
+    FUZZ,
+    MIN_BURST,
+    RECOVER,
+    Ride,
+    count,
+    stamp,
+    stamp_offset_ns,
+    value,
+    write_report,
+)
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -27,6 +38,13 @@ from motorace.io.tracks import load_track
 from motorace.model.battery import PackState
 
 VEHICLE = load_vehicle('tt2018')
+SIZES = {'min_size': min(MIN_BURST, BURST), 'max_size': BURST}
+
+
+@pytest.fixture(scope='module', autouse=True)
+def report():
+    yield
+    write_report()
 
 
 def _finite(out: dict | None) -> None:
@@ -44,7 +62,7 @@ def battery():
 
 
 @FUZZ
-@given(burst=st.lists(BATTERY, min_size=min(MIN_BURST, BURST), max_size=BURST))
+@given(burst=st.lists(BATTERY, **SIZES))
 def test_battery_core_never_breaks_and_recovers(battery, burst):
     core = battery
     t = core.t_ns + 20_000_000
@@ -149,7 +167,7 @@ def _good(core: TelemetryCore, ride: Ride) -> tuple[bool, bool]:
 
 
 @FUZZ
-@given(burst=st.lists(TELEMETRY, min_size=min(MIN_BURST, BURST), max_size=BURST))
+@given(burst=st.lists(TELEMETRY, **SIZES))
 def test_telemetry_core_never_breaks_and_recovers(telemetry, burst):
     core, ride = telemetry
     for kind, offset, a, b in burst:
@@ -238,13 +256,14 @@ PREDICT = st.fixed_dictionaries(
 
 
 @FUZZ
-@given(args=PREDICT)
-def test_lap_predictor_rejects_or_predicts_finite(predictor, args):
-    count('LapPredictor', 'predict')
-    pack = PackState(soc=args.pop('soc'), t_cell_c=args.pop('t_cell_c'))
-    try:
-        pred = predictor.predict(pack_state=pack, **args)
-    except DataError:  # RejectedError is one
-        return
-    assert all(math.isfinite(v) for v in pred.summary().values())
-    assert pred.finish_time_s > 0.0
+@given(burst=st.lists(PREDICT, **SIZES))
+def test_lap_predictor_rejects_or_predicts_finite(predictor, burst):
+    for args in burst:
+        count('LapPredictor', 'predict')
+        pack = PackState(soc=args.pop('soc'), t_cell_c=args.pop('t_cell_c'))
+        try:
+            pred = predictor.predict(pack_state=pack, **args)
+        except DataError:  # RejectedError is one
+            continue
+        assert all(math.isfinite(v) for v in pred.summary().values())
+        assert pred.finish_time_s > 0.0

@@ -15,7 +15,18 @@ import math
 
 import numpy as np
 import pytest
-from fuzz_inputs import BURST, FUZZ, MIN_BURST, RECOVER, Ride, count, stamp, stamp_offset_ns, value
+from fuzz_inputs import (
+    BURST,
+    FUZZ,
+    MIN_BURST,
+    RECOVER,
+    Ride,
+    count,
+    stamp,
+    stamp_offset_ns,
+    value,
+    write_report,
+)
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -27,6 +38,13 @@ from motorace.io.tracks import load_track
 from motorace.model.battery import PackState
 
 VEHICLE = load_vehicle('tt2018')
+SIZES = {'min_size': min(MIN_BURST, BURST), 'max_size': BURST}
+
+
+@pytest.fixture(scope='module', autouse=True)
+def report():
+    yield
+    write_report()
 
 
 def _finite(out: dict | None) -> None:
@@ -44,7 +62,7 @@ def battery():
 
 
 @FUZZ
-@given(burst=st.lists(BATTERY, min_size=min(MIN_BURST, BURST), max_size=BURST))
+@given(burst=st.lists(BATTERY, **SIZES))
 def test_battery_core_never_breaks_and_recovers(battery, burst):
     core = battery
     t = core.t_ns + 20_000_000
@@ -149,7 +167,7 @@ def _good(core: TelemetryCore, ride: Ride) -> tuple[bool, bool]:
 
 
 @FUZZ
-@given(burst=st.lists(TELEMETRY, min_size=min(MIN_BURST, BURST), max_size=BURST))
+@given(burst=st.lists(TELEMETRY, **SIZES))
 def test_telemetry_core_never_breaks_and_recovers(telemetry, burst):
     core, ride = telemetry
     for kind, offset, a, b in burst:
@@ -180,6 +198,30 @@ def test_telemetry_core_resets_a_broken_lean_filter(telemetry):
     assert 'roll' in core.faults.last
     assert 'outside' in core.faults.last
     assert any(_good(core, ride)[0] for _ in range(5))  # back from the next good sample
+
+
+@pytest.mark.parametrize('kind', ['fix', 'vel', 'motor'])
+def test_telemetry_core_restarts_the_track_filter_after_a_far_future_stamp(kind):
+    """A stamp 11.6 days ahead at top speed once counted 34,000 phantom laps (8.6 s in one
+    callback); now the track filter restarts, from this fix or the next."""
+    from motorace.estimation.sensors import SensorParams
+
+    core = TelemetryCore(SensorParams(), VEHICLE, TRACK)
+    east, north = float(TRACK.east_m[0]), float(TRACK.north_m[0])
+    v_top = core.gates.road_speed_mps.hi
+    core.gps_speed_update(10**12, v_top, np.array([v_top, 0.0, 0.0]))
+    assert core.fix(10**12, east, north) is not None
+    assert core.pos.filt.x[1] == pytest.approx(v_top)
+    later = 10**12 + 10**15
+    a, b = {'fix': (east, north), 'vel': (v_top, np.zeros(3)), 'motor': (1.0, None)}[kind]
+    outs = _feed(core, kind, later, a, b)
+    assert len(outs) == (2 if kind == 'fix' else 0)  # a fix starts it again at once
+    assert core.faults.counts['track_position'] == 1
+    assert 'jumped forward 1000000 s' in core.faults.last
+    assert core.crossings_s == ()
+    progress, _, _ = core.fix(later + 10**8, east, north)
+    assert progress['lap'] == 0.0
+    assert progress['distance_m'] == pytest.approx(0.0, abs=TRACK.length_m / 2)
 
 
 def test_fault_log_counts_per_filter():
@@ -214,13 +256,14 @@ PREDICT = st.fixed_dictionaries(
 
 
 @FUZZ
-@given(args=PREDICT)
-def test_lap_predictor_rejects_or_predicts_finite(predictor, args):
-    count('LapPredictor', 'predict')
-    pack = PackState(soc=args.pop('soc'), t_cell_c=args.pop('t_cell_c'))
-    try:
-        pred = predictor.predict(pack_state=pack, **args)
-    except DataError:  # RejectedError is one
-        return
-    assert all(math.isfinite(v) for v in pred.summary().values())
-    assert pred.finish_time_s > 0.0
+@given(burst=st.lists(PREDICT, **SIZES))
+def test_lap_predictor_rejects_or_predicts_finite(predictor, burst):
+    for args in burst:
+        count('LapPredictor', 'predict')
+        pack = PackState(soc=args.pop('soc'), t_cell_c=args.pop('t_cell_c'))
+        try:
+            pred = predictor.predict(pack_state=pack, **args)
+        except DataError:  # RejectedError is one
+            continue
+        assert all(math.isfinite(v) for v in pred.summary().values())
+        assert pred.finish_time_s > 0.0

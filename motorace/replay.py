@@ -1002,7 +1002,7 @@ def replay_live(
     from motorace.commands.run import PIPELINE
     from motorace.errors import DataError
     from motorace.nodes._recorder import recording
-    from motorace.processes import stop_processes
+    from motorace.processes import spawn, stop_processes
 
     if not rate > 0:
         raise UsageError(f'rate must be > 0 for a live replay, got {rate}')
@@ -1038,9 +1038,9 @@ def replay_live(
     with recording(recorded, LIVE_TOPICS, name='replay') as recorder:
         try:
             for name in PIPELINE:
-                procs[name] = subprocess.Popen([str(bindir / name), *params])
+                procs[name] = spawn([str(bindir / name), *params])
             player_cmd = [str(bindir / 'bag_player'), *params, *player]
-            procs['bag_player'] = subprocess.Popen(player_cmd)
+            procs['bag_player'] = spawn(player_cmd)
             end = time.monotonic() + timeout
             while procs['bag_player'].poll() is None and time.monotonic() < end:
                 time.sleep(0.2)

@@ -40,7 +40,7 @@ from typing import Any
 
 from motorace.commands._args import CELL_TEMP_C, integer, number
 from motorace.commands.run import PIPELINE
-from motorace.processes import stop_processes
+from motorace.processes import spawn, stop_processes
 
 NAME = 'rehearse'
 HELP = 'closed-loop race rehearsal: virtual bike + node suite, bag and replay report'
@@ -158,13 +158,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         node_args, bike_args = _ros_args(args, energy, work)
         with recording(args.bag, topics, name='rehearsal', overwrite=args.force) as recorder:
             try:
-                # own sessions: Ctrl-C reaches the nodes once, from stop_processes
+                # own process groups: Ctrl-C reaches the nodes once, from stop_processes;
+                # SIGTERMed if rehearse itself is killed (no node outlives it)
                 for name in nodes:
                     cmd = [str(bindir / name), *node_args]
-                    procs[name] = subprocess.Popen(cmd, start_new_session=True)
+                    procs[name] = spawn(cmd)
                 time.sleep(1.0)
                 bike = [str(bindir / 'virtual_bike'), *bike_args]
-                procs['virtual_bike'] = subprocess.Popen(bike, start_new_session=True)
+                procs['virtual_bike'] = spawn(bike)
                 end = time.monotonic() + timeout
                 while procs['virtual_bike'].poll() is None:
                     if time.monotonic() > end:

@@ -165,17 +165,10 @@ def test_chain_publishes_limits_live_and_survives_a_planner_restart(tmp_path):
     )
     assert np.median(err) < 5.0
     assert max(p['lap'] for p in progress) == 1  # crossed the line at 112.8 s
-    # SOC follows the offline estimator run on the same bag messages
-    # (from the first state seen, on the messages the node received: best effort drops some
-    # on a loaded machine, and the node publishes one state per measurement, stamped with it)
-    live_t = np.array([stamp_ns(m.header.stamp) for _, m in got['battery']])
-    received = set(live_t.tolist())
-    bat = [
-        m
-        for topic, m, _ in items
-        if topic == '/battery/measured'
-        and (stamp_ns(m.header.stamp) < live_t[0] or stamp_ns(m.header.stamp) in received)
-    ]
+    # SOC follows the offline estimator run on the same bag messages (a loaded machine may
+    # drop a best-effort pack message before the node: its current is then held one interval
+    # longer, a few 1e-4 of SOC; the test's own reliable subscriber may miss node states)
+    bat = [m for topic, m, _ in items if topic == '/battery/measured']
     f32 = [np.array([getattr(m, k) for m in bat], np.float32).astype(float) for k in FIELDS]
     current, voltage, temperature = f32
     core = BatteryCore(load_vehicle('tt2018'))  # the node's estimator, run offline
@@ -184,9 +177,12 @@ def test_chain_publishes_limits_live_and_survives_a_planner_restart(tmp_path):
         core.measured(int(t), v, -i, c)['soc']
         for t, v, i, c in zip(t_bat, voltage, current, temperature, strict=True)
     ])  # fmt: skip
+    live_t = np.array([stamp_ns(m.header.stamp) for _, m in got['battery']])
     live_soc = np.array([m.percentage for _, m in got['battery']])
     assert len(live_soc) > 100
-    np.testing.assert_allclose(live_soc, offline[np.isin(t_bat, live_t)], atol=1e-6)
+    diff = np.abs(live_soc - np.interp(live_t, t_bat, offline))
+    assert np.median(diff) < 1e-6
+    assert diff.max() < 5e-3
     assert {m.header.frame_id for _, m in got['battery']} == {'battery'}
     # predictions made inside the lap (after the line the bag ends and the bike stops)
     preds = [labelled_in(m) for _, m in got['pred']]

@@ -16,7 +16,7 @@ from motorace.commands._args import integer, number
 NAME = 'synth'
 HELP = 'synthesise a sensor log (rosbag2) of the virtual bike, with hidden effects and truth'
 
-__all__ = ['HELP', 'NAME', 'add_arguments', 'load_sensors', 'render', 'run']
+__all__ = ['HELP', 'NAME', 'add_arguments', 'render', 'run']
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -50,16 +50,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.set_defaults(topic=None, lap=0)
 
 
-def load_sensors(path: str | None):
-    """The nominal sensor parameters: a ``SensorParams`` YAML, or the synth defaults."""
-    if path is None:
-        return None
-    from motorace.config import build, load_yaml
-    from motorace.estimation.sensors import SensorParams
-
-    return build(SensorParams, load_yaml(path), path)
-
-
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """List the effects, or ride and write the log (and the truth)."""
     from motorace.errors import UsageError
@@ -71,6 +61,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         raise UsageError('synth: --track and --out are required (or --list-effects)')
     from motorace.commands.track import track_from_args
     from motorace.io.params import load_vehicle
+    from motorace.model.sensors import load_sensors
     from motorace.synth.effects import apply_effects
     from motorace.synth.session import synth_session
 

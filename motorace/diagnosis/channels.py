@@ -553,7 +553,7 @@ def _imu(ctx: Context, eff: Effects) -> dict[str, Prediction]:
     constant bias is a nuisance: the mean residual is removed.
     """
     from motorace.estimation.roll import kinematic_lean
-    from motorace.estimation.sensors import SensorParams
+    from motorace.model.sensors import SensorParams
 
     log, veh = ctx.log, ctx.vehicle
     v = _road_speed(ctx, eff)

@@ -23,8 +23,8 @@ from numpy.typing import ArrayLike
 from scipy import signal
 
 from motorace.errors import DataError
-from motorace.estimation.sensors import ImuParams
 from motorace.frames import rotation_rpy
+from motorace.model.sensors import ImuParams
 
 __all__ = ['CogSample', 'ImuBuffer', 'ImuToCog', 'lever_arm_acceleration']
 
@@ -63,7 +63,7 @@ class ImuToCog:
     Parameters
     ----------
     imu
-        Mounting, lever arm, rate and noise (:class:`~motorace.estimation.sensors.ImuParams`).
+        Mounting, lever arm, rate and noise (:class:`~motorace.model.sensors.ImuParams`).
     """
 
     def __init__(self, imu: ImuParams) -> None:

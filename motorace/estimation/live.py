@@ -37,9 +37,9 @@ from motorace.estimation.gates import InputGates
 from motorace.estimation.imu import ImuToCog
 from motorace.estimation.kalman import StateBox
 from motorace.estimation.roll import PITCH, ROLL, RollEstimator
-from motorace.estimation.sensors import SensorParams
 from motorace.estimation.trackpos import CoursePath, TrackPosition
 from motorace.model.battery import Pack
+from motorace.model.sensors import SensorParams
 from motorace.model.track import Track
 from motorace.model.vehicle import Vehicle
 

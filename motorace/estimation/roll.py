@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from motorace.estimation.kalman import Gaussian, UpdateInfo, ekf_update
-from motorace.estimation.sensors import SensorParams
+from motorace.model.sensors import SensorParams
 
 __all__ = [
     'RollEstimator',

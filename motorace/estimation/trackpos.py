@@ -29,7 +29,7 @@ from scipy.spatial import cKDTree
 
 from motorace.errors import TrackError
 from motorace.estimation.kalman import Gaussian, UpdateInfo, ekf_update
-from motorace.estimation.sensors import GpsParams
+from motorace.model.sensors import GpsParams
 
 __all__ = [
     'CoursePath',

@@ -5,10 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from motorace.config import param
-from motorace.estimation.sensors import SensorParams
 from motorace.model.battery import BatteryParams
 from motorace.model.chassis import AeroParams, ChassisParams
 from motorace.model.motor import DrivelineParams, InverterParams, MotorParams
+from motorace.model.sensors import SensorParams
 from motorace.model.tyre import TyreSetup
 
 __all__ = ['Vehicle']

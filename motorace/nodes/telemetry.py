@@ -22,7 +22,7 @@ Publishes (STATE QoS, reliable):
   ``lap_time_s`` (since the last crossing; NaN before the first), ``stamp_s`` (GPS stamp).
 
 Sensor mounting and noise are node parameters (``params/nodes/telemetry.yaml``), built into
-:class:`motorace.estimation.sensors.SensorParams` and validated; ``vehicle`` gives the CoG
+:class:`motorace.model.sensors.SensorParams` and validated; ``vehicle`` gives the CoG
 height, rolling radius and gear ratio, ``track`` the course to map-match on.
 
 Robustness (:mod:`motorace.estimation.live`): samples outside the vehicle's gates (IMU
@@ -49,9 +49,9 @@ from std_msgs.msg import Float64MultiArray
 from motorace.config import build
 from motorace.estimation.live import TelemetryCore
 from motorace.estimation.roll import ROLL, SPEED
-from motorace.estimation.sensors import SensorParams
 from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
+from motorace.model.sensors import SensorParams
 from motorace.model.track import azimuthal_equidistant
 from motorace.nodes._msgs import (
     cog_imu_msg,

@@ -52,8 +52,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from motorace.errors import ConfigError, UsageError
-from motorace.estimation.sensors import GpsParams, ImuParams, SensorParams
 from motorace.model.battery import CellTable, Pack, load_cell_table, ltv_filter
+from motorace.model.sensors import GpsParams, ImuParams, SensorParams
 from motorace.model.thermal import thermal_update
 from motorace.model.track import Track
 from motorace.model.vehicle import Vehicle

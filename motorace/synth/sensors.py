@@ -36,10 +36,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from motorace.config import param
-from motorace.estimation.sensors import SensorParams
 from motorace.frames import rotation_rpy
 from motorace.io import bags
 from motorace.io.bags import RawMessage
+from motorace.model.sensors import SensorParams
 from motorace.synth.trajectory import TruthSample, enu_to_latlon
 
 __all__ = [
@@ -69,7 +69,7 @@ class Sampler(Protocol):
 
 @dataclass(frozen=True, kw_only=True)
 class SensorNoise:
-    """Imperfections beyond :class:`~motorace.estimation.sensors.SensorParams` (1σ values)."""
+    """Imperfections beyond :class:`~motorace.model.sensors.SensorParams` (1σ values)."""
 
     gyro_bias_radps: float = param('initial gyro bias per axis (drawn once)', default=0.005, ge=0)
     accel_bias_mps2: float = param('initial accel bias per axis (drawn once)', default=0.05, ge=0)

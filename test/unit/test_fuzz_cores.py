@@ -109,7 +109,7 @@ TELEMETRY = st.one_of(
 
 @pytest.fixture(scope='module')
 def telemetry():
-    from motorace.estimation.sensors import SensorParams
+    from motorace.model.sensors import SensorParams
 
     sensors = SensorParams()
     imu = type(sensors.imu)(rate_hz=IMU_HZ)

@@ -7,7 +7,7 @@ from estimation_synth import add_imu_noise, imu_at, tt_like_lap
 from motorace import frames
 from motorace.errors import DataError
 from motorace.estimation.imu import ImuToCog, lever_arm_acceleration
-from motorace.estimation.sensors import ImuParams
+from motorace.model.sensors import ImuParams
 
 LEVER = (-0.3, 0.1, 0.5)
 MOUNT = (0.02, -0.03, 0.05)

@@ -7,7 +7,7 @@ import pytest
 from estimation_synth import CROWN, H_CG, add_imu_noise, gps_fixes, tt_like_lap
 
 from motorace.estimation.roll import RollEstimator, RollOptions, kinematic_lean
-from motorace.estimation.sensors import GpsParams, SensorParams
+from motorace.model.sensors import GpsParams, SensorParams
 
 SENSORS = SensorParams(gps=GpsParams(rate_hz=5.0, latency_s=0.25), crown_radius_m=CROWN)
 
@@ -133,7 +133,7 @@ def test_full_chain_from_an_offset_rotated_imu(data):
     from estimation_synth import imu_at
 
     from motorace.estimation.imu import ImuToCog
-    from motorace.estimation.sensors import ImuParams
+    from motorace.model.sensors import ImuParams
 
     lap, _, _, gps = data
     lever, mount = (-0.3, 0.1, 0.5), (0.02, -0.03, 0.05)

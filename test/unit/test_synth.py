@@ -11,10 +11,10 @@ import pytest
 import motorace.synth
 from motorace.estimation.imu import ImuToCog
 from motorace.estimation.roll import kinematic_lean
-from motorace.estimation.sensors import GpsParams, ImuParams, SensorParams
 from motorace.io import bags
 from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
+from motorace.model.sensors import GpsParams, ImuParams, SensorParams
 from motorace.model.track import azimuthal_equidistant
 from motorace.synth.effects import apply_effects
 from motorace.synth.sensors import TOPICS, SensorNoise, SensorSynth

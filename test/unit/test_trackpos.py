@@ -8,8 +8,8 @@ import pytest
 from estimation_synth import gps_fixes, tt_like_lap
 
 from motorace.errors import TrackError
-from motorace.estimation.sensors import GpsParams
 from motorace.estimation.trackpos import CoursePath, TrackPosition
+from motorace.model.sensors import GpsParams
 
 LAPS = 3
 GPS = GpsParams(rate_hz=5.0, latency_s=0.25, position_noise_m=3.0, speed_noise_mps=0.1)

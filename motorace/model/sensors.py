@@ -8,9 +8,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from motorace.config import param
+from motorace.config import build, load_yaml, param
 
-__all__ = ['GpsParams', 'ImuParams', 'SensorParams']
+__all__ = ['GpsParams', 'ImuParams', 'SensorParams', 'load_sensors']
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -62,3 +62,10 @@ class SensorParams:
         ge=0.0,
         le=0.2,
     )
+
+
+def load_sensors(path: str | None) -> SensorParams | None:
+    """The nominal sensor parameters: a ``SensorParams`` YAML, or None (the synth defaults)."""
+    if path is None:
+        return None
+    return build(SensorParams, load_yaml(path), path)

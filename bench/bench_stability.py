@@ -8,7 +8,7 @@ from bench import Figure, best_time
 
 
 def run() -> list[Figure]:
-    from motorace.io.params import load_params
+    from motorace.config import load_params
     from motorace.model import stability as st
 
     params = load_params(st.StabilitySet, 'stability', 'tt2018').sharp71

@@ -5,6 +5,8 @@ and a description; :func:`build` converts a mapping (from YAML) into the datacla
 rejects missing keys, unknown keys (with a did-you-mean hint), wrong types, NaN/inf and
 out-of-range values with a :class:`~motorace.errors.ConfigError` naming file and key.
 Units live in key names (``mass_kg``, ``cd_a_m2``), as in PyBaMM parameter sets.
+:func:`load_params` loads one shipped file by name (or a YAML path) into its dataclass:
+below :mod:`motorace.model`, which loads its cell and tyre tables with it.
 """
 
 from __future__ import annotations
@@ -21,8 +23,19 @@ from typing import Any, Literal, TypeVar
 import yaml
 
 from motorace.errors import ConfigError
+from motorace.resources import params_dir
 
-__all__ = ['MAX_YAML_BYTES', 'as_dict', 'build', 'load_yaml', 'param', 'read_yaml']
+__all__ = [
+    'MAX_YAML_BYTES',
+    'as_dict',
+    'available',
+    'build',
+    'load_params',
+    'load_yaml',
+    'param',
+    'read_yaml',
+    'resolve',
+]
 
 MAX_YAML_BYTES = 5 * 1024 * 1024
 """Largest YAML file read (5 MiB; the shipped files are < 10 kB): rejected before parsing."""
@@ -222,3 +235,30 @@ def as_dict(obj: Any) -> Any:
     if isinstance(obj, tuple | list):
         return [as_dict(v) for v in obj]
     return obj
+
+
+def available(kind: str) -> list[str]:
+    """Names of the shipped parameter files of one kind (``vehicles``, ``tyres``, ...)."""
+    return sorted(p.stem for p in (params_dir() / kind).glob('*.yaml'))
+
+
+def resolve(kind: str, name_or_path: str | Path) -> Path:
+    """Turn a shipped name (``tt2018``) or a path to a YAML file into a path."""
+    text = str(name_or_path)
+    if text.endswith(('.yaml', '.yml')) or '/' in text or Path(text).is_file():
+        path = Path(text)
+        if not path.is_file():
+            raise ConfigError(text, '', 'file not found')
+        return path
+    path = params_dir() / kind / f'{text}.yaml'
+    if not path.is_file():
+        names = ', '.join(available(kind)) or 'none'
+        raise ConfigError(text, '', f'unknown name in params/{kind}/ (available: {names})')
+    return path
+
+
+def load_params(cls: type[T], kind: str, name_or_path: str | Path) -> T:
+    """Load and validate one parameter file into ``cls``."""
+    path = resolve(kind, name_or_path)
+    data: dict[str, Any] = load_yaml(path)
+    return build(cls, data, str(path))

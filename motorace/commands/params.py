@@ -22,8 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _show(args: argparse.Namespace) -> dict[str, Any]:
-    from motorace.config import as_dict
-    from motorace.io.params import load_vehicle, resolve
+    from motorace.config import as_dict, resolve
+    from motorace.io.params import load_vehicle
 
     vehicle = load_vehicle(args.vehicle)
     return {
@@ -58,6 +58,6 @@ def _render_show(result: dict[str, Any]) -> str:
 
 
 def _list(args: argparse.Namespace) -> dict[str, Any]:
-    from motorace.io.params import available
+    from motorace.config import available
 
     return {'vehicles': available('vehicles')}

@@ -63,8 +63,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     """Validate the options, replay, return the summary."""
     from pathlib import Path
 
+    from motorace.config import resolve
     from motorace.errors import UsageError
-    from motorace.io.params import resolve
     from motorace.replay import make_stages, replay, replay_live
     from motorace.replay_stages import ReplaySetup
 

@@ -39,8 +39,8 @@ def load_set(name: str, option: str = '--vehicle'):
 
     An unknown name is a UsageError listing the shipped sets.
     """
+    from motorace.config import available, load_params, resolve
     from motorace.errors import UsageError
-    from motorace.io.params import available, load_params, resolve
     from motorace.model.stability import StabilitySet
 
     names = available('stability')

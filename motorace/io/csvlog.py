@@ -17,10 +17,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from motorace.config import build, load_yaml, param
+from motorace.config import build, load_yaml, param, resolve
 from motorace.errors import DataError
 from motorace.io import bags
-from motorace.io.params import resolve
 
 __all__ = [
     'Column',

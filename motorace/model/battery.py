@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from motorace.config import param
+from motorace.config import load_params, param
 from motorace.errors import DataError, ModelError
 from motorace.model.cooling import DuctParams, duct_conductance_wpk
 from motorace.model.thermal import (
@@ -125,8 +125,6 @@ class CellTable:
 
 def load_cell_table(name_or_path: str | Path) -> CellTable:
     """Load a cell table by shipped name (``nmc_power_pouch``) or YAML path."""
-    from motorace.io.params import load_params  # io imports model: import lazily
-
     return load_params(CellTable, 'cells', name_or_path)
 
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from motorace.config import param
+from motorace.config import load_params, param
 from motorace.errors import ModelError
 
 __all__ = [
@@ -288,8 +288,6 @@ class Tyre:
 @functools.lru_cache(maxsize=32)
 def load_tyre_coefficients(name_or_path: str | Path) -> TyreCoefficients:
     """Load a shipped coefficient set (``mf_180_55_17``) or a YAML path; cached."""
-    from motorace.io.params import load_params
-
     return load_params(TyreCoefficients, 'tyres', name_or_path)
 
 

@@ -78,7 +78,8 @@ def prepare(study: Study) -> tuple[SweepContext, list[Point], Callable[[Point], 
     The key of a point hashes its full vehicle mapping after the overrides, its complete
     run options, the processed course (not its file path) and :func:`code_version`.
     """
-    from motorace.io.params import load_vehicle, resolve
+    from motorace.config import resolve
+    from motorace.io.params import load_vehicle
     from motorace.io.tracks import load_track
     from motorace.model.track import TrackOptions
 

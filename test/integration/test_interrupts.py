@@ -36,8 +36,8 @@ from pathlib import Path
 import pytest
 
 from motorace.atomic import PARTIAL_SUFFIX
+from motorace.config import resolve
 from motorace.io import bags
-from motorace.io.params import resolve
 
 pytestmark = pytest.mark.slow
 

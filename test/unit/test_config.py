@@ -4,9 +4,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from motorace.config import as_dict
+from motorace.config import as_dict, available
 from motorace.errors import ConfigError, MotoraceError
-from motorace.io.params import available, load_vehicle
+from motorace.io.params import load_vehicle
 from motorace.resources import params_dir
 
 

@@ -7,9 +7,8 @@ import numpy as np
 import pytest
 import yaml
 
-from motorace.config import build
+from motorace.config import build, load_params
 from motorace.errors import ConfigError, ModelError
-from motorace.io.params import load_params
 from motorace.model import stability as st
 from motorace.resources import params_dir
 

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 import yaml
 
+from motorace.config import available
 from motorace.errors import ConfigError, ModelError
-from motorace.io.params import available, load_vehicle
+from motorace.io.params import load_vehicle
 from motorace.model.tyre import Tyre, load_tyre_coefficients, tyres_of
 from motorace.resources import params_dir
 

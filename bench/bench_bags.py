@@ -38,8 +38,8 @@ def _tt_figures(tmp: Path) -> list[Figure]:
     from motorace import replay
     from motorace.io.params import load_vehicle
     from motorace.io.tracks import load_track
+    from motorace.model.effects import apply_effects
     from motorace.replay_stages import ReplaySetup
-    from motorace.synth.effects import apply_effects
     from motorace.synth.session import synth_session
 
     log = tmp / 'tt_lap.mcap'

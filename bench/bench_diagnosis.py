@@ -13,8 +13,8 @@ from bench import Figure
 
 
 def _resolvable_shares() -> list[Figure]:
-    from motorace.diagnosis.hidden import resolvable_share, ride_of, unresolved_bands
-    from motorace.synth.effects import EFFECTS
+    from motorace.model.effects import EFFECTS
+    from motorace.synth.hidden import resolvable_share, ride_of, unresolved_bands
 
     out = []
     for name, e in EFFECTS.items():
@@ -38,7 +38,7 @@ def run() -> list[Figure]:
     from motorace.diagnosis.select import diagnose
     from motorace.io.params import load_vehicle
     from motorace.io.tracks import load_track
-    from motorace.synth.effects import apply_effects
+    from motorace.model.effects import apply_effects
     from motorace.synth.session import synth_session
 
     vehicle, track = load_vehicle('tt2018'), load_track('assen')

@@ -12,7 +12,7 @@ from bench import Figure, best_time
 def run() -> list[Figure]:
     from motorace.io.params import load_vehicle
     from motorace.io.tracks import load_track
-    from motorace.synth.effects import apply_effects
+    from motorace.model.effects import apply_effects
     from motorace.synth.live import LiveRide
     from motorace.synth.sensors import SensorSynth
     from motorace.synth.session import ride, synth_session, trajectory_of

@@ -107,7 +107,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _check(args: argparse.Namespace) -> None:
-    from motorace.synth.effects import parse_effects
+    from motorace.model.effects import parse_effects
 
     parse_effects(args.effect)
 

@@ -53,7 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """List the effects, or ride and write the log (and the truth)."""
     from motorace.errors import UsageError
-    from motorace.synth.effects import describe_effects, parse_effects
+    from motorace.model.effects import describe_effects, parse_effects
 
     if args.list_effects:
         return {'effects': describe_effects()}
@@ -61,8 +61,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         raise UsageError('synth: --track and --out are required (or --list-effects)')
     from motorace.commands.track import track_from_args
     from motorace.io.params import load_vehicle
+    from motorace.model.effects import apply_effects
     from motorace.model.sensors import load_sensors
-    from motorace.synth.effects import apply_effects
     from motorace.synth.session import synth_session
 
     effects = parse_effects(args.effect)

@@ -1,7 +1,7 @@
 """Candidate causes: named model extensions with one parameter and a prior range each.
 
 Names, units, nominal values and prior ranges are those of the hidden-effect catalogue of
-``motorace synth --effect`` (:data:`motorace.synth.effects.EFFECTS`, imported, not copied):
+``motorace synth --effect`` (:data:`motorace.model.effects.EFFECTS`, imported, not copied):
 a parameter is what the real bike has, in the unit given. Each cause names the
 channel groups of :mod:`motorace.diagnosis.channels` whose forward model it changes, the
 channel its gain is measured on, and how to write it into a vehicle file
@@ -16,8 +16,8 @@ import dataclasses
 from dataclasses import dataclass
 
 from motorace.diagnosis.channels import CHANNELS, scaled_grip
+from motorace.model.effects import EFFECTS
 from motorace.model.vehicle import Vehicle
-from motorace.synth.effects import EFFECTS
 
 __all__ = ['CATALOGUE', 'Cause', 'by_name', 'nominal_effects']
 

@@ -34,7 +34,7 @@ in groups that share one computation (:data:`GROUPS`):
 ``torque``
     ``motor_torque``: in every 10 s window the sample nearest the torque ceiling (demand map
     and voltage limit at the nominal voltage) against that ceiling capped by the winding
-    derate of :class:`~motorace.synth.effects.MotorThermal` (a rider asks for full torque at
+    derate of :class:`~motorace.model.effects.MotorThermal` (a rider asks for full torque at
     least once in 10 s of racing); the winding temperature is logged.
 
 Approximations: rolling resistance at static loads, no tyre slip; the lean is the steady
@@ -58,10 +58,10 @@ from motorace.diagnosis.log import DiagLog
 from motorace.errors import DataError
 from motorace.model.battery import Pack
 from motorace.model.chassis import effective_mass, normal_loads
+from motorace.model.effects import EFFECTS, MotorThermal
 from motorace.model.track import Track
 from motorace.model.tyre import tyres_of
 from motorace.model.vehicle import Vehicle
-from motorace.synth.effects import EFFECTS, MotorThermal
 
 __all__ = [
     'CHANNELS',
@@ -331,7 +331,7 @@ class Context:
         idx, n = self.track_index, self.log.t_s.size
         if idx is None:
             return np.zeros(n), np.zeros(n)
-        from motorace.synth.effects import reference_gradient
+        from motorace.model.effects import reference_gradient
 
         return self.track.gradient[idx], reference_gradient(self.track)[idx]
 
@@ -348,7 +348,7 @@ class Context:
         ve, vn = _bridged(log['gps_ve_mps']), _bridged(log['gps_vn_mps'])
         heading = np.arctan2(ve, vn)
         if self.track is not None:
-            from motorace.synth.effects import wind_from_deg
+            from motorace.model.effects import wind_from_deg
 
             source = np.radians(wind_from_deg(self.track))
         else:

@@ -74,8 +74,8 @@ class VirtualBike(Node):
         super().__init__('virtual_bike', **kwargs)
         from motorace.io.params import load_vehicle
         from motorace.io.tracks import load_track
+        from motorace.model.effects import RealBike, apply_effects, parse_effects
         from motorace.model.sensors import load_sensors
-        from motorace.synth.effects import RealBike, apply_effects, parse_effects
         from motorace.synth.live import LiveRide
         from motorace.synth.sensors import TOPICS, SensorNoise
 

@@ -26,9 +26,9 @@ from numpy.typing import NDArray
 from motorace.errors import ModelError
 from motorace.io.bags import RawMessage
 from motorace.model.battery import PackState
+from motorace.model.effects import RealBike
 from motorace.model.track import Track
 from motorace.strategy.limits import Limits, power_capped
-from motorace.synth.effects import RealBike
 from motorace.synth.sensors import SensorNoise, SensorSynth
 from motorace.synth.session import (
     Ride,

@@ -1,6 +1,6 @@
 """Multi-lap rides of the virtual bike with rider variation; synthetic logs and their truth.
 
-:func:`ride` simulates the real bike (:class:`~motorace.synth.effects.RealBike`) over the
+:func:`ride` simulates the real bike (:class:`~motorace.model.effects.RealBike`) over the
 course as ridden: the full lap simulator with battery and thermal state carried across laps,
 the hidden gradient and wind, the motor winding temperature and its derate, and a rider who
 does not repeat a lap exactly (:class:`Rider`). :func:`synth_session` turns the ride into a
@@ -35,9 +35,9 @@ from motorace.config import as_dict, param
 from motorace.errors import DataError, ModelError
 from motorace.io.bags import BagWriter
 from motorace.model.battery import PackState
+from motorace.model.effects import RealBike, motor_torque_cap_nm, winding_temperature_c
 from motorace.model.lapsim import LapOptions, LapResult, LapSimulator, lateral_speed_limit
 from motorace.model.track import Track
-from motorace.synth.effects import RealBike, motor_torque_cap_nm, winding_temperature_c
 from motorace.synth.sensors import SensorNoise, SensorSynth
 from motorace.synth.trajectory import Trajectory, TruthSample
 

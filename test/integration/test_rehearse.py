@@ -9,7 +9,7 @@ from motorace.cli import main
 from motorace.io import bags
 from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
-from motorace.synth.effects import apply_effects
+from motorace.model.effects import apply_effects
 from motorace.synth.live import LiveRide
 
 pytestmark = pytest.mark.slow

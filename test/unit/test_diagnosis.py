@@ -1,7 +1,7 @@
 """Diagnosis: residual framework, cause fit and held-out selection on virtual-bike logs.
 
 The hidden-effect tests draw an effect and its magnitude with a seed, ride the virtual bike
-of ``motorace synth`` with it (:func:`motorace.diagnosis.hidden.synth_log`, the same ride
+of ``motorace synth`` with it (:func:`motorace.synth.hidden.synth_log`, the same ride
 and sensor synthesis) and give :func:`~motorace.diagnosis.select.diagnose` only the log.
 """
 
@@ -16,7 +16,12 @@ import pytest
 
 from motorace.diagnosis.causes import CATALOGUE, by_name
 from motorace.diagnosis.channels import Prediction
-from motorace.diagnosis.hidden import (
+from motorace.diagnosis.log import on_grid
+from motorace.diagnosis.select import channel_stats, correlation_length, diagnose, fit_mask
+from motorace.io.params import load_vehicle
+from motorace.io.tracks import load_track
+from motorace.model.effects import EFFECTS
+from motorace.synth.hidden import (
     RIDES,
     Ride,
     resolvable,
@@ -25,11 +30,6 @@ from motorace.diagnosis.hidden import (
     synth_log,
     unresolved_bands,
 )
-from motorace.diagnosis.log import on_grid
-from motorace.diagnosis.select import channel_stats, correlation_length, diagnose, fit_mask
-from motorace.io.params import load_vehicle
-from motorace.io.tracks import load_track
-from motorace.synth.effects import EFFECTS
 
 
 @pytest.fixture(scope='module')

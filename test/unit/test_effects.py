@@ -9,8 +9,7 @@ import pytest
 from motorace.errors import ConfigError, UsageError
 from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
-from motorace.model.lapsim import LapSimulator
-from motorace.synth.effects import (
+from motorace.model.effects import (
     EFFECTS,
     MotorThermal,
     RealBike,
@@ -22,6 +21,7 @@ from motorace.synth.effects import (
     wind_from_deg,
     winding_temperature_c,
 )
+from motorace.model.lapsim import LapSimulator
 from motorace.synth.session import ride
 
 ISSUE_NAMES = (

@@ -12,8 +12,8 @@ from motorace.cli import main
 from motorace.io import bags
 from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
+from motorace.model.effects import apply_effects
 from motorace.replay_stages import PROGRESS_FIELDS, ReplaySetup, _CogChunks, _Decimator
-from motorace.synth.effects import apply_effects
 from motorace.synth.session import synth_session
 
 NS = 1_000_000_000

@@ -10,13 +10,13 @@ from motorace.commands.simulate import _crossings
 from motorace.io import bags
 from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
+from motorace.model.effects import apply_effects
 from motorace.model.lapsim import LapOptions, LapSimulator
 from motorace.model.powertrain import peak_torque_nm
 from motorace.replay_stages import ReplaySetup
 from motorace.strategy import STRATEGIES
 from motorace.strategy.limits import read_limits, write_limits
 from motorace.strategy.strategies import PlanSettings, make_plan
-from motorace.synth.effects import apply_effects
 from motorace.synth.session import synth_session
 
 NS = 1_000_000_000

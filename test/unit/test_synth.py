@@ -14,9 +14,9 @@ from motorace.estimation.roll import kinematic_lean
 from motorace.io import bags
 from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
+from motorace.model.effects import apply_effects
 from motorace.model.sensors import GpsParams, ImuParams, SensorParams
 from motorace.model.track import azimuthal_equidistant
-from motorace.synth.effects import apply_effects
 from motorace.synth.sensors import TOPICS, SensorNoise, SensorSynth
 from motorace.synth.session import Rider, ride, synth_session, trajectory_of
 

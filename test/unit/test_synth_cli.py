@@ -4,7 +4,7 @@ import json
 
 from motorace.cli import main
 from motorace.io import bags
-from motorace.synth.effects import EFFECTS
+from motorace.model.effects import EFFECTS
 
 
 def test_list_effects_json(capsys):

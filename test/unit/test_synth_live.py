@@ -5,7 +5,7 @@ import pytest
 
 from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
-from motorace.synth.effects import apply_effects
+from motorace.model.effects import apply_effects
 from motorace.synth.live import LiveRide
 from motorace.synth.session import Rider, ride, rotate_course
 

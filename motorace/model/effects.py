@@ -5,6 +5,8 @@
 same unit. Every :class:`Effect` has a name, a unit, a documented range (what tests draw
 magnitudes from; values outside it are rejected), the nominal value (what the vehicle file
 and sensor parameters already say, i.e. no effect) and a pure ``apply(bike, value)``.
+It lives in the model (vehicle and sensor parameters only), below both the generator
+(:mod:`motorace.synth`) and the diagnosis that names the effects back.
 
 =========================  ======  ===============  ========================================
 name                       unit    range (nominal)  what the real bike has

@@ -75,7 +75,7 @@ def unresolved_bands(
 
 def resolvable(name: str, band: tuple[float, float]) -> list[tuple[float, float]]:
     """The pieces of ``name``'s documented range outside ``band``."""
-    from motorace.synth.effects import EFFECTS
+    from motorace.model.effects import EFFECTS
 
     e = EFFECTS[name]
     pieces = [(e.low, min(band[0], e.high)), (max(band[1], e.low), e.high)]
@@ -95,7 +95,7 @@ def synth_log(
     """A log of ``laps`` laps of the real bike with ``effects`` hidden (seeded)."""
     import dataclasses
 
-    from motorace.synth.effects import apply_effects
+    from motorace.model.effects import apply_effects
     from motorace.synth.sensors import SensorSynth
     from motorace.synth.session import ride, trajectory_of
 
@@ -122,7 +122,7 @@ def synth_log(
 
 def resolvable_share(name: str, ride: Ride, gain_pct: float = 50.0) -> float:
     """Share of ``name``'s documented range that ``ride`` resolves at ``gain_pct``."""
-    from motorace.synth.effects import EFFECTS
+    from motorace.model.effects import EFFECTS
 
     e = EFFECTS[name]
     pieces = resolvable(name, unresolved_bands(ride, gain_pct)[name])

@@ -1,7 +1,7 @@
 """Dashboard cost: CPU of the node at 10 Hz topics + 10 Hz pushes, push rate, snapshot time.
 
 The dashboard runs as its own process (as in the pipeline); this process publishes every
-contract topic at 10 Hz (:class:`motorace.dashboard.feed.ContractFeed`) and holds one
+contract topic at 10 Hz (:class:`motorace.nodes.dashboard_feed.ContractFeed`) and holds one
 WebSocket client. CPU is the node's user+system time over the window, in % of one core.
 """
 
@@ -89,7 +89,7 @@ def run() -> list[Figure]:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
 
-    from motorace.dashboard.feed import ContractFeed
+    from motorace.nodes.dashboard_feed import ContractFeed
 
     proc, url = _start_dashboard()
     context = Context()

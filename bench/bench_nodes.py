@@ -45,7 +45,7 @@ def _telemetry_in_process(track: Path) -> tuple[float, float, float]:
     from rclpy.serialization import deserialize_message
 
     from motorace.io.bags import synthetic_session
-    from motorace.nodes._qos import message_class
+    from motorace.nodes.qos import message_class
     from motorace.nodes.telemetry import Telemetry
 
     context = Context()
@@ -88,7 +88,7 @@ def _loopback(track: Path, tmp: Path) -> float:
     from rclpy.node import Node
 
     from motorace.io.bags import BagWriter, synthetic_session
-    from motorace.nodes._qos import STATE
+    from motorace.nodes.qos import STATE
 
     bag = tmp / 'session.mcap'
     played = 0

@@ -55,7 +55,7 @@ def _late_plan(timeout_s: float) -> tuple[float, list[float]] | None:
     from rclpy.node import Node
     from std_msgs.msg import Float64MultiArray
 
-    from motorace.nodes._qos import PLAN
+    from motorace.nodes.qos import PLAN
 
     context = Context()
     rclpy.init(context=context)

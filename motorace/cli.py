@@ -53,7 +53,6 @@ __all__ = [
     'OUTPUT_OPTIONS',
     'build_parser',
     'main',
-    'render_default',
 ]
 
 EXIT_BAD_INPUT = 2
@@ -75,21 +74,6 @@ _USER_ERRNOS = frozenset(
         errno.ENOTEMPTY,
     }
 )  # fmt: skip
-
-
-def render_default(result: Any, indent: int = 0) -> str:
-    """Human-readable ``key: value`` text of a nested result mapping."""
-    pad = '  ' * indent
-    if isinstance(result, dict):
-        lines = []
-        for key, value in result.items():
-            if isinstance(value, dict):
-                lines.append(f'{pad}{key}:')
-                lines.append(render_default(value, indent + 1))
-            else:
-                lines.append(f'{pad}{key}: {value}')
-        return '\n'.join(lines)
-    return f'{pad}{result}'
 
 
 class _Parser(argparse.ArgumentParser):
@@ -213,7 +197,7 @@ def _main(argv: Sequence[str] | None) -> int:
             json.dump(result, sys.stdout, indent=None, default=str)
             sys.stdout.write('\n')
         elif result is not None:
-            render = args._render or render_default
+            render = args._render or commands.render_default
             print(render(result))
         sys.stdout.flush()
     except BrokenPipeError:  # output piped into `head` etc.: not an error

@@ -999,9 +999,9 @@ def replay_live(
     import tempfile
     import time
 
-    from motorace.commands.run import PIPELINE
     from motorace.errors import DataError
-    from motorace.nodes._recorder import recording
+    from motorace.nodes import PIPELINE
+    from motorace.nodes.recorder import recording
     from motorace.processes import stop_processes
 
     if not rate > 0:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from motorace.commands import render_default
+
 NAME = 'log'
 HELP = 'import data-logger files into rosbag2 (MCAP/sqlite3) and describe bags'
 
@@ -54,8 +56,6 @@ def _import(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _render_import(result: dict[str, Any]) -> str:
-    from motorace.cli import render_default
-
     return render_default(result)
 
 

@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from motorace.commands._args import CELL_TEMP_C, integer, number
-from motorace.commands.run import PIPELINE
+from motorace.nodes import PIPELINE
 from motorace.processes import stop_processes
 
 NAME = 'rehearse'
@@ -137,7 +137,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     _check(args)
     from motorace.io.params import load_vehicle
     from motorace.io.tracks import load_track
-    from motorace.nodes._recorder import recording
+    from motorace.nodes.recorder import recording
     from motorace.replay import LIVE_TOPICS
     from motorace.synth.sensors import TOPICS
 

@@ -34,9 +34,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from motorace.nodes import PIPELINE
+
 NAME = 'run'
 HELP = 'start the node pipeline (separate processes or one process)'
-PIPELINE = ('telemetry', 'battery_estimator', 'lap_predictor', 'deployment_planner')
 PLAYER_WAIT_S = 10.0
 DEFAULT_TRACK = 'isle_of_man_tt'
 PLAN_FILE = 'current_plan.yaml'
@@ -212,7 +213,7 @@ def _player_args(args: argparse.Namespace) -> list[str]:
 
 
 def _run_processes(args: argparse.Namespace, setup: Setup) -> dict[str, Any]:
-    from motorace.nodes._watch import DiagnosticsWatch
+    from motorace.nodes.watch import DiagnosticsWatch
     from motorace.processes import Child, Supervisor, stop_requests
 
     bindir = Path(sys.executable).parent

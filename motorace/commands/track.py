@@ -6,6 +6,7 @@ import argparse
 from typing import Any
 
 from motorace import atomic
+from motorace.commands import render_default
 from motorace.commands._args import integer, number
 
 NAME = 'track'
@@ -115,8 +116,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
 def render(result: dict[str, Any]) -> str:
     """Human summary of ``track info``: key figures, then one line per repair."""
-    from motorace.cli import render_default
-
     body = {k: v for k, v in result.items() if k != 'repairs'}
     lines = [render_default(body), 'repairs:']
     lines.extend(f'  - {rep}' for rep in result['repairs'] or ['none'])

@@ -63,6 +63,7 @@ __all__ = [
     'float64_cdr',
     'float64_msg',
     'imu_msg',
+    'imu_payloads',
     'joint_state_msg',
     'labelled_array_msg',
     'navsatfix_msg',
@@ -1561,7 +1562,7 @@ def read_series(reader: BagReader, topic: str) -> Series:
     return series
 
 
-def _imu_payloads(stamps: np.ndarray, gyro: np.ndarray, acc: np.ndarray, frame_id: str) -> list:
+def imu_payloads(stamps: np.ndarray, gyro: np.ndarray, acc: np.ndarray, frame_id: str) -> list:
     """CDR payloads of many Imu messages at once (the inverse of the fast decoder)."""
     template = typestore().serialize_cdr(
         imu_msg(
@@ -1621,7 +1622,7 @@ def synthetic_session(
     streams: list[list[RawMessage]] = [
         [
             RawMessage('/imu/data_raw', IMU, int(t) + 1_000_000, data)
-            for t, data in zip(t_imu, _imu_payloads(t_imu, gyro, acc, 'imu_link'), strict=True)
+            for t, data in zip(t_imu, imu_payloads(t_imu, gyro, acc, 'imu_link'), strict=True)
         ]
     ]
     store = typestore()

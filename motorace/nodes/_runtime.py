@@ -41,7 +41,7 @@ from motorace.errors import ConfigError, MotoraceError
 from motorace.estimation.gates import Gate, InputGates, RejectedError
 from motorace.estimation.live import FaultLog
 from motorace.nodes._msgs import diagnostics_msg, labelled_in, nonfinite_field, stamp_ns
-from motorace.nodes._qos import STATE
+from motorace.nodes.qos import STATE
 
 __all__ = [
     'RESYNC_AFTER',

@@ -27,8 +27,8 @@ from rosgraph_msgs.msg import Clock
 
 from motorace.errors import BagError, ConfigError
 from motorace.io.bags import BagReader
-from motorace.nodes._qos import CLOCK, PLAN, SENSOR, STATE, message_class
 from motorace.nodes._runtime import declare, spin_node
+from motorace.nodes.qos import CLOCK, PLAN, SENSOR, STATE, message_class
 
 __all__ = ['BagPlayer', 'create_node', 'main']
 

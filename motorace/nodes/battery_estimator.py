@@ -37,8 +37,8 @@ from motorace.estimation.battery_ekf import SOC, TEMP
 from motorace.estimation.live import BatteryCore
 from motorace.io.params import load_vehicle
 from motorace.nodes._msgs import battery_in, battery_state_msg, stamp_ns
-from motorace.nodes._qos import SENSOR, STATE
 from motorace.nodes._runtime import Health, NodeStatus, declare, declare_positive, spin_node
+from motorace.nodes.qos import SENSOR, STATE
 
 __all__ = ['BatteryEstimator', 'create_node', 'main']
 

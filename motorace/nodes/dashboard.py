@@ -34,8 +34,8 @@ from motorace.dashboard.messages import TOPICS
 from motorace.dashboard.server import ServerConfig
 from motorace.dashboard.session import build_state, start_server
 from motorace.errors import ConfigError
-from motorace.nodes._qos import PLAN, STATE, message_class
 from motorace.nodes._runtime import declare, guarded, spin_node
+from motorace.nodes.qos import PLAN, STATE, message_class
 
 __all__ = ['Dashboard', 'main']
 

@@ -48,7 +48,6 @@ from motorace.errors import ConfigError, MotoraceError
 from motorace.estimation.gates import InputGates
 from motorace.io.params import load_vehicle
 from motorace.nodes._msgs import straights_msg
-from motorace.nodes._qos import PLAN
 from motorace.nodes._runtime import (
     Health,
     NodeStatus,
@@ -57,6 +56,7 @@ from motorace.nodes._runtime import (
     declare_positive,
     spin_node,
 )
+from motorace.nodes.qos import PLAN
 from motorace.strategy import STRATEGIES
 from motorace.strategy.limits import Limits, read_limits, write_limits
 from motorace.strategy.live import REPUBLISH_NM, plan_drift, plan_mismatch

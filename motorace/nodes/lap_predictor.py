@@ -43,7 +43,6 @@ from motorace.io.tracks import load_track
 from motorace.model.battery import PackState
 from motorace.model.lapsim import LapOptions, LapSimulator
 from motorace.nodes._msgs import labelled_msg, straights_in
-from motorace.nodes._qos import PLAN, STATE
 from motorace.nodes._runtime import (
     Health,
     NodeStatus,
@@ -52,6 +51,7 @@ from motorace.nodes._runtime import (
     declare_positive,
     spin_node,
 )
+from motorace.nodes.qos import PLAN, STATE
 from motorace.strategy.limits import power_capped
 
 __all__ = ['LapPredictor', 'create_node', 'main']

@@ -62,8 +62,8 @@ from motorace.nodes._msgs import (
     odometry_msg,
     speed_in,
 )
-from motorace.nodes._qos import SENSOR, STATE
 from motorace.nodes._runtime import Health, NodeStatus, declare, declare_positive, spin_node
+from motorace.nodes.qos import SENSOR, STATE
 
 __all__ = ['Telemetry', 'create_node', 'main']
 

@@ -53,8 +53,8 @@ from std_msgs.msg import Float64, Float64MultiArray
 from motorace.errors import ConfigError, DataError, MotoraceError
 from motorace.estimation.gates import InputGates
 from motorace.nodes._msgs import straights_in
-from motorace.nodes._qos import CLOCK, PLAN, SENSOR, message_class
 from motorace.nodes._runtime import declare, guarded, spin_node
+from motorace.nodes.qos import CLOCK, PLAN, SENSOR, message_class
 from motorace.strategy.limits import read_limits
 
 __all__ = ['VirtualBike', 'create_node', 'main']

@@ -227,7 +227,7 @@ class SensorSynth:
     def _imu(self, truth: Sampler, t0_s: float, t1_s: float) -> Stream:
         t, gyro, accel = self.imu_arrays(truth, t0_s, t1_s)
         stamps = _ns(t)
-        return self._log_ns(stamps), bags._imu_payloads(stamps, gyro, accel, 'imu_link')
+        return self._log_ns(stamps), bags.imu_payloads(stamps, gyro, accel, 'imu_link')
 
     def _dropped(self, t1_s: float, t: Array) -> NDArray[np.bool_]:
         """Mask of GPS measurement times inside a dropout (drawn as time advances)."""

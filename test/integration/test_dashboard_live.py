@@ -1,7 +1,7 @@
 """The pit-wall page in headless Chromium over real DDS: values follow the topics; stale shows.
 
 The dashboard node runs as its own process; this test publishes the contract topics with
-rclpy (:class:`motorace.dashboard.feed.ContractFeed`) and reads the page's DOM through the
+rclpy (:class:`motorace.nodes.dashboard_feed.ContractFeed`) and reads the page's DOM through the
 Chrome DevTools Protocol (aiohttp WebSocket client). The screenshot is saved to
 ``build/test-artifacts/dashboard.png``.
 """
@@ -21,8 +21,8 @@ import aiohttp
 import pytest
 from ros_helpers import ros_node, spin_until
 
-from motorace.dashboard.feed import ContractFeed, frame
 from motorace.dashboard.messages import TOPICS
+from motorace.nodes.dashboard_feed import ContractFeed, frame
 
 BIN = Path(sys.executable).parent
 ROOT = Path(__file__).resolve().parents[2]
@@ -179,7 +179,8 @@ def test_page_follows_the_topics_and_shows_stale(tmp_path):
 
 
 def _feed(*groups):
-    cmd = [sys.executable, '-m', 'motorace.dashboard.feed', '--groups', *groups, '--rate', '10']
+    feed = [sys.executable, '-m', 'motorace.nodes.dashboard_feed']
+    cmd = [*feed, '--groups', *groups, '--rate', '10']
     return subprocess.Popen(cmd, stderr=subprocess.DEVNULL)
 
 
@@ -286,8 +287,8 @@ def test_foxglove_streams_the_topics_as_cdr(tmp_path):
 
 
 def _write_session(path, n):
-    from motorace.dashboard.feed import PREDICTION, STRAIGHTS
     from motorace.io.bags import battery_msg, float64_msg, labelled_array_msg, write_bag
+    from motorace.nodes.dashboard_feed import PREDICTION, STRAIGHTS
 
     items = []
     for k in range(n):

@@ -189,7 +189,7 @@ def to_rclpy(topic_msg):
     from rclpy.serialization import deserialize_message
 
     from motorace.io.bags import typestore
-    from motorace.nodes._qos import message_class
+    from motorace.nodes.qos import message_class
 
     msgtype = topic_msg.__msgtype__
     data = typestore().serialize_cdr(topic_msg, msgtype)

@@ -31,7 +31,7 @@ from motorace.io.bags import write_bag
 from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
 from motorace.nodes._msgs import labelled_in, stamp_ns, straights_in
-from motorace.nodes._qos import PLAN, STATE
+from motorace.nodes.qos import PLAN, STATE
 from motorace.strategy.limits import read_limits
 from motorace.strategy.strategies import make_plan
 

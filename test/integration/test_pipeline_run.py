@@ -17,7 +17,7 @@ from test_nodes import PLAN_ARGS
 from test_pipeline_bag import race_session
 
 from motorace.io.bags import write_bag
-from motorace.nodes._qos import PLAN, STATE
+from motorace.nodes.qos import PLAN, STATE
 from motorace.strategy.limits import Limits, Segment, write_limits
 
 BIN = Path(sys.executable).parent

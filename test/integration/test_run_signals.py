@@ -23,7 +23,7 @@ from ros_helpers import ros_node, spin_until
 from std_msgs.msg import Float64MultiArray
 
 from motorace.nodes._msgs import straights_in
-from motorace.nodes._qos import PLAN
+from motorace.nodes.qos import PLAN
 from motorace.strategy.limits import read_limits
 
 BIN = Path(sys.executable).parent

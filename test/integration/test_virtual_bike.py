@@ -16,7 +16,7 @@ from std_msgs.msg import Float64
 from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
 from motorace.model.effects import apply_effects
-from motorace.nodes._qos import PLAN, SENSOR
+from motorace.nodes.qos import PLAN, SENSOR
 from motorace.synth.session import ride
 
 BIN = Path(sys.executable).parent

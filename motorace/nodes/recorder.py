@@ -24,7 +24,7 @@ def _recorder(writer: Any, topics: Mapping[str, str], name: str) -> Any:
     from rclpy.parameter import Parameter
 
     from motorace.io.bags import RawMessage
-    from motorace.nodes._qos import PLAN, SENSOR, STATE, message_class
+    from motorace.nodes.qos import PLAN, SENSOR, STATE, message_class
     from motorace.synth.sensors import TOPICS
 
     class Recorder(Node):

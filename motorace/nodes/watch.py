@@ -28,7 +28,7 @@ class DiagnosticsWatch:
             from rclpy.signals import SignalHandlerOptions
 
             from motorace.nodes._msgs import LEVELS
-            from motorace.nodes._qos import STATE
+            from motorace.nodes.qos import STATE
 
             self._levels = {v: k for k, v in LEVELS.items()}
 

@@ -1,6 +1,6 @@
 """Synthetic publisher of the dashboard's topic contract, for demos, tests and the bench.
 
-``python -m motorace.dashboard.feed --groups planner battery --rate 10`` publishes, at
+``python -m motorace.nodes.dashboard_feed --groups planner battery --rate 10`` publishes, at
 ``rate`` Hz, a deterministic session (values are functions of the step ``k``, see
 :func:`frame`) with the contract QoS and each feeding node's ``/diagnostics`` heartbeat.
 It stands in for the suite's nodes while they are not running; it is not a simulator.
@@ -21,7 +21,7 @@ from sensor_msgs.msg import BatteryState
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 
 from motorace.dashboard.state import PANELS
-from motorace.nodes._qos import PLAN, STATE
+from motorace.nodes.qos import PLAN, STATE
 
 __all__ = ['GROUPS', 'ContractFeed', 'frame', 'main']
 
@@ -131,7 +131,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Publish the feed until interrupted (or ``--steps`` are done)."""
     import rclpy
 
-    parser = argparse.ArgumentParser(prog='python -m motorace.dashboard.feed')
+    parser = argparse.ArgumentParser(prog='python -m motorace.nodes.dashboard_feed')
     parser.add_argument('--groups', nargs='+', choices=GROUPS, default=list(GROUPS))
     parser.add_argument('--rate', type=float, default=10.0, help='steps per second')
     parser.add_argument('--start', type=int, default=0, help='first step')

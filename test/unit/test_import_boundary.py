@@ -299,13 +299,17 @@ def module_cycles(imports: list[Import]) -> str:
     return _describe(found, runtime, lambda m: m)
 
 
+def _lines(found: Iterable[tuple[str, int, str]]) -> list[str]:
+    """``source:line text`` for each distinct (source, line, text), in file and line order."""
+    return [f'{source}:{line} {text}' for source, line, text in sorted(set(found))]
+
+
 def matrix_violations(imports: list[Import], matrix: Mapping[str, set[str]]) -> list[str]:
-    out = set()
-    for imp in imports:
-        a, b = unit(imp.source), unit(imp.target)
-        if a != b and b not in matrix.get(a, set()):
-            out.add(f'{imp.source}:{imp.line} imports {imp.target} ({a} may not import {b})')
-    return sorted(out)
+    return _lines(
+        (i.source, i.line, f'imports {i.target} ({a} may not import {b})')
+        for i in imports
+        if (a := unit(i.source)) != (b := unit(i.target)) and b not in matrix.get(a, set())
+    )
 
 
 def private_violations(found: Scan) -> list[str]:
@@ -317,18 +321,16 @@ def private_violations(found: Scan) -> list[str]:
         hidden = [p for p in parts if _private(p)]
         if hidden:
             what = f'{imp.target}.{imp.name}' if imp.name else imp.target
-            out.append(f'{imp.source}:{imp.line} uses {what} (private: {hidden[0]})')
-    return sorted(out)
+            out.append((imp.source, imp.line, f'uses {what} (private: {hidden[0]})'))
+    return _lines(out)
 
 
 def ros_violations(found: Scan, name: str) -> list[str]:
     """The ROS imports written in unit ``name``'s modules."""
-    return sorted(
-        {
-            f'{i.source}:{i.line} imports {i.target}'
-            for i in found.foreign
-            if unit(i.source) == name and is_ros(i.target)
-        }
+    return _lines(
+        (i.source, i.line, f'imports {i.target}')
+        for i in found.foreign
+        if unit(i.source) == name and is_ros(i.target)
     )
 
 

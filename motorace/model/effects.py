@@ -5,6 +5,8 @@
 same unit. Every :class:`Effect` has a name, a unit, a documented range (what tests draw
 magnitudes from; values outside it are rejected), the nominal value (what the vehicle file
 and sensor parameters already say, i.e. no effect) and a pure ``apply(bike, value)``.
+It lives in the model (vehicle and sensor parameters only), below both the generator
+(:mod:`motorace.synth`) and the diagnosis that names the effects back.
 
 =========================  ======  ===============  ========================================
 name                       unit    range (nominal)  what the real bike has
@@ -52,8 +54,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from motorace.errors import ConfigError, UsageError
-from motorace.estimation.sensors import GpsParams, ImuParams, SensorParams
 from motorace.model.battery import CellTable, Pack, load_cell_table, ltv_filter
+from motorace.model.sensors import GpsParams, ImuParams, SensorParams
 from motorace.model.thermal import thermal_update
 from motorace.model.track import Track
 from motorace.model.vehicle import Vehicle

@@ -204,7 +204,7 @@ def test_telemetry_core_resets_a_broken_lean_filter(telemetry):
 def test_telemetry_core_restarts_the_track_filter_after_a_far_future_stamp(kind):
     """A stamp 11.6 days ahead at top speed once counted 34,000 phantom laps (8.6 s in one
     callback); now the track filter restarts, from this fix or the next."""
-    from motorace.estimation.sensors import SensorParams
+    from motorace.model.sensors import SensorParams
 
     core = TelemetryCore(SensorParams(), VEHICLE, TRACK)
     east, north = float(TRACK.east_m[0]), float(TRACK.north_m[0])

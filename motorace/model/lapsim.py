@@ -59,6 +59,7 @@ __all__ = [
     'LapSimulator',
     'battery_along_lap',
     'hold_torque_nm',
+    'lap_mode',
     'lateral_speed_limit',
     'simulate_lap',
 ]
@@ -104,6 +105,15 @@ _MAX_ITER = 8  # lap <-> battery rounds (full mode, penalty)
 _FULL_TOL_S = 0.2  # full mode: stop when the lap time changes less than this (s)
 
 
+def lap_mode(mode: str) -> Mode:
+    """``mode`` as a simulator :data:`Mode`; ModelError if it is not ``'fast'`` or ``'full'``."""
+    if mode == 'fast':
+        return 'fast'
+    if mode == 'full':
+        return 'full'
+    raise ModelError(f"lap mode must be 'fast' or 'full', got {mode!r}")
+
+
 @dataclass(frozen=True, kw_only=True, eq=False)
 class LapOptions:
     """How to run a lap (SI units; arrays are per lap point or per simulated point).
@@ -143,8 +153,7 @@ class LapOptions:
     penalty_speed_mps: float = 5.0
 
     def __post_init__(self) -> None:
-        if self.mode not in ('fast', 'full'):
-            raise ModelError(f"lap mode must be 'fast' or 'full', got {self.mode!r}")
+        lap_mode(self.mode)
         if not isinstance(self.laps, int) or self.laps < 1:
             raise ModelError(f'laps must be a positive integer, got {self.laps!r}')
         if self.start_speed_mps is not None and not 0.0 <= self.start_speed_mps < 100.0:

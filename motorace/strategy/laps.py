@@ -19,7 +19,7 @@ import numpy as np
 
 from motorace.errors import ModelError
 from motorace.model.battery import PackState
-from motorace.model.lapsim import LapOptions, LapResult, LapSimulator
+from motorace.model.lapsim import LapOptions, LapResult, LapSimulator, lap_mode
 from motorace.model.track import Track
 from motorace.model.vehicle import Vehicle
 from motorace.strategy.limits import Limits, power_capped
@@ -125,7 +125,7 @@ class LapRunner:
         self.initial_soc = initial_soc
         self.initial_cell_temp_c = initial_cell_temp_c
         self.workers = workers
-        self.mode = mode
+        self.mode = lap_mode(mode)
         self.sim = LapSimulator(bike)
 
     @property

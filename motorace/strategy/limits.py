@@ -184,9 +184,7 @@ def write_limits(limits: Limits, path: str | Path) -> None:
     write_text(path, text)
 
 
-def _number(src: str, key: str, value: Any, *, allow_none: bool = False) -> float | None:
-    if value is None and allow_none:
-        return None
+def _number(src: str, key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
         raise ConfigError(src, key, f'{value!r} is not a finite number')
     if value < 0.0:
@@ -228,7 +226,8 @@ def read_limits(path: str | Path) -> Limits:
     if not isinstance(predicted, dict):
         raise ConfigError(src, 'predicted', 'expected a mapping')
     _check_keys(src, 'predicted.', predicted, _PREDICTED_KEYS, ())
-    power = _number(src, 'power_limit_w', data.get('power_limit_w'), allow_none=True)
+    power_w = data.get('power_limit_w')
+    power = None if power_w is None else _number(src, 'power_limit_w', power_w)
     if power == 0.0:
         raise ConfigError(src, 'power_limit_w', 'must be > 0 or null')
     feasible = data.get('feasible', True)

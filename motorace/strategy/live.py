@@ -20,6 +20,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
+from motorace.errors import ModelError
+
 if TYPE_CHECKING:  # the lap simulator loads only when a re-plan runs
     from motorace.model.vehicle import Vehicle
     from motorace.strategy.laps import MidLapState
@@ -129,7 +131,7 @@ class ReplanPolicy:
         """Update the lap and drift; True if a re-plan is due now (the plan may reset)."""
         new_lap = self.lap is not None and lap != self.lap
         self.lap = lap
-        self.drift = plan_drift(self.plan, state.distance_m, state.soc, state.cell_temp_c)
+        self.drift = plan_drift(self._active(), state.distance_m, state.soc, state.cell_temp_c)
         drifted = (
             abs(self.drift[0]) > self.soc_tolerance
             or abs(self.drift[1]) > self.temperature_tolerance_c
@@ -144,9 +146,14 @@ class ReplanPolicy:
 
         self.last_s = now_s
         self.replans += 1
-        self.plan = replan(self.plan, state)
+        self.plan = replan(self._active(), state)
         return self.plan
 
     def step(self, now_s: float, lap: float, state: MidLapState) -> Plan | None:
         """:meth:`due` then :meth:`replan`: the new plan, or None if none was due."""
         return self.replan(now_s, state) if self.due(now_s, lap, state) else None
+
+    def _active(self) -> Plan:
+        if self.plan is None:  # set after construction: there is no plan to follow
+            raise ModelError('re-planning policy: no active plan (plan was set to None)')
+        return self.plan

@@ -128,14 +128,10 @@ def replan(
             if energy_left_kwh is not None
             else (state.soc - soc_pred) * runner.capacity_kwh
         )
-        x0 = fam.frontier.spent(fam.settings(plan.deployment), ahead) + spare
+        x0 = fam.spent(plan.deployment, ahead) + spare
         scale = cons.energy_kwh if cons.energy_kwh is not None else runner.capacity_kwh
     else:
-        x0 = (
-            fam.frontier.spent(fam.settings(plan.deployment), ahead)
-            + temp_pred
-            - state.cell_temp_c
-        )
+        x0 = fam.spent(plan.deployment, ahead) + temp_pred - state.cell_temp_c
         scale = _TEMP_SCALE_C
     base = dataclasses.replace(fam, base=plan.deployment)
 

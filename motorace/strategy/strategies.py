@@ -26,6 +26,7 @@ corner (or a downhill into it) forces it, as the simulator's braking envelope do
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -148,10 +149,10 @@ class Family:
         on = np.ones(self.base.clip.size, bool) if free is None else free
         if self.kind == 'global':
             return self.base.with_speed(np.where(on, x, self.base.speed_limit_mps))
-        u = self.frontier.allocate(x, on)
+        u = self._frontier().allocate(x, on)
         if self.kind == 'clip':
             return self.base.with_clip(np.where(on, u, self.base.clip))
-        speed = _speed_of(u, self.speed_lo_mps, self.speed_hi_mps)
+        speed = _speed_of(u, *self._speed_range())
         return self.base.with_speed(np.where(on, speed, self.base.speed_limit_mps))
 
     def settings(self, dep: Deployment) -> np.ndarray:
@@ -159,10 +160,25 @@ class Family:
         if self.kind == 'clip':
             return dep.clip.copy()
         if self.kind == 'speed':
-            span = np.maximum(self.speed_hi_mps - self.speed_lo_mps, 1e-9)
-            u = (dep.speed_limit_mps - self.speed_lo_mps) / span
+            lo, hi = self._speed_range()
+            span = np.maximum(hi - lo, 1e-9)
+            u = (dep.speed_limit_mps - lo) / span
             return np.where(np.isfinite(dep.speed_limit_mps), np.clip(u, 0.0, 1.0), 1.0)
         raise ModelError('a global family has no per-straight settings')
+
+    def spent(self, dep: Deployment, free: np.ndarray | None = None) -> float:
+        """Budget (kWh or °C) the frontier spends to reach ``dep`` on the ``free`` straights."""
+        return self._frontier().spent(self.settings(dep), free)
+
+    def _frontier(self) -> Frontier:
+        if self.frontier is None:
+            raise ModelError(f'a {self.kind} family has no sensitivity frontier')
+        return self.frontier
+
+    def _speed_range(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.speed_lo_mps is None or self.speed_hi_mps is None:
+            raise ModelError(f'a {self.kind} family has no per-straight speed range')
+        return self.speed_lo_mps, self.speed_hi_mps
 
     def threshold(self, x: float, free: np.ndarray | None = None) -> float | None:
         """The sensitivity threshold at ``x`` (s/kWh or s/°C; None for ``global``)."""
@@ -387,7 +403,11 @@ def make_plan(
         raise ModelError(f'unknown strategy {strategy!r} (choose from {", ".join(STRATEGIES)})')
     settings = settings or PlanSettings()
     if power_limit_w == 'default' and strategy == 'combined':
-        kwargs = dict(
+        plan_at = functools.partial(
+            make_plan,
+            vehicle,
+            track,
+            strategy,
             track_key=track_key,
             energy_kwh=energy_kwh,
             max_cell_temp_c=max_cell_temp_c,
@@ -397,13 +417,12 @@ def make_plan(
             mode=mode,
             settings=settings,
         )
-        plans = [
-            make_plan(vehicle, track, strategy, power_limit_w=p, **kwargs)
-            for p in (None, DEFAULT_POWER_LIMIT_W)
-        ]
+        plans = [plan_at(power_limit_w=p) for p in (None, DEFAULT_POWER_LIMIT_W)]
         return min(plans, key=lambda p: (not p.feasible, p.result.lap_time_s))
     if power_limit_w == 'default':
         power_limit_w = DEFAULT_POWER_LIMIT_W if strategy in ('global', 'temperature') else None
+    if isinstance(power_limit_w, str):
+        raise ModelError(f"power limit {power_limit_w!r} is neither a number nor 'default'")
     runner = LapRunner(
         vehicle,
         track,

@@ -313,17 +313,17 @@ class Pack:
     def ocv(self, soc: ArrayLike) -> NDArray[np.float64]:
         """Cell open-circuit voltage at energy SOC (clamped at the table ends)."""
         t = _soc_table(self.table)
-        return np.interp(soc, t.soc, t.ocv)
+        return np.interp(np.asarray(soc, dtype=float), t.soc, t.ocv)
 
     def docv_dt(self, soc: ArrayLike) -> NDArray[np.float64]:
         """Entropic coefficient dOCV/dT (V/K) at energy SOC; zero when entropy is off."""
         t = _soc_table(self.table)
-        return np.interp(soc, t.soc, t.docv_dt) * float(self.entropic)
+        return np.interp(np.asarray(soc, dtype=float), t.soc, t.docv_dt) * float(self.entropic)
 
     def soc_from_ocv(self, ocv_v: ArrayLike) -> NDArray[np.float64]:
         """Energy SOC at which the OCV is ``ocv_v`` (inverse of :meth:`ocv`)."""
         t = _soc_table(self.table)
-        return np.interp(ocv_v, t.ocv, t.soc)
+        return np.interp(np.asarray(ocv_v, dtype=float), t.ocv, t.soc)
 
     def parameters(self, t_cell_c: ArrayLike, ocv_v: ArrayLike) -> tuple[NDArray, ...]:
         """Cell ``(R0, R1, τ1, R2, τ2)`` of this variant at temperature and OCV (5.26)."""

@@ -181,7 +181,7 @@ def balance_residual(
         return np.stack([zero - l_m, h_m * np.sin(phi) + zero, -h_m * np.cos(phi) + zero], -1)
 
     def vec(x: ArrayLike, y: ArrayLike, z: ArrayLike) -> Array:
-        return np.stack([zero + x, zero + y, zero + z], axis=-1)
+        return np.stack([zero + np.asarray(u, dtype=float) for u in (x, y, z)], axis=-1)
 
     m, g = c.mass_kg, c.gravity_mps2
     loads = [

@@ -85,7 +85,8 @@ def _capacity(tyre: Tyre, fz: Array, tan_phi: Array, phi: Array) -> Array:
 def _checked_speed_ay(v_mps: ArrayLike, ay_mps2: ArrayLike) -> tuple[Array, Array]:
     v = checked_array('speed', v_mps, ge=0.0)
     ay = checked_array('lateral acceleration', ay_mps2)
-    return np.broadcast_arrays(v, ay)
+    v, ay = np.broadcast_arrays(v, ay)
+    return v, ay
 
 
 def ay_limit(vehicle: Vehicle, v_mps: ArrayLike) -> tuple[Array, NDArray[np.int8]]:
@@ -326,7 +327,7 @@ _POINT_FIELDS = tuple(f.name for f in dataclasses.fields(LimitPoint))
 
 
 def _save(table: GGV, path: Path) -> None:
-    arrays = {'speeds_mps': table.speeds_mps, 'ay_max': table.ay_max_mps2}
+    arrays: dict[str, np.ndarray] = {'speeds_mps': table.speeds_mps, 'ay_max': table.ay_max_mps2}
     arrays['ay_limit'] = table.ay_max_limit
     for side in ('traction', 'braking'):
         point = getattr(table, side)
@@ -334,7 +335,7 @@ def _save(table: GGV, path: Path) -> None:
     tmp = path.with_suffix(f'.{os.getpid()}.tmp.npz')
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez(tmp, **arrays)
+        np.savez(tmp, allow_pickle=False, **arrays)  # numeric arrays only: no pickles
         os.replace(tmp, path)
     except OSError as exc:
         raise ConfigError(str(path.parent), '', f'cannot write the GGV cache: {exc}') from exc

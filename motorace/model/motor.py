@@ -151,12 +151,12 @@ def _poly(coeffs: tuple[float, ...], x: np.ndarray) -> np.ndarray:
     return np.polyval(np.asarray(coeffs, dtype=float), x)
 
 
-def flux_linkage_wb(motor: MotorParams, i_s: np.ndarray) -> np.ndarray:
+def flux_linkage_wb(motor: MotorParams, i_s: np.ndarray | float) -> np.ndarray:
     """Magnet flux linkage ψe(i_s) of this motor (saturation polynomial × N/N_ref)."""
     return motor.turns_ratio * _poly(motor.psi_e_poly_wb, np.asarray(i_s, dtype=float))
 
 
-def inductances_h(motor: MotorParams, i_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def inductances_h(motor: MotorParams, i_s: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
     """(Ld, Lq)(i_s) of this motor (polynomials × (N/N_ref)²); SPM forces Lq = Ld."""
     i_s = np.asarray(i_s, dtype=float)
     k2 = motor.turns_ratio**2
@@ -230,10 +230,10 @@ class CurrentVector:
 
 def trajectory(
     motor: MotorParams,
-    i_s: np.ndarray,
-    omega_e: np.ndarray,
-    v_lim: np.ndarray,
-    r_s: np.ndarray,
+    i_s: np.ndarray | float,
+    omega_e: np.ndarray | float,
+    v_lim: np.ndarray | float,
+    r_s: np.ndarray | float,
     sign: np.ndarray | float = 1.0,
 ) -> CurrentVector:
     """The best current vector of magnitude ``i_s`` within the voltage limit.

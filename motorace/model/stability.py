@@ -189,7 +189,7 @@ def from_sharp71(p: Sharp71Params) -> TwoFrameModel:
     )
     front = Body(
         mass_kg=p.m_f_kg,
-        com_m=tuple(float(v) for v in g_f),
+        com_m=(float(g_f[0]), float(g_f[1]), float(g_f[2])),
         inertia_kgm2=_tuple3x3(_front_inertia(p)),
         front=True,
     )
@@ -551,7 +551,7 @@ def _seed(lam: np.ndarray, vec: np.ndarray) -> list[int]:
     rest = [i for i in osc if i != wobble]
     weave = min(rest, key=lambda i: abs(lam[i]))
     capsize = min(real, key=lambda i: abs(lam[i]))
-    return [capsize, weave, wobble]
+    return [int(capsize), int(weave), int(wobble)]
 
 
 def mode_table(

@@ -290,7 +290,9 @@ def _resample(s_known: np.ndarray, values: np.ndarray, s_new: np.ndarray) -> np.
     return np.interp(s_new, s_known, values)
 
 
-def _repair(trace: GpsTrace, closed: bool | None) -> tuple[np.ndarray, ...]:
+def _repair(
+    trace: GpsTrace, closed: bool | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, bool, list[str]]:
     """Drop bad points and fix known faults; returns lat, lon, elev, closed, repairs."""
     repairs: list[str] = list(trace.repairs)
     lat = np.asarray(trace.lat_deg, dtype=float)

@@ -189,7 +189,7 @@ class Tyre:
         return ky / (c.p_cy1 * dy), dy, np.minimum(ey, 1.0), camber
 
     @staticmethod
-    def _loaded(fz_n: ArrayLike) -> tuple[Array, Array]:
+    def _loaded(fz_n: ArrayLike) -> tuple[Array, NDArray[np.bool_]]:
         fz = np.asarray(fz_n, dtype=float)
         return np.maximum(fz, 1e-6), fz > 0.0
 

@@ -334,7 +334,8 @@ class BatteryEKF:
             nan = np.array([math.nan])
             return est, UpdateInfo(status='nan', innovation=nan, nis=math.nan)
         v_pred, grad = self.voltage(est.filt.x, current_a)
-        prior, gate = est.filt, self.opt.gate_prob
+        prior = est.filt
+        gate: float | None = self.opt.gate_prob
         y = voltage_v - v_pred
         s_var = float(grad @ prior.P @ grad) + self.r_v
         if est.n_gated >= self.opt.max_gated:  # locked out: SOC is off by more than P says

@@ -32,6 +32,7 @@ __all__ = ['CogSample', 'ImuBuffer', 'ImuToCog', 'lever_arm_acceleration']
 def lever_arm_acceleration(omega: ArrayLike, alpha: ArrayLike, r: ArrayLike) -> np.ndarray:
     """α × r + ω × (ω × r): what a point at ``r`` feels beyond the reference point."""
     omega = np.asarray(omega, dtype=float)
+    alpha = np.asarray(alpha, dtype=float)
     r = np.asarray(r, dtype=float)
     return np.cross(alpha, r) + np.cross(omega, np.cross(omega, r))
 

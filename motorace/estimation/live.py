@@ -36,9 +36,9 @@ from motorace.estimation.battery_ekf import SOC, STATE_BOX, TEMP, BatteryEKF, Ba
 from motorace.estimation.gates import InputGates
 from motorace.estimation.imu import ImuToCog
 from motorace.estimation.kalman import StateBox
-from motorace.estimation.roll import PITCH, ROLL, RollEstimator
+from motorace.estimation.roll import PITCH, ROLL, RollEstimator, RollState
 from motorace.estimation.sensors import SensorParams
-from motorace.estimation.trackpos import CoursePath, TrackPosition
+from motorace.estimation.trackpos import CoursePath, TrackPosition, TrackPosState
 from motorace.model.battery import Pack
 from motorace.model.track import Track
 from motorace.model.vehicle import Vehicle
@@ -167,8 +167,8 @@ class TelemetryCore:
         self.roll_box, self.track_box = _roll_box(v_max), _track_box(v_max)
         self.faults = FaultLog()
         self.buf = self.cog.initial()
-        self.roll = None
-        self.pos = None
+        self.roll: RollState | None = None
+        self.pos: TrackPosState | None = None
         self.gps_speed: float | None = None
         self.yaw = 0.0
         self.yaw_rate = 0.0
@@ -296,15 +296,15 @@ class TelemetryCore:
                 self._reset_track(f'{type(exc).__name__}: {exc}')
         if self.pos is None or not self._check_track():
             return None
-        progress, odom = self._outputs(t_ns)
+        progress, odom = self._outputs(t_ns, self.pos)
         bad = finite_values(progress) or finite_values(odom, frozenset())
         if bad:
             self._reset_track(f'non-finite {bad}')
             return None
         return progress, odom, status
 
-    def _outputs(self, t_ns: int) -> tuple[dict, dict]:
-        x, std = self.pos.filt.x, self.pos.filt.std()
+    def _outputs(self, t_ns: int, pos: TrackPosState) -> tuple[dict, dict]:
+        x, std = pos.filt.x, pos.filt.std()
         s_lap = float(self.path.wrap(x[_S] - self.trackpos.opt.s_line_m))
         east, north = self.path.position(x[_S])
         roll, pitch = (0.0, 0.0) if self.roll is None else self.roll.filt.x[[ROLL, PITCH]]
@@ -320,7 +320,7 @@ class TelemetryCore:
             'yaw_rate_radps': self.yaw_rate,
             'position_std_m': float(std[_S]),
         }
-        laps = self.pos.laps
+        laps = pos.laps
         values = (
             float(len(laps)),
             s_lap,
@@ -346,6 +346,8 @@ class TelemetryCore:
         return self._check_track()
 
     def _check_track(self) -> bool:
+        if self.pos is None:
+            return False
         fault = self.track_box.fault(self.pos.filt)
         if fault:
             self._reset_track(fault)
@@ -410,15 +412,16 @@ class BatteryCore:
             temperature_c = g.temperature_c.check(temperature_c)
         if self.est is not None and t_ns < self.t_ns - BACKWARDS_S * 1e9:
             self._reset('time went backwards')
-        if self.est is not None and STATE_BOX.fault(self.est.filt):
-            self._reset(STATE_BOX.fault(self.est.filt))
+        old_fault = None if self.est is None else STATE_BOX.fault(self.est.filt)
+        if old_fault:
+            self._reset(old_fault)
         try:
-            self._step(t_ns, voltage_v, current_a, temperature_c)
+            est = self._step(t_ns, voltage_v, current_a, temperature_c)
         except NUMERIC_FAILURES as exc:  # a numerically hopeless step: start again
             self._reset(f'{type(exc).__name__}: {exc}')
             return None
-        fault = STATE_BOX.fault(self.est.filt)
-        out = None if fault else self._outputs()
+        fault = STATE_BOX.fault(est.filt)
+        out = None if fault else self._outputs(est)
         if out is not None and finite_values(out, frozenset()):
             fault = f'non-finite {finite_values(out, frozenset())}'
         if fault:
@@ -426,7 +429,10 @@ class BatteryCore:
             return None
         return out
 
-    def _step(self, t_ns: int, voltage_v: float, current_a: float, temperature_c: float) -> None:
+    def _step(
+        self, t_ns: int, voltage_v: float, current_a: float, temperature_c: float
+    ) -> BatteryEstimate:
+        """Initialise or predict, then update the estimate; the new estimate."""
         if self.est is None:
             t0 = temperature_c if math.isfinite(temperature_c) else self.air_c
             soc0 = (
@@ -444,10 +450,11 @@ class BatteryCore:
         self.voltage_status[info.status] = self.voltage_status.get(info.status, 0) + 1
         if math.isfinite(temperature_c):
             self.est, _ = self.ekf.update_temperature(self.est, temperature_c)
+        return self.est
 
-    def _outputs(self) -> dict[str, float]:
-        x, P = self.est.filt.x, self.est.filt.P
-        energy, energy_std = self.ekf.energy_remaining_wh(self.est)
+    def _outputs(self, est: BatteryEstimate) -> dict[str, float]:
+        x, P = est.filt.x, est.filt.P
+        energy, energy_std = self.ekf.energy_remaining_wh(est)
         return {
             'soc': min(max(float(x[SOC]), 0.0), 1.0),
             'soc_std': float(math.sqrt(P[SOC, SOC])),

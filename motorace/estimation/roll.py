@@ -319,7 +319,8 @@ class RollEstimator:
         H = np.zeros((1, 6))
         H[0, SPEED] = 1.0
         std = self.sensors.gps.speed_noise_mps if speed_std is None else speed_std
-        prior, gate = state.filt, self.opt.gate_prob
+        prior = state.filt
+        gate: float | None = self.opt.gate_prob
         if state.n_gated >= self.opt.max_gated:  # locked out: the speed state is wrong
             P = prior.P.copy()
             P[SPEED, SPEED] += (speed_mps - z_pred) ** 2

@@ -44,11 +44,16 @@ S, V, A, K = range(4)
 
 
 class _HasPath(Protocol):
-    s_m: np.ndarray
-    east_m: np.ndarray
-    north_m: np.ndarray
-    closed: bool
-    length_m: float
+    @property
+    def s_m(self) -> np.ndarray: ...
+    @property
+    def east_m(self) -> np.ndarray: ...
+    @property
+    def north_m(self) -> np.ndarray: ...
+    @property
+    def closed(self) -> bool: ...
+    @property
+    def length_m(self) -> float: ...
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -365,9 +370,9 @@ class TrackPosition:
         wt = np.asarray([] if wheel_t is None else wheel_t, dtype=float)
         wv = np.asarray([] if wheel_speed is None else wheel_speed, dtype=float)
         state, j0 = None, -1
-        for j in np.flatnonzero(np.isfinite(ge) & np.isfinite(gn) & np.isfinite(gv)):
-            if abs(self.path.project(ge[j], gn[j]).offset_m) <= self.opt.max_offset_m:
-                state, j0 = self.initial(gt[j], ge[j], gn[j], gv[j]), int(j)
+        for k in np.flatnonzero(np.isfinite(ge) & np.isfinite(gn) & np.isfinite(gv)):
+            if abs(self.path.project(ge[k], gn[k]).offset_m) <= self.opt.max_offset_m:
+                state, j0 = self.initial(gt[k], ge[k], gn[k], gv[k]), int(k)
                 break
         if state is None:
             raise TrackError('track position: no GPS fix on the course to start from')

@@ -464,7 +464,9 @@ class _McapIndex:
                 ids = struct.unpack_from('<' + 'HQ' * (n // 10), summary, body + 36)[::2]
                 chunks.append((offset, t0, t1, frozenset(ids)))
         chunks.sort()
-        ends = np.maximum.accumulate([c[2] for c in chunks]) if chunks else []
+        ends: np.ndarray | list[int] = (
+            np.maximum.accumulate([c[2] for c in chunks]) if chunks else []
+        )
         if not chunks or any(c[1] < e for c, e in zip(chunks[1:], ends[:-1], strict=True)):
             return None
         return cls(path=path, channels=channels, chunks_at=tuple((c[0], c[3]) for c in chunks))
@@ -1060,8 +1062,8 @@ def battery_msg(
     percentage: float = float('nan'),
     charge_ah: float = float('nan'),
     capacity_ah: float = float('nan'),
-    cell_voltage_v: Sequence[float] = (),
-    cell_temperature_c: Sequence[float] = (),
+    cell_voltage_v: Sequence[float] | np.ndarray = (),
+    cell_temperature_c: Sequence[float] | np.ndarray = (),
     frame_id: str = 'battery',
     location: str = '',
 ) -> Any:

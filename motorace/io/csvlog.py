@@ -13,6 +13,7 @@ from __future__ import annotations
 import csv
 import math
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -215,7 +216,10 @@ def _motor(m: MotorMap, row: dict[str, str], t: int) -> Any:
     return bags.joint_state_msg(t, velocity=[_value(row, m.speed_rad_s)], effort=[torque])
 
 
-_BUILDERS = {
+#: Builds one topic's message from its column mapping, the row and its time (ns).
+_Builder = Callable[[Any, dict[str, str], int], Any]
+
+_BUILDERS: dict[str, tuple[str, _Builder]] = {
     'gps_fix': ('/gps/fix', _gps_fix),
     'gps_vel': ('/gps/vel', _gps_vel),
     'imu': ('/imu/data_raw', _imu),

@@ -130,7 +130,7 @@ def read_bag_trace(path: Path, *, topic: str | None = None, lap: int | None = 0)
     Fixes that are not valid (no fix, ``status < 0``, or non-finite) are dropped; a NaN
     altitude throughout means the trace has no elevation.
     """
-    from motorace.io.bags import BagReader, read_series
+    from motorace.io.bags import BagReader, GpsFixSeries, read_series
 
     with BagReader(path) as reader:
         fixes = sorted(t for t, kind in reader.topics.items() if kind == NAVSATFIX)
@@ -142,6 +142,8 @@ def read_bag_trace(path: Path, *, topic: str | None = None, lap: int | None = 0)
             raise BagError(f'{path}: no {want} (topics: {found or "none"})')
         name = fixes[0]
         series = read_series(reader, name)
+    if not isinstance(series, GpsFixSeries):
+        raise BagError(f'{path}: topic {name} did not read as {NAVSATFIX} fixes')
     ok = series.valid & np.isfinite(series.latitude_deg) & np.isfinite(series.longitude_deg)
     if ok.sum() < 4:
         raise BagError(f'{path}: topic {name} has only {int(ok.sum())} valid fixes')

@@ -322,18 +322,18 @@ class Context:
     @functools.cached_property
     def lap_position(self) -> Array | None:
         """Distance along the course of every grid sample, m (None without a track or GPS)."""
-        idx = self.track_index
-        return None if idx is None else np.asarray(self.track.s_m, dtype=float)[idx]
+        track, idx = self.track, self.track_index
+        return None if track is None or idx is None else np.asarray(track.s_m, dtype=float)[idx]
 
     @functools.cached_property
     def gradients(self) -> tuple[Array, Array]:
         """Course-file gradient and the reference profile of ``road_gradient`` along the log."""
-        idx, n = self.track_index, self.log.t_s.size
-        if idx is None:
+        track, idx, n = self.track, self.track_index, self.log.t_s.size
+        if track is None or idx is None:
             return np.zeros(n), np.zeros(n)
         from motorace.synth.effects import reference_gradient
 
-        return self.track.gradient[idx], reference_gradient(self.track)[idx]
+        return track.gradient[idx], reference_gradient(track)[idx]
 
     @functools.cached_property
     def wind_cosine(self) -> Array:
@@ -472,14 +472,19 @@ def _battery(ctx: Context, eff: Effects) -> dict[str, Prediction]:
     t0 = _start_temperature(log.t_s, temp)
     state0 = _initial_state(pack, log, current, t0)
     speed = _filled(log['gps_speed_mps']) if log.has('gps_speed_mps') else 0.0
-    run = {'t_s': log.t_s, 't_air_c': t0, 'speed_mps': speed}
-    if log.has('current_sq_a2'):
-        run['current_ms_a2'] = _bridged(log['current_sq_a2'])
-    sim = pack.simulate(state0, current, **run)
+    run = functools.partial(
+        pack.simulate,
+        current_a=current,
+        t_s=log.t_s,
+        t_air_c=t0,
+        speed_mps=speed,
+        current_ms_a2=_bridged(log['current_sq_a2']) if log.has('current_sq_a2') else None,
+    )
+    sim = run(state0)
     refined = _refined_soc(pack, log, current, sim, state0.soc)
     if refined != state0.soc:
         state0 = dataclasses.replace(state0, soc=refined)
-        sim = pack.simulate(state0, current, **run)
+        sim = run(state0)
     early = np.isfinite(temp) & (log.t_s <= log.t_s[0] + _T0_WINDOW_S)
     offset = float(np.mean(temp[early] - sim.t_cell_c[early])) if early.sum() > 2 else 0.0
     return {

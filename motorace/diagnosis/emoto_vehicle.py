@@ -19,7 +19,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 
@@ -29,7 +29,16 @@ from motorace.errors import DataError
 
 __all__ = ['ASSUMED', 'fit_emoto_vehicle', 'fit_motor_dq', 'fit_pack']
 
-ASSUMED = {
+
+class _Assumed(TypedDict):
+    rear_rolling_radius_m: float
+    pole_pairs: int
+    mass_kg: float
+    cell_mass_kg: float
+    cells_parallel: int
+
+
+ASSUMED: _Assumed = {
     'rear_rolling_radius_m': 0.30,
     'pole_pairs': 5,
     'mass_kg': 220.0,
@@ -180,9 +189,9 @@ def _demand_map(log: DiagLog) -> tuple[list[float], list[float]]:
     for lo, hi in itertools.pairwise(edges):
         sel = ok & (rpm >= lo) & (rpm < hi)
         peaks.append(float(np.percentile(torque[sel], 99)) if sel.sum() > 5 else np.nan)
-    peaks = np.maximum.accumulate(np.nan_to_num(peaks[::-1], nan=0.0))[::-1]  # non-increasing
+    envelope = np.maximum.accumulate(np.nan_to_num(peaks[::-1], nan=0.0))[::-1]  # non-increasing
     speeds = [0.0, *[float(x) for x in edges[1:-1]], top * 1.1]
-    return speeds, [round(float(t), 1) for t in (*peaks, 0.0)]
+    return speeds, [round(float(t), 1) for t in (*envelope, 0.0)]
 
 
 def fit_emoto_vehicle(

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from motorace.diagnosis.log import DiagLog, log_from_messages
+from motorace.errors import ModelError
 from motorace.model.track import Track
 from motorace.model.vehicle import Vehicle
 
@@ -70,7 +71,12 @@ def unresolved_bands(
     vehicle, track = load_vehicle('tt2018'), load_track(ride.track)
     log = synth_log(vehicle, track, laps=ride.laps, seed=seed, imu_rate_hz=ride.imu_rate_hz)
     null = diagnose(vehicle, log, track=track, split=ride.split, resolve_gain_pct=gain_pct)
-    return {c.cause: c.unresolved for c in null.candidates}
+    bands = {}
+    for c in null.candidates:
+        if c.unresolved is None:  # its channel has no held-out residual on this ride
+            raise ModelError(f'{c.cause}: no unresolved band on a null log of {ride.track}')
+        bands[c.cause] = c.unresolved
+    return bands
 
 
 def resolvable(name: str, band: tuple[float, float]) -> list[tuple[float, float]]:

@@ -41,6 +41,8 @@ _TOPICS = (
 )
 
 Array = NDArray[np.float64]
+#: One input signal: receive stamps (int ns) and values.
+_Stream = tuple[NDArray[np.int64], Array]
 _NS = 1e-9
 
 
@@ -133,9 +135,9 @@ def _series(raws: Mapping[str, list], topic: str):
     return series
 
 
-def _streams(raws: Mapping[str, list], source: str) -> tuple[dict[str, tuple[Array, Array]], int]:
+def _streams(raws: Mapping[str, list], source: str) -> tuple[dict[str, _Stream], int]:
     """``name -> (stamp ns, values)`` of every signal found, and the first stamp (ns)."""
-    out: dict[str, tuple[Array, Array]] = {}
+    out: dict[str, _Stream] = {}
     if raws.get('/battery/measured'):
         b = _series(raws, '/battery/measured')
         out['current_a'] = (b.stamp_ns, -b.current_a)
@@ -172,7 +174,7 @@ def _streams(raws: Mapping[str, list], source: str) -> tuple[dict[str, tuple[Arr
     return out, t0
 
 
-def _imu_streams(imu) -> dict[str, tuple[Array, Array]]:
+def _imu_streams(imu) -> dict[str, _Stream]:
     """Gyro, accelerometer and the roll acceleration (derivative at the native rate)."""
     from scipy.signal import savgol_filter
 
@@ -188,9 +190,9 @@ def _imu_streams(imu) -> dict[str, tuple[Array, Array]]:
     return out
 
 
-def _extra_streams(raws: Mapping[str, list]) -> dict[str, tuple[Array, Array]]:
+def _extra_streams(raws: Mapping[str, list]) -> dict[str, _Stream]:
     """Controller signals of an eMoto import and the winding temperature topic."""
-    out: dict[str, tuple[Array, Array]] = {}
+    out: dict[str, _Stream] = {}
     if raws.get('/emoto/controller'):
         from motorace.io.emoto import CONTROLLER_LABELS
 
@@ -223,7 +225,8 @@ def log_from_messages(messages: Iterable, source: str, dt_s: float = 0.1) -> Dia
     t_end = max(float(np.max(t) - t0) * _NS for t, _ in streams.values() if len(t))
     grid = np.arange(0.0, t_end + 0.5 * dt_s, dt_s)
     signals = {
-        name: on_grid((t - t0) * _NS, v, grid, gap_factor=3.0) for name, (t, v) in streams.items()
+        name: on_grid((t - t0).astype(np.float64) * _NS, v, grid, gap_factor=3.0)
+        for name, (t, v) in streams.items()
     }
     return DiagLog(source=source, t_s=grid, signals=signals)
 

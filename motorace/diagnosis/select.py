@@ -31,7 +31,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
@@ -225,7 +225,7 @@ class _Problem:
         baseline mean square so a near-noiseless channel cannot take all the weight.
         """
         self.masks = {k: p.mask for k, p in preds.items()}
-        self.weights = {}
+        self.weights: dict[str, float] = {}
         for k, p in preds.items():
             r = np.where(self.masks[k] & self.fit, p.residual, np.nan)
             d = np.diff(r)
@@ -234,7 +234,9 @@ class _Problem:
             noise = 0.5 * float(np.mean(d * d)) if d.size > 3 else ms
             self.weights[k] = 1.0 / max(noise, 0.01 * ms, 1e-12)
 
-    def sse(self, preds: Mapping[str, Prediction], part: Array) -> dict[str, tuple[float, int]]:
+    def sse(
+        self, preds: Mapping[str, Prediction], part: NDArray[np.bool_]
+    ) -> dict[str, tuple[float, int]]:
         """Per channel: mean square × reference samples (masks may shrink), and samples."""
         out = {}
         for k, p in preds.items():
@@ -263,6 +265,14 @@ class _Problem:
 
 def _groups_of(causes: Sequence[Cause]) -> list[str]:
     return sorted({g for c in causes for g in c.groups})
+
+
+class _ScoreOptions(TypedDict):
+    """The significance settings :func:`_score` takes from :func:`diagnose`."""
+
+    min_gain_pct: float
+    bic_margin: float
+    resolve_gain_pct: float
 
 
 @dataclass(frozen=True)
@@ -430,7 +440,7 @@ def _pair(
     chosen: Sequence[Cause],
     pool: Sequence[Cause],
     ratios: Mapping[str, float],
-    opts: Mapping[str, float],
+    opts: _ScoreOptions,
 ) -> tuple[dict[str, float], list[tuple[Cause, CandidateFit]]] | None:
     """Two causes that explain the held-out part only together, when no single one does.
 
@@ -515,12 +525,14 @@ def diagnose(
     effects = nominal_effects(vehicle)
     nominal = problem.predictions(effects, groups)
     problem.set_reference(nominal)
-    where = {}
-    if track is not None and ctx.lap_position is not None:
-        where = {'lap_m': ctx.lap_position, 'lap_length_m': float(track.length_m)}
-    baseline = {k: channel_stats(p, log.t_s, **where) for k, p in nominal.items()}
+    lap_m = ctx.lap_position  # None without a track
+    lap_length_m = 0.0 if track is None or lap_m is None else float(track.length_m)
+    baseline = {
+        k: channel_stats(p, log.t_s, lap_m=lap_m, lap_length_m=lap_length_m)
+        for k, p in nominal.items()
+    }
     pool = usable_causes(log, CATALOGUE if causes is None else causes, has_track=track is not None)
-    opts = {
+    opts: _ScoreOptions = {
         'min_gain_pct': min_gain_pct,
         'bic_margin': bic_margin,
         'resolve_gain_pct': resolve_gain_pct,

@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from motorace.errors import ModelError
 from motorace.estimation.live import BatteryCore
 from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
@@ -65,6 +66,9 @@ def test_replan_policy_on_drift_interval_and_new_lap():
     assert policy.step(12.0, 0, low) is None  # within the interval (and on the new plan)
     assert policy.step(20.0, 1, on_plan) is not None  # a new lap re-plans from the base plan
     assert policy.replans == 2
+    policy.plan = None  # a caller that drops the active plan gets a motorace error
+    with pytest.raises(ModelError, match='no active plan'):
+        policy.step(30.0, 1, on_plan)
 
 
 def test_battery_core_starts_at_the_ocv_soc():

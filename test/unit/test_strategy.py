@@ -13,10 +13,11 @@ import numpy as np
 import pytest
 
 from motorace.errors import ModelError
+from motorace.strategy.deploy import Deployment
 from motorace.strategy.laps import LapRunner, MidLapState, sub_track
 from motorace.strategy.limits import read_limits, write_limits
 from motorace.strategy.replan import replan
-from motorace.strategy.strategies import PlanSettings, make_plan
+from motorace.strategy.strategies import Family, PlanSettings, make_plan
 
 T_MAX = 43.0
 T0 = 35.0
@@ -246,6 +247,21 @@ def test_bad_inputs(vehicle, assen):
         make_plan(vehicle, assen, 'energy', energy_kwh=-1.0)
     with pytest.raises(ModelError):
         PlanSettings(tol=0.5)
+    with pytest.raises(ModelError, match='power limit'):
+        make_plan(vehicle, assen, 'energy', power_limit_w='120 kW')
+    with pytest.raises(ModelError, match='lap mode'):
+        LapRunner(vehicle, assen, mode='slow')
+
+
+def test_family_without_frontier_or_speed_range_is_a_model_error():
+    base = Deployment.full(3)
+    with pytest.raises(ModelError, match='no sensitivity frontier'):
+        Family(kind='clip', base=base, lo=0.0, hi=1.0).deployment(0.5)
+    with pytest.raises(ModelError, match='no per-straight speed range'):
+        Family(kind='speed', base=base, lo=0.0, hi=1.0).settings(base)
+    # a global family needs neither
+    dep = Family(kind='global', base=base, lo=0.0, hi=1.0).deployment(42.0)
+    np.testing.assert_array_equal(dep.speed_limit_mps, [42.0, 42.0, 42.0])
 
 
 def test_cli_plan_json_file_and_plot(tmp_path, capsys):

@@ -120,7 +120,7 @@ def _check_number(value: float, meta: Mapping[str, Any], source: str, key: str) 
 
 def _convert(tp: Any, value: Any, meta: Mapping[str, Any], source: str, key: str) -> Any:
     origin = typing.get_origin(tp)
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         return build(tp, value, source, key)
     if origin in (typing.Union, types.UnionType):
         args = typing.get_args(tp)

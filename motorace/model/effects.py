@@ -467,7 +467,8 @@ def reference_gradient(track: Track) -> Array:
     closes over a lap (every term integrates to zero over the course length L).
     """
     x = 2.0 * math.pi * np.asarray(track.s_m, dtype=float) / track.length_m
-    return _GRADE_REF * sum(c * np.cos(k * x + p) for k, c, p in _GRADE_HARMONICS)
+    terms = np.array([c * np.cos(k * x + p) for k, c, p in _GRADE_HARMONICS])
+    return _GRADE_REF * terms.sum(axis=0)
 
 
 def wind_from_deg(track: Track) -> float:

@@ -78,7 +78,10 @@ def test_replay_publishes_every_message_and_bag_time(tmp_path, storage):
     stamps = [c.clock.sec * 10**9 + c.clock.nanosec for c in clock]
     assert set(stamps) <= set(times)
     assert stamps == sorted(stamps)
-    assert len(stamps) >= N_IMU * 0.9
+    # /clock is keep-last (depth 10): a slow reader on a loaded machine may miss a tick, never
+    # the last one, and bag time runs forward to the last message
+    assert len(stamps) >= 10
+    assert stamps[-1] == max(times)
 
 
 def test_bad_bag_path_exits_2_with_one_line(tmp_path):

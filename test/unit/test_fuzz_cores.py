@@ -255,8 +255,12 @@ PREDICT = st.fixed_dictionaries(
 )
 
 
+PREDICT_SIZES = {k: min(n, 60) for k, n in SIZES.items()}
+"""Bursts of up to 60 calls: 120 of these 7-float dicts overrun hypothesis' buffer."""
+
+
 @FUZZ
-@given(burst=st.lists(PREDICT, **SIZES))
+@given(burst=st.lists(PREDICT, **PREDICT_SIZES))
 def test_lap_predictor_rejects_or_predicts_finite(predictor, burst):
     for args in burst:
         count('LapPredictor', 'predict')

@@ -305,5 +305,5 @@ def render(result: dict[str, Any]) -> str:
     if result['out']:
         lines.append(f'bag: {result["out"]}')
     if result['report']:
-        lines.append(f'report: {result["report"]}/index.html')
+        lines.append(f'report: {Path(result["report"]) / "index.html"}')
     return '\n'.join(lines)

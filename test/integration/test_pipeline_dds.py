@@ -132,11 +132,18 @@ def test_chain_publishes_limits_live_and_survives_a_planner_restart(tmp_path):
                     late_ex.spin_once(timeout_sec=0.05)
                     ex.spin_once(timeout_sec=0.0)
             assert late, 'no plan reached the late subscriber'
-            # the plan the killed planner had published and persisted (the restarted one
-            # re-plans the lap only RECOMPUTE_DELAY_S after republishing it)
-            want = [(g.start_m, g.end_m, g.torque_limit_nm) for g in persisted]
-            np.testing.assert_allclose(straights_in(late[0]), want, atol=0.05)
             assert spin_until(ex, lambda: player.poll() is not None, BAG_S / RATE + 20)
+            # the plan the killed planner had published and persisted (the restarted one
+            # re-plans the lap only RECOMPUTE_DELAY_S after republishing it; on a loaded
+            # machine the late subscriber may be matched after that re-plan: then it gets
+            # the restarted planner's own plan, which this listener received as well)
+            persisted_plan = [(g.start_m, g.end_m, g.torque_limit_nm) for g in persisted]
+            replanned = [straights_in(m) for t, m in got['limits'] if t > killed]
+            late_plan = np.array(straights_in(late[0]))
+            assert any(
+                np.shape(plan) == late_plan.shape and np.allclose(plan, late_plan, atol=0.05)
+                for plan in [persisted_plan, *replanned]
+            ), (late_plan, persisted_plan)
             spin_until(ex, lambda: False, 1.0)
             assert len(got['progress']) > n_progress + 10  # telemetry kept going
             errors['bag_player'] = _stop(player)

@@ -31,9 +31,7 @@ that triggered it to publication), predicted lap time and energy.
 
 from __future__ import annotations
 
-import contextlib
 import math
-import os
 import threading
 import time
 import traceback
@@ -214,23 +212,12 @@ class DeploymentPlanner(Node):
         )
 
     def _persist(self, limits: Limits) -> None:
-        """Replace ``plan_file`` atomically (temporary sibling, fsync, rename); warn on failure."""
+        """Replace ``plan_file`` (``write_limits`` writes atomically); warn on failure."""
         path = Path(self.plan_file)
-        tmp = path.with_name(f'.{path.name}.{os.getpid()}.tmp')
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            write_limits(limits, tmp)
-            with tmp.open('rb+') as fh:
-                os.fsync(fh.fileno())
-            os.replace(tmp, path)
-            fd = os.open(path.parent, os.O_RDONLY)
-            try:
-                os.fsync(fd)  # the rename itself survives a power cut
-            finally:
-                os.close(fd)
+            write_limits(limits, path)
         except (OSError, MotoraceError) as exc:
-            with contextlib.suppress(OSError):
-                tmp.unlink(missing_ok=True)
             self.get_logger().warning(
                 f'cannot persist the plan to {path}: {exc}', throttle_duration_sec=30.0
             )

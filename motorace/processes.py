@@ -17,7 +17,6 @@
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import os
 import signal
 import subprocess
@@ -36,7 +35,6 @@ __all__ = [
     'stop_requests',
 ]
 
-_PR_SET_PDEATHSIG = 1
 #: Exit codes after which a node is not started again: a clean exit, bad parameters.
 NO_RESPAWN_CODES = (0, 2)
 #: A node that ran this long before it died is restarted at once, its crash count reset [s].
@@ -45,23 +43,26 @@ STABLE_S = 10.0
 SPARE_DELAY_S = 3.0
 
 
-def _die_with(parent_pid: int) -> Callable[[], None]:
-    libc = ctypes.CDLL(None, use_errno=True) if sys.platform.startswith('linux') else None
-
-    def preexec() -> None:  # in the child, between fork and exec: no Python objects made
-        if libc is not None:
-            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
-        if os.getppid() != parent_pid:  # the parent died before the prctl took hold
-            os.kill(os.getpid(), signal.SIGTERM)
-
-    return preexec
+#: Run by the child's interpreter (``python -S -c``, no site, no motorace import): ask the
+#: kernel for SIGTERM when the parent dies, check the parent is still the one that spawned
+#: it (it may have died before the ``prctl``), then exec the real command in this process.
+#: An exec wrapper instead of ``preexec_fn``: code between ``fork`` and ``exec`` in a
+#: process with threads (rclpy's executors, the recorder) may deadlock on a lock another
+#: thread held at the fork.
+_DIE_WITH_PARENT = (
+    'import ctypes, os, signal, sys\n'
+    'if sys.platform.startswith("linux"):\n'
+    '    ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)\n'
+    'if os.getppid() != int(sys.argv[1]):\n'
+    '    sys.exit(128 + signal.SIGTERM)\n'
+    'os.execvp(sys.argv[2], sys.argv[2:])\n'
+)
 
 
 def spawn(argv: Sequence[str], **kwargs: object) -> subprocess.Popen:
     """Start ``argv`` in its own process group, SIGTERMed if this process dies."""
-    return subprocess.Popen(  # type: ignore[call-overload]
-        list(argv), process_group=0, preexec_fn=_die_with(os.getpid()), **kwargs
-    )
+    wrapper = [sys.executable, '-S', '-c', _DIE_WITH_PARENT, str(os.getpid())]
+    return subprocess.Popen([*wrapper, *argv], process_group=0, **kwargs)  # type: ignore[call-overload]
 
 
 def _signal(proc: subprocess.Popen, sig: int) -> None:

@@ -51,6 +51,17 @@ from motorace.replay_stages import (
     TelemetryStage,
     lap_table,
 )
+from motorace.topics import (
+    BATTERY_MEASURED,
+    GPS_FIX,
+    GPS_VEL,
+    IMU_RAW,
+    LIVE,
+    MOTOR_STATE,
+    REPLAY_BATTERY_POWER,
+    REPLAY_SPEED,
+    type_map,
+)
 
 __all__ = [
     'STAGES',
@@ -196,7 +207,7 @@ class InputStatsStage:
                 'nan_or_invalid': self._invalid[topic],
                 'stamp_backwards': self._backwards[topic],
             }
-            if topic == '/gps/fix' and len(log) > 1:
+            if topic == GPS_FIX.path and len(log) > 1:
                 dt = np.diff(np.sort(log)) / _NS
                 drops = dt[dt > max(self.dropout_s, 5 * float(np.median(dt)))]
                 stats |= {
@@ -236,20 +247,20 @@ class GpsSpeedStage:
     """Speed over ground from ``/gps/vel``: emits ``/replay/speed`` (Float64, m/s)."""
 
     name = 'gps_speed'
-    topics = ('/gps/vel',)
+    topics = (GPS_VEL.path,)
 
     def __init__(self) -> None:
         self._cols = _Columns('t', 'v')
 
     def process(self, window: Window, emit: Emit) -> None:
         """Consume one window."""
-        s = window.series.get('/gps/vel')
+        s = window.series.get(GPS_VEL.path)
         if s is None or not len(s):
             return
         t, v = s.log_time_ns[s.valid], s.speed_m_s[s.valid]
         self._cols.add(t=t, v=v)
         for ti, vi in zip(t.tolist(), v.tolist(), strict=True):
-            emit('/replay/speed', bags.float64_cdr(vi), ti)
+            emit(REPLAY_SPEED.path, bags.float64_cdr(vi), ti)
 
     def summary(self) -> dict[str, Any]:
         """Section of summary.json."""
@@ -284,7 +295,7 @@ class BatteryStage:
     """
 
     name = 'battery'
-    topics = ('/battery/measured',)
+    topics = (BATTERY_MEASURED.path,)
 
     def __init__(self, max_gap_s: float = 2.0) -> None:
         self.max_gap_s = max_gap_s
@@ -292,7 +303,7 @@ class BatteryStage:
 
     def process(self, window: Window, emit: Emit) -> None:
         """Consume one window."""
-        s = window.series.get('/battery/measured')
+        s = window.series.get(BATTERY_MEASURED.path)
         if s is None or not len(s):
             return
         ok = s.valid
@@ -308,7 +319,7 @@ class BatteryStage:
             temp=s.temperature_c[ok], cmin=cmin, cmax=cmax,
         )  # fmt: skip
         for ti, pi in zip(s.log_time_ns[ok].tolist(), power.tolist(), strict=True):
-            emit('/replay/battery_power', bags.float64_cdr(pi), ti)
+            emit(REPLAY_BATTERY_POWER.path, bags.float64_cdr(pi), ti)
 
     def summary(self) -> dict[str, Any]:
         """Section of summary.json."""
@@ -357,14 +368,14 @@ class MotorStage:
     """Motor speed and torque from ``/motor/state`` (first joint)."""
 
     name = 'motor'
-    topics = ('/motor/state',)
+    topics = (MOTOR_STATE.path,)
 
     def __init__(self) -> None:
         self._cols = _Columns('t', 'w', 'tau')
 
     def process(self, window: Window, emit: Emit) -> None:
         """Consume one window."""
-        s = window.series.get('/motor/state')
+        s = window.series.get(MOTOR_STATE.path)
         if s is None or not len(s) or not s.velocity.size:
             return
         self._cols.add(t=s.log_time_ns, w=s.velocity[:, 0], tau=s.effort[:, 0])
@@ -784,7 +795,7 @@ def replay(
                 'nan_or_invalid': {
                     t: s['nan_or_invalid'] for t, s in inputs.items() if isinstance(s, dict)
                 },
-                'gps_dropouts': inputs.get('/gps/fix', {}).get('dropouts', 0),
+                'gps_dropouts': inputs.get(GPS_FIX.path, {}).get('dropouts', 0),
             }
             summary |= _verdict(summary)
             summary = _plain(summary)
@@ -810,7 +821,7 @@ def _verdict(summary: dict[str, Any]) -> dict[str, Any]:
         for g in row.get('gaps', [])
     ]
     tel = summary.get('telemetry') or {}
-    fixes = (summary.get('inputs') or {}).get('/gps/fix', {}).get('count', 0)
+    fixes = (summary.get('inputs') or {}).get(GPS_FIX.path, {}).get('count', 0)
     rejected = (tel.get('errors') or {}).get('TrackError', 0)
     track = (summary.get('context') or {}).get('track')
     course = f'--track {track}' if track else 'the course'
@@ -946,16 +957,7 @@ def _plain(value: Any) -> Any:
     return value
 
 
-LIVE_TOPICS = {
-    '/imu/cog': 'sensor_msgs/msg/Imu',
-    '/vehicle/odom': 'nav_msgs/msg/Odometry',
-    '/lap/progress': 'std_msgs/msg/Float64MultiArray',
-    '/battery/state': 'sensor_msgs/msg/BatteryState',
-    '/lap/prediction': 'std_msgs/msg/Float64MultiArray',
-    '/strategy/torque_limits': 'std_msgs/msg/Float64MultiArray',
-    '/strategy/torque_limit': 'std_msgs/msg/Float64',
-    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-}
+LIVE_TOPICS = type_map(LIVE)
 """What the node suite publishes, recorded by :func:`replay_live`."""
 
 
@@ -1009,7 +1011,7 @@ def replay_live(
     log = Path(log)
     with bags.BagReader(log) as reader:
         duration_s = (reader.end_ns - reader.start_ns) / _NS
-        imu = [m.log_time_ns for m in reader.raw_messages(['/imu/data_raw'])][:2000]
+        imu = [m.log_time_ns for m in reader.raw_messages([IMU_RAW.path])][:2000]
     imu_hz = bags.timing_stats(np.array(imu)).get('rate_hz') or 400.0
     if out is not None and Path(out).exists() and not overwrite:
         raise UsageError(f'{out}: exists already (use --force)')

@@ -44,6 +44,20 @@ from motorace.io import bags
 from motorace.model.powertrain import peak_torque_nm
 from motorace.model.track import Track, azimuthal_equidistant
 from motorace.model.vehicle import Vehicle
+from motorace.topics import (
+    BATTERY_MEASURED,
+    BATTERY_STATE,
+    GPS_FIX,
+    GPS_VEL,
+    IMU_COG,
+    IMU_RAW,
+    LAP_PREDICTION,
+    LAP_PROGRESS,
+    MOTOR_STATE,
+    TORQUE_LIMIT,
+    TORQUE_LIMITS,
+    VEHICLE_ODOM,
+)
 
 __all__ = [
     'GAP_MIN_S',
@@ -65,15 +79,15 @@ GAP_PERIODS, GAP_MIN_S = 5.0, 2.0
 """An interval of an input longer than 5 nominal periods (its median interval) and 2 s is a gap
 (the GPS dropout of the input statistics; the measured energy does not bridge it)."""
 IMU, FIX, VEL, BAT, MOTOR = (
-    '/imu/data_raw',
-    '/gps/fix',
-    '/gps/vel',
-    '/battery/measured',
-    '/motor/state',
+    IMU_RAW.path,
+    GPS_FIX.path,
+    GPS_VEL.path,
+    BATTERY_MEASURED.path,
+    MOTOR_STATE.path,
 )
-COG, ODOM, PROGRESS = '/imu/cog', '/vehicle/odom', '/lap/progress'
-STATE, PREDICTION = '/battery/state', '/lap/prediction'
-LIMITS, LIMIT = '/strategy/torque_limits', '/strategy/torque_limit'
+COG, ODOM, PROGRESS = IMU_COG.path, VEHICLE_ODOM.path, LAP_PROGRESS.path
+STATE, PREDICTION = BATTERY_STATE.path, LAP_PREDICTION.path
+LIMITS, LIMIT = TORQUE_LIMITS.path, TORQUE_LIMIT.path
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -138,8 +138,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from motorace.io.params import load_vehicle
     from motorace.io.tracks import load_track
     from motorace.nodes._recorder import recording
-    from motorace.replay import LIVE_TOPICS
-    from motorace.synth.sensors import TOPICS
+    from motorace.topics import LIVE, SYNTH, type_map
 
     vehicle = load_vehicle(args.vehicle)
     track = load_track(args.track)
@@ -150,7 +149,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     timeout = args.timeout or 3.0 * race_wall + 300.0
     procs: dict[str, subprocess.Popen] = {}
     timed_out = False
-    topics = {**TOPICS, **LIVE_TOPICS}
+    topics = type_map((*SYNTH, *LIVE))
     with contextlib.ExitStack() as stack:
         work = Path(tempfile.mkdtemp(prefix='rehearse-'))
         stack.callback(shutil.rmtree, work, ignore_errors=True)

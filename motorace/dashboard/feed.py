@@ -21,7 +21,17 @@ from sensor_msgs.msg import BatteryState
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 
 from motorace.dashboard.state import PANELS
-from motorace.nodes._qos import PLAN, STATE
+from motorace.nodes._qos import publisher
+from motorace.topics import (
+    BATTERY_STATE,
+    DASHBOARD,
+    DIAGNOSTICS,
+    LAP_PREDICTION,
+    LAP_PROGRESS,
+    TORQUE_LIMIT,
+    TORQUE_LIMITS,
+    VEHICLE_ODOM,
+)
 
 __all__ = ['GROUPS', 'ContractFeed', 'frame', 'main']
 
@@ -77,16 +87,7 @@ class ContractFeed:
     def __init__(self, node: Node, groups: Sequence[str] = GROUPS) -> None:
         self.node = node
         self.groups = tuple(groups)
-        pub = node.create_publisher
-        self._pubs = {
-            '/strategy/torque_limits': pub(Float64MultiArray, '/strategy/torque_limits', PLAN),
-            '/strategy/torque_limit': pub(Float64, '/strategy/torque_limit', PLAN),
-            '/battery/state': pub(BatteryState, '/battery/state', STATE),
-            '/vehicle/odom': pub(Odometry, '/vehicle/odom', STATE),
-            '/lap/progress': pub(Float64MultiArray, '/lap/progress', STATE),
-            '/lap/prediction': pub(Float64MultiArray, '/lap/prediction', STATE),
-            '/diagnostics': pub(DiagnosticArray, '/diagnostics', STATE),
-        }
+        self._pubs = {topic: publisher(node, topic) for topic in DASHBOARD}
 
     def matched(self) -> bool:
         """True once every publisher has a subscriber (discovery done)."""
@@ -97,8 +98,8 @@ class ContractFeed:
         f = frame(k)
         p = self._pubs
         if 'planner' in self.groups:
-            p['/strategy/torque_limits'].publish(_labelled(STRAIGHTS, f['torque_limits']))
-            p['/strategy/torque_limit'].publish(Float64(data=f['torque_limit']))
+            p[TORQUE_LIMITS].publish(_labelled(STRAIGHTS, f['torque_limits']))
+            p[TORQUE_LIMIT].publish(Float64(data=f['torque_limit']))
         if 'battery' in self.groups:
             msg = BatteryState(
                 voltage=f['voltage_v'],
@@ -108,22 +109,22 @@ class ContractFeed:
                 present=True,
             )
             msg.header.stamp = self.node.get_clock().now().to_msg()
-            p['/battery/state'].publish(msg)
+            p[BATTERY_STATE].publish(msg)
         if 'vehicle' in self.groups:
             odom = Odometry()
             odom.twist.twist.linear.x = f['speed_mps']
             odom.pose.pose.position.x = math.cos(f['distance_m'] / 700.0) * 700.0
             odom.pose.pose.position.y = math.sin(f['distance_m'] / 700.0) * 700.0
-            p['/vehicle/odom'].publish(odom)
+            p[VEHICLE_ODOM].publish(odom)
             progress = _labelled(('lap', 'distance_m'), [f['lap'], f['distance_m']])
-            p['/lap/progress'].publish(progress)
+            p[LAP_PROGRESS].publish(progress)
         if 'prediction' in self.groups:
-            p['/lap/prediction'].publish(_labelled(PREDICTION, f['prediction']))
+            p[LAP_PREDICTION].publish(_labelled(PREDICTION, f['prediction']))
         statuses = [
             DiagnosticStatus(level=DiagnosticStatus.OK, name=PANELS[g][1], message='feed')
             for g in self.groups
         ]
-        p['/diagnostics'].publish(DiagnosticArray(status=statuses))
+        p[DIAGNOSTICS].publish(DiagnosticArray(status=statuses))
         return f
 
 

@@ -11,6 +11,18 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from motorace.topics import (
+    BATTERY_STATE,
+    DASHBOARD,
+    DIAGNOSTICS,
+    LAP_PREDICTION,
+    LAP_PROGRESS,
+    TORQUE_LIMIT,
+    TORQUE_LIMITS,
+    VEHICLE_ODOM,
+    type_map,
+)
+
 __all__ = [
     'DIAGNOSTIC_LEVELS',
     'TOPICS',
@@ -23,16 +35,8 @@ __all__ = [
     'odom_fields',
 ]
 
-TOPICS: dict[str, str] = {
-    '/strategy/torque_limits': 'std_msgs/msg/Float64MultiArray',
-    '/strategy/torque_limit': 'std_msgs/msg/Float64',
-    '/battery/state': 'sensor_msgs/msg/BatteryState',
-    '/vehicle/odom': 'nav_msgs/msg/Odometry',
-    '/lap/progress': 'std_msgs/msg/Float64MultiArray',
-    '/lap/prediction': 'std_msgs/msg/Float64MultiArray',
-    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-}
-"""The topics the dashboard subscribes to (issue 9 contract): topic -> message type."""
+TOPICS: dict[str, str] = type_map(DASHBOARD)
+"""The topics the dashboard subscribes to (:data:`motorace.topics.DASHBOARD`): topic -> type."""
 
 DIAGNOSTIC_LEVELS = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
 
@@ -104,13 +108,13 @@ def diagnostic_fields(msg: Any) -> list[dict[str, Any]]:
 
 
 _CONVERTERS = {
-    '/strategy/torque_limits': labelled_fields,
-    '/strategy/torque_limit': float_fields,
-    '/battery/state': battery_fields,
-    '/vehicle/odom': odom_fields,
-    '/lap/progress': lambda m: dict(labelled_fields(m)),
-    '/lap/prediction': lambda m: dict(labelled_fields(m)),
-    '/diagnostics': diagnostic_fields,
+    TORQUE_LIMITS.path: labelled_fields,
+    TORQUE_LIMIT.path: float_fields,
+    BATTERY_STATE.path: battery_fields,
+    VEHICLE_ODOM.path: odom_fields,
+    LAP_PROGRESS.path: lambda m: dict(labelled_fields(m)),
+    LAP_PREDICTION.path: lambda m: dict(labelled_fields(m)),
+    DIAGNOSTICS.path: diagnostic_fields,
 }
 
 

@@ -25,14 +25,23 @@ from motorace.dashboard.geometry import (
     position_at,
 )
 from motorace.dashboard.messages import DIAGNOSTIC_LEVELS, convert
+from motorace.topics import (
+    BATTERY_STATE,
+    DIAGNOSTICS,
+    LAP_PREDICTION,
+    LAP_PROGRESS,
+    TORQUE_LIMIT,
+    TORQUE_LIMITS,
+    VEHICLE_ODOM,
+)
 
 __all__ = ['PANELS', 'DashboardConfig', 'DashboardState', 'pick']
 
 PANELS: dict[str, tuple[tuple[str, ...], str]] = {
-    'planner': (('/strategy/torque_limits', '/strategy/torque_limit'), 'deployment_planner'),
-    'battery': (('/battery/state',), 'battery_estimator'),
-    'vehicle': (('/vehicle/odom', '/lap/progress'), 'telemetry'),
-    'prediction': (('/lap/prediction',), 'lap_predictor'),
+    'planner': ((TORQUE_LIMITS.path, TORQUE_LIMIT.path), 'deployment_planner'),
+    'battery': ((BATTERY_STATE.path,), 'battery_estimator'),
+    'vehicle': ((VEHICLE_ODOM.path, LAP_PROGRESS.path), 'telemetry'),
+    'prediction': ((LAP_PREDICTION.path,), 'lap_predictor'),
 }
 """Panel -> (topics that feed it, node whose ``/diagnostics`` heartbeat keeps it fresh)."""
 
@@ -118,7 +127,7 @@ class DashboardState:
             return False
         with self._lock:
             self.received[topic] = self.received.get(topic, 0) + 1
-            if topic == '/diagnostics':
+            if topic == DIAGNOSTICS.path:
                 for status in value:
                     self._diag[status['name']] = (t, status)
             else:
@@ -129,8 +138,8 @@ class DashboardState:
     def _record(self, t: float) -> None:
         if self._history and t - self._history[-1][0] < self.config.history_step_s:
             return
-        battery = self._latest('/battery/state') or {}
-        limit = self._latest('/strategy/torque_limit') or {}
+        battery = self._latest(BATTERY_STATE.path) or {}
+        limit = self._latest(TORQUE_LIMIT.path) or {}
         x, y = self._position()
         self._history.append(
             (t, battery.get('soc'), battery.get('temperature_c'), limit.get('value'), x, y)
@@ -144,11 +153,11 @@ class DashboardState:
 
     # ------------------------------------------------------------------ output
     def _position(self) -> tuple[float | None, float | None]:
-        progress = self._latest('/lap/progress') or {}
+        progress = self._latest(LAP_PROGRESS.path) or {}
         distance = _value(pick(progress, ('dist',), ('s_m',)))
         if self.track is not None and distance is not None:
             return position_at(self.track, distance)
-        odom = self._latest('/vehicle/odom') or {}
+        odom = self._latest(VEHICLE_ODOM.path) or {}
         return odom.get('x_m'), odom.get('y_m')
 
     def _age(self, topic: str, t: float) -> float | None:
@@ -166,7 +175,7 @@ class DashboardState:
         return min(ages) if ages else None
 
     def _limits(self) -> list[dict[str, Any]]:
-        pairs = self._latest('/strategy/torque_limits') or []
+        pairs = self._latest(TORQUE_LIMITS.path) or []
         straights = [parse_straight_label(label) for label, _ in pairs]
         plan = self.config.straights
         if len(plan) == len(straights) and all(s.start_m is None for s in straights):
@@ -180,16 +189,16 @@ class DashboardState:
         ]
 
     def _panels(self) -> dict[str, dict[str, Any]]:
-        battery = self._latest('/battery/state') or {}
-        odom = self._latest('/vehicle/odom') or {}
-        progress = self._latest('/lap/progress') or {}
-        pred = self._latest('/lap/prediction') or {}
+        battery = self._latest(BATTERY_STATE.path) or {}
+        odom = self._latest(VEHICLE_ODOM.path) or {}
+        progress = self._latest(LAP_PROGRESS.path) or {}
+        pred = self._latest(LAP_PREDICTION.path) or {}
         x, y = self._position()
         soc_std = pick(pred, ('soc', 'std'), ('soc', 'sigma'))
         temp_std = pick(pred, ('temp', 'std'), ('temp', 'sigma'))
         return {
             'planner': {
-                'torque_limit_nm': (self._latest('/strategy/torque_limit') or {}).get('value'),
+                'torque_limit_nm': (self._latest(TORQUE_LIMIT.path) or {}).get('value'),
                 'limits': self._limits(),
             },
             'battery': {**battery},

@@ -27,17 +27,26 @@ import numpy as np
 from numpy.typing import NDArray
 
 from motorace.errors import DataError
+from motorace.topics import (
+    BATTERY_MEASURED,
+    EMOTO_CONTROLLER,
+    GPS_FIX,
+    GPS_VEL,
+    IMU_RAW,
+    MOTOR_STATE,
+    MOTOR_TEMPERATURE,
+)
 
 __all__ = ['DiagLog', 'load_log', 'log_from_messages', 'on_grid']
 
 _TOPICS = (
-    '/battery/measured',
-    '/motor/state',
-    '/gps/vel',
-    '/gps/fix',
-    '/imu/data_raw',
-    '/motor/temperature',
-    '/emoto/controller',
+    BATTERY_MEASURED.path,
+    MOTOR_STATE.path,
+    GPS_VEL.path,
+    GPS_FIX.path,
+    IMU_RAW.path,
+    MOTOR_TEMPERATURE.path,
+    EMOTO_CONTROLLER.path,
 )
 
 Array = NDArray[np.float64]
@@ -136,25 +145,25 @@ def _series(raws: Mapping[str, list], topic: str):
 def _streams(raws: Mapping[str, list], source: str) -> tuple[dict[str, tuple[Array, Array]], int]:
     """``name -> (stamp ns, values)`` of every signal found, and the first stamp (ns)."""
     out: dict[str, tuple[Array, Array]] = {}
-    if raws.get('/battery/measured'):
-        b = _series(raws, '/battery/measured')
+    if raws.get(BATTERY_MEASURED.path):
+        b = _series(raws, BATTERY_MEASURED.path)
         out['current_a'] = (b.stamp_ns, -b.current_a)
         out['current_sq_a2'] = (b.stamp_ns, b.current_a * b.current_a)
         out['voltage_v'] = (b.stamp_ns, b.voltage_v)
         out['temperature_c'] = (b.stamp_ns, b.temperature_c)
-    if raws.get('/motor/state'):
-        m = _series(raws, '/motor/state')
+    if raws.get(MOTOR_STATE.path):
+        m = _series(raws, MOTOR_STATE.path)
         if m.velocity.shape[1]:
             out['motor_speed_rad_s'] = (m.stamp_ns, m.velocity[:, 0])
         if m.effort.shape[1]:
             out['torque_nm'] = (m.stamp_ns, m.effort[:, 0])
-    if raws.get('/gps/vel'):
-        v = _series(raws, '/gps/vel')
+    if raws.get(GPS_VEL.path):
+        v = _series(raws, GPS_VEL.path)
         out['gps_speed_mps'] = (v.stamp_ns, v.speed_m_s)
         out['gps_ve_mps'] = (v.stamp_ns, v.linear_m_s[:, 0])
         out['gps_vn_mps'] = (v.stamp_ns, v.linear_m_s[:, 1])
-    if raws.get('/gps/fix'):
-        f = _series(raws, '/gps/fix')
+    if raws.get(GPS_FIX.path):
+        f = _series(raws, GPS_FIX.path)
         lat = np.where(f.valid, f.latitude_deg, np.nan)
         lon = np.where(f.valid, f.longitude_deg, np.nan)
         east, north = _local_plane(lat, lon)
@@ -163,8 +172,8 @@ def _streams(raws: Mapping[str, list], source: str) -> tuple[dict[str, tuple[Arr
         out['east_m'] = (f.stamp_ns, east)
         out['north_m'] = (f.stamp_ns, north)
         out['altitude_m'] = (f.stamp_ns, f.altitude_m)
-    if raws.get('/imu/data_raw'):
-        out.update(_imu_streams(_series(raws, '/imu/data_raw')))
+    if raws.get(IMU_RAW.path):
+        out.update(_imu_streams(_series(raws, IMU_RAW.path)))
     out.update(_extra_streams(raws))
     if not out:
         raise DataError(f'{source}: none of the input topics of the diagnosis is in the log')
@@ -191,10 +200,10 @@ def _imu_streams(imu) -> dict[str, tuple[Array, Array]]:
 def _extra_streams(raws: Mapping[str, list]) -> dict[str, tuple[Array, Array]]:
     """Controller signals of an eMoto import and the winding temperature topic."""
     out: dict[str, tuple[Array, Array]] = {}
-    if raws.get('/emoto/controller'):
+    if raws.get(EMOTO_CONTROLLER.path):
         from motorace.io.emoto import CONTROLLER_LABELS
 
-        msgs = raws['/emoto/controller']
+        msgs = raws[EMOTO_CONTROLLER.path]
         stamps = np.array([r.log_time_ns for r in msgs], dtype=np.int64)
         rows = [np.asarray(r.decode().data, dtype=float) for r in msgs]
         data = np.array(rows).reshape(len(rows), -1)
@@ -202,10 +211,10 @@ def _extra_streams(raws: Mapping[str, list]) -> dict[str, tuple[Array, Array]]:
             col = CONTROLLER_LABELS.index(name)
             if data.shape[1] > col:
                 out[name] = (stamps, data[:, col])
-    if raws.get('/motor/temperature'):
+    if raws.get(MOTOR_TEMPERATURE.path):
         from motorace.io.bags import stamp_ns
 
-        msgs = [r.decode() for r in raws['/motor/temperature']]
+        msgs = [r.decode() for r in raws[MOTOR_TEMPERATURE.path]]
         stamps = np.array([stamp_ns(m) for m in msgs], dtype=np.int64)
         out['motor_temperature_c'] = (stamps, np.array([float(m.temperature) for m in msgs]))
     return out

@@ -43,6 +43,15 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 
 from motorace.errors import BagError
+from motorace.topics import (
+    BATTERY_MEASURED,
+    GPS_FIX,
+    GPS_VEL,
+    IMU_RAW,
+    INPUTS,
+    MOTOR_STATE,
+    type_map,
+)
 
 __all__ = [
     'INPUT_TOPICS',
@@ -78,20 +87,15 @@ __all__ = [
 
 Storage = Literal['mcap', 'sqlite3']
 
-IMU = 'sensor_msgs/msg/Imu'
-NAVSATFIX = 'sensor_msgs/msg/NavSatFix'
-TWIST = 'geometry_msgs/msg/TwistStamped'
-BATTERY = 'sensor_msgs/msg/BatteryState'
-JOINT = 'sensor_msgs/msg/JointState'
+IMU = IMU_RAW.msgtype
+NAVSATFIX = GPS_FIX.msgtype
+TWIST = GPS_VEL.msgtype
+BATTERY = BATTERY_MEASURED.msgtype
+JOINT = MOTOR_STATE.msgtype
 
-INPUT_TOPICS: dict[str, str] = {
-    '/imu/data_raw': IMU,
-    '/gps/fix': NAVSATFIX,
-    '/gps/vel': TWIST,
-    '/battery/measured': BATTERY,
-    '/motor/state': JOINT,
-}
-"""The input topic contract of the node suite: topic -> message type."""
+INPUT_TOPICS: dict[str, str] = type_map(INPUTS)
+"""The node suite's inputs as bags record them (:data:`motorace.topics.INPUTS`): topic ->
+message type."""
 
 _NS = 1_000_000_000
 _MCAP_MAGIC = b'\x89MCAP0\r\n'
@@ -1620,7 +1624,7 @@ def synthetic_session(
     gyro += rng.normal(0, 0.01, gyro.shape)
     streams: list[list[RawMessage]] = [
         [
-            RawMessage('/imu/data_raw', IMU, int(t) + 1_000_000, data)
+            RawMessage(IMU_RAW.path, IMU, int(t) + 1_000_000, data)
             for t, data in zip(t_imu, _imu_payloads(t_imu, gyro, acc, 'imu_link'), strict=True)
         ]
     ]
@@ -1672,8 +1676,8 @@ def synthetic_session(
         u = float(speed(np.array([t]))[0])
         return joint_state_msg(t, velocity=[u / 0.3 * 4], effort=[60 + rng.normal(0, 1)])
 
-    streams.append(stream('/gps/fix', gps_hz, fix))
-    streams.append(stream('/gps/vel', gps_hz, vel))
-    streams.append(stream('/battery/measured', battery_hz, battery))
-    streams.append(stream('/motor/state', battery_hz, motor))
+    streams.append(stream(GPS_FIX.path, gps_hz, fix))
+    streams.append(stream(GPS_VEL.path, gps_hz, vel))
+    streams.append(stream(BATTERY_MEASURED.path, battery_hz, battery))
+    streams.append(stream(MOTOR_STATE.path, battery_hz, motor))
     return heapq.merge(*streams, key=lambda m: m.log_time_ns)

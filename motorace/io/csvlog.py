@@ -21,6 +21,7 @@ from motorace.config import build, load_yaml, param
 from motorace.errors import DataError
 from motorace.io import bags
 from motorace.io.params import resolve
+from motorace.topics import BATTERY_MEASURED, GPS_FIX, GPS_VEL, IMU_RAW, MOTOR_STATE
 
 __all__ = [
     'Column',
@@ -93,11 +94,11 @@ class MotorMap:
 class Topics:
     """Which input topics the CSV feeds."""
 
-    gps_fix: GpsFixMap | None = param('/gps/fix', default=None)
-    gps_vel: GpsVelMap | None = param('/gps/vel', default=None)
-    imu: ImuMap | None = param('/imu/data_raw', default=None)
-    battery: BatteryMap | None = param('/battery/measured', default=None)
-    motor: MotorMap | None = param('/motor/state', default=None)
+    gps_fix: GpsFixMap | None = param(GPS_FIX.path, default=None)
+    gps_vel: GpsVelMap | None = param(GPS_VEL.path, default=None)
+    imu: ImuMap | None = param(IMU_RAW.path, default=None)
+    battery: BatteryMap | None = param(BATTERY_MEASURED.path, default=None)
+    motor: MotorMap | None = param(MOTOR_STATE.path, default=None)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -216,11 +217,11 @@ def _motor(m: MotorMap, row: dict[str, str], t: int) -> Any:
 
 
 _BUILDERS = {
-    'gps_fix': ('/gps/fix', _gps_fix),
-    'gps_vel': ('/gps/vel', _gps_vel),
-    'imu': ('/imu/data_raw', _imu),
-    'battery': ('/battery/measured', _battery),
-    'motor': ('/motor/state', _motor),
+    'gps_fix': (GPS_FIX.path, _gps_fix),
+    'gps_vel': (GPS_VEL.path, _gps_vel),
+    'imu': (IMU_RAW.path, _imu),
+    'battery': (BATTERY_MEASURED.path, _battery),
+    'motor': (MOTOR_STATE.path, _motor),
 }
 
 

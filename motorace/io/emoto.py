@@ -35,6 +35,15 @@ import numpy as np
 
 from motorace.errors import DataError
 from motorace.io import bags
+from motorace.topics import (
+    BATTERY_MEASURED,
+    EMOTO_BMS,
+    EMOTO_CONTROLLER,
+    EMOTO_SUSPENSION,
+    GPS_FIX,
+    GPS_VEL,
+    MOTOR_STATE,
+)
 
 __all__ = ['BMS_LABELS', 'CONTROLLER_LABELS', 'EmotoImport', 'import_emoto', 'read_emoto']
 
@@ -142,7 +151,7 @@ def _controller(state: _State, rid: str, w: list[int], t: int) -> None:
         finite = [x for x in temps if math.isfinite(x)]
         state.out.append(
             (
-                '/battery/measured',
+                BATTERY_MEASURED.path,
                 bags.battery_msg(
                     t,
                     voltage_v=bus,
@@ -163,7 +172,7 @@ def _controller(state: _State, rid: str, w: list[int], t: int) -> None:
         state.speed.append((t, rpm * 2 * math.pi / 60))
         values = [c[k] for k in CONTROLLER_LABELS]
         state.out.append(
-            ('/emoto/controller', bags.labelled_array_msg(CONTROLLER_LABELS, values), t)
+            (EMOTO_CONTROLLER.path, bags.labelled_array_msg(CONTROLLER_LABELS, values), t)
         )
     state.kept[rid] += 1
 
@@ -207,7 +216,7 @@ def _bms(state: _State, rid: str, b: list[int], t: int) -> None:
         state.cells[first : first + len(raw)] = volts
     state.kept[rid] += 1
     values = [state.bms[k] for k in BMS_LABELS]
-    state.out.append(('/emoto/bms', bags.labelled_array_msg(BMS_LABELS, values), t))
+    state.out.append((EMOTO_BMS.path, bags.labelled_array_msg(BMS_LABELS, values), t))
 
 
 def _gps(state: _State, fields: list[str], line: str, t: int) -> None:
@@ -226,8 +235,8 @@ def _gps(state: _State, fields: list[str], line: str, t: int) -> None:
     lat = -lat if fields[3] == 'S' else lat
     lon = -lon if fields[5] == 'W' else lon
     v = (speed * math.sin(course), speed * math.cos(course), 0.0)
-    state.out.append(('/gps/fix', bags.navsatfix_msg(t, latitude_deg=lat, longitude_deg=lon), t))
-    state.out.append(('/gps/vel', bags.twist_msg(t, linear_m_s=v), t))
+    state.out.append((GPS_FIX.path, bags.navsatfix_msg(t, latitude_deg=lat, longitude_deg=lon), t))
+    state.out.append((GPS_VEL.path, bags.twist_msg(t, linear_m_s=v), t))
     state.kept['gps'] += 1
 
 
@@ -247,7 +256,7 @@ def _motor_states(state: _State) -> None:
                 effort = float(torque[k])
         state.out.append(
             (
-                '/motor/state',
+                MOTOR_STATE.path,
                 bags.joint_state_msg(t, velocity=[omega], effort=[effort]),
                 t,
             )
@@ -316,7 +325,7 @@ def read_emoto(path: str | Path) -> EmotoImport:
         elif rid == 'susp':
             labels = ('front_counts', 'rear_counts')
             msg = bags.labelled_array_msg(labels, values)
-            state.out.append(('/emoto/suspension', msg, t))
+            state.out.append((EMOTO_SUSPENSION.path, msg, t))
             state.kept['susp'] += 1
         elif rid in _CAN_WORD_IDS:
             _controller(state, rid, values, t)

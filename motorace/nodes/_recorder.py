@@ -24,8 +24,8 @@ def _recorder(writer: Any, topics: Mapping[str, str], name: str) -> Any:
     from rclpy.parameter import Parameter
 
     from motorace.io.bags import RawMessage
-    from motorace.nodes._qos import PLAN, SENSOR, STATE, message_class
-    from motorace.synth.sensors import TOPICS
+    from motorace.nodes._qos import STATE, message_class, qos
+    from motorace.topics import by_path
 
     class Recorder(Node):
         def __init__(self) -> None:
@@ -36,11 +36,13 @@ def _recorder(writer: Any, topics: Mapping[str, str], name: str) -> Any:
             self.lock = threading.Lock()
             self.count = 0
             for topic, kind in topics.items():
-                qos = (
-                    SENSOR if topic in TOPICS else PLAN if topic.startswith('/strategy') else STATE
-                )
+                known = by_path(topic)
                 self.create_subscription(
-                    message_class(kind), topic, self._make(topic, kind), qos, raw=True
+                    message_class(kind),
+                    topic,
+                    self._make(topic, kind),
+                    qos(known) if known else STATE,
+                    raw=True,
                 )
 
         def _make(self, topic: str, kind: str) -> Any:

@@ -29,7 +29,6 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
@@ -41,7 +40,8 @@ from motorace.errors import ConfigError, MotoraceError
 from motorace.estimation.gates import Gate, InputGates, RejectedError
 from motorace.estimation.live import FaultLog
 from motorace.nodes._msgs import diagnostics_msg, labelled_in, nonfinite_field, stamp_ns
-from motorace.nodes._qos import STATE
+from motorace.nodes._qos import publisher, subscription
+from motorace.topics import BATTERY_STATE, DIAGNOSTICS, LAP_PROGRESS
 
 __all__ = [
     'RESYNC_AFTER',
@@ -145,7 +145,7 @@ class Health:
         self._late: Counter[str] = Counter()  # out-of-order messages in a row, per topic
         self._faults: dict[str, FaultLog] = {}
         self._at_beat: Counter[str] = Counter()
-        self._pub = node.create_publisher(DiagnosticArray, '/diagnostics', STATE)
+        self._pub = publisher(node, DIAGNOSTICS)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         node.create_timer(1.0 / rate_hz, self.beat, clock=steady)
 
@@ -309,7 +309,7 @@ class RaceInputs:
     of a :class:`~motorace.strategy.laps.MidLapState` once both have arrived.
     """
 
-    PROGRESS, BATTERY = '/lap/progress', '/battery/state'
+    PROGRESS, BATTERY = LAP_PROGRESS.path, BATTERY_STATE.path
 
     def __init__(self, node: Node, health: Health, gates: InputGates) -> None:
         self.progress: dict[str, float] = {}
@@ -318,19 +318,15 @@ class RaceInputs:
         self.on_progress: Callable[[], None] | None = None
         self.on_battery: Callable[[], None] | None = None
         self.gates = gates
-        node.create_subscription(
-            Float64MultiArray, self.PROGRESS, health.guard(self.PROGRESS, self._progress), STATE
-        )
-        node.create_subscription(
-            BatteryState, self.BATTERY, health.guard(self.BATTERY, self._battery), STATE
-        )
+        subscription(node, LAP_PROGRESS, health.guard(self.PROGRESS, self._progress))
+        subscription(node, BATTERY_STATE, health.guard(self.BATTERY, self._battery))
         self._health = health
 
     def _progress(self, msg: Float64MultiArray) -> None:
         fields = labelled_in(msg)
         for key in ('lap', 'distance_m', 'speed_mps', 'stamp_s'):
             if not math.isfinite(fields.get(key, math.nan)):
-                raise RejectedError('malformed', f'/lap/progress lacks a finite {key!r}')
+                raise RejectedError('malformed', f'{self.PROGRESS} lacks a finite {key!r}')
         g = self.gates
         g.distance_m.check(fields['distance_m'])
         g.road_speed_mps.check(fields['speed_mps'])

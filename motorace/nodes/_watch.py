@@ -21,21 +21,21 @@ class DiagnosticsWatch:
         self._executor = None
         try:
             import rclpy
-            from diagnostic_msgs.msg import DiagnosticArray
             from rclpy.context import Context
             from rclpy.executors import SingleThreadedExecutor
             from rclpy.node import Node
             from rclpy.signals import SignalHandlerOptions
 
             from motorace.nodes._msgs import LEVELS
-            from motorace.nodes._qos import STATE
+            from motorace.nodes._qos import subscription
+            from motorace.topics import DIAGNOSTICS
 
             self._levels = {v: k for k, v in LEVELS.items()}
 
             self._context = Context()
             rclpy.init(context=self._context, signal_handler_options=SignalHandlerOptions.NO)
             self._node = Node(name, context=self._context)
-            self._node.create_subscription(DiagnosticArray, '/diagnostics', self._on, STATE)
+            subscription(self._node, DIAGNOSTICS, self._on)
             self._executor = SingleThreadedExecutor(context=self._context)
             self._executor.add_node(self._node)
         except Exception:  # no ROS here: the status lines show the processes only

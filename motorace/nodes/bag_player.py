@@ -3,8 +3,10 @@
 Messages are republished as the serialized CDR stored in the bag (no decode/encode), at
 ``rate`` × real time, from ``start_offset_s`` into the bag, optionally looping. Each
 message is preceded by a ``/clock`` update to its receive time, so nodes started with
-``use_sim_time:=true`` see bag time. A damaged bag is played up to the damage; the
-failure is reported on ``/diagnostics`` and in the log.
+``use_sim_time:=true`` see bag time. The bag's topics (root names, ``/gps/fix``) are
+published under the node's namespace (``-r __ns:=/bike2``: ``/bike2/gps/fix``), but the
+contract's global ones (``/diagnostics``, ``/clock``; :mod:`motorace.topics`). A damaged
+bag is played up to the damage; the failure is reported on ``/diagnostics`` and in the log.
 
 Parameters: ``bag_path``, ``rate``, ``start_offset_s``, ``loop``, ``topics``,
 ``publish_clock``, ``exit_at_end``, ``wait_for_subscribers_s``
@@ -27,21 +29,17 @@ from rosgraph_msgs.msg import Clock
 
 from motorace.errors import BagError, ConfigError
 from motorace.io.bags import BagReader
-from motorace.nodes._qos import CLOCK, PLAN, SENSOR, STATE, message_class
+from motorace.nodes._qos import STATE, message_class, publisher, qos
 from motorace.nodes._runtime import declare, spin_node
+from motorace.topics import CLOCK, DIAGNOSTICS, by_path
 
 __all__ = ['BagPlayer', 'create_node', 'main']
 
-SENSOR_TOPICS = {'/imu/data_raw', '/gps/fix', '/gps/vel', '/battery/measured', '/motor/state'}
 
-
-def _qos_for(topic: str) -> QoSProfile:
-    """The contract's QoS: sensors best-effort, plans transient-local, the rest reliable."""
-    if topic in SENSOR_TOPICS:
-        return SENSOR
-    if topic.startswith('/strategy/'):
-        return PLAN
-    return STATE
+def _endpoint(path: str) -> tuple[str, QoSProfile]:
+    """Name (relative, but a global one) and QoS (the contract's, else STATE) for ``path``."""
+    topic = by_path(path)
+    return (topic.name, qos(topic)) if topic else (path.lstrip('/'), STATE)
 
 
 def _stamp(t_ns: int) -> Time:
@@ -76,11 +74,11 @@ class BagPlayer(Node):
         if missing:
             raise BagError(f'{self._path}: topics not in bag: {sorted(missing)}')
         self._pubs = {
-            topic: self.create_publisher(message_class(msgtype), topic, _qos_for(topic))
+            topic: self.create_publisher(message_class(msgtype), *_endpoint(topic))
             for topic, msgtype in self._topic_types.items()
         }
-        self._clock_pub = self.create_publisher(Clock, '/clock', CLOCK)
-        self._diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._clock_pub = publisher(self, CLOCK)
+        self._diag = publisher(self, DIAGNOSTICS)
         self.played = 0
         self.error = ''
         self._thread = threading.Thread(target=self._play, daemon=True)

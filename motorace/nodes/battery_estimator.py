@@ -37,12 +37,13 @@ from motorace.estimation.battery_ekf import SOC, TEMP
 from motorace.estimation.live import BatteryCore
 from motorace.io.params import load_vehicle
 from motorace.nodes._msgs import battery_in, battery_state_msg, stamp_ns
-from motorace.nodes._qos import SENSOR, STATE
+from motorace.nodes._qos import publisher, subscription
 from motorace.nodes._runtime import Health, NodeStatus, declare, declare_positive, spin_node
+from motorace.topics import BATTERY_MEASURED, BATTERY_STATE, VEHICLE_ODOM
 
 __all__ = ['BatteryEstimator', 'create_node', 'main']
 
-_IN, _ODOM = '/battery/measured', '/vehicle/odom'
+_IN, _ODOM = BATTERY_MEASURED.path, VEHICLE_ODOM.path
 
 
 class BatteryEstimator(Node):
@@ -73,13 +74,11 @@ class BatteryEstimator(Node):
             initial_soc_std=self.soc0_std,
             dropout_after_s=self.dropout_s,
         )
-        self.pub = self.create_publisher(BatteryState, '/battery/state', STATE)
+        self.pub = publisher(self, BATTERY_STATE)
         self.health = Health(self, (_IN,), self._status, rate_hz=rate, stale_after_s=stale)
         self.health.watch('battery', self.core.faults)
-        self.create_subscription(
-            BatteryState, _IN, self.health.guard(_IN, self.on_measured), SENSOR
-        )
-        self.create_subscription(Odometry, _ODOM, self.health.guard(_ODOM, self.on_odom), STATE)
+        subscription(self, BATTERY_MEASURED, self.health.guard(_IN, self.on_measured))
+        subscription(self, VEHICLE_ODOM, self.health.guard(_ODOM, self.on_odom))
 
     def on_odom(self, msg: Odometry) -> None:
         """Road speed for the cooling model (gated)."""
@@ -100,7 +99,7 @@ class BatteryEstimator(Node):
             return
         self.health.publish(
             self.pub,
-            '/battery/state',
+            BATTERY_STATE.path,
             battery_state_msg(
                 r.t_ns,
                 soc=out['soc'],

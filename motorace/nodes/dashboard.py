@@ -34,8 +34,9 @@ from motorace.dashboard.messages import TOPICS
 from motorace.dashboard.server import ServerConfig
 from motorace.dashboard.session import build_state, start_server
 from motorace.errors import ConfigError
-from motorace.nodes._qos import PLAN, STATE, message_class
+from motorace.nodes._qos import message_class, publisher, subscription
 from motorace.nodes._runtime import declare, guarded, spin_node
+from motorace.topics import DASHBOARD, DIAGNOSTICS
 
 __all__ = ['Dashboard', 'main']
 
@@ -62,20 +63,16 @@ class Dashboard(Node):
             stale_after_s=stale, history_s=history, track=track, plan_file=plan
         )
         self.foxglove = FoxgloveBridge(TOPICS, host=host, port=fox_port) if foxglove else None
-        for topic, msgtype in TOPICS.items():
-            self.create_subscription(
-                message_class(msgtype),
-                topic,
-                guarded(self, topic, self._callback(topic, message_class(msgtype)), self._bug),
-                PLAN if topic.startswith('/strategy/') else STATE,
-                raw=self.foxglove is not None,
-            )
+        for topic in DASHBOARD:
+            on = self._callback(topic.path, message_class(topic.msgtype))
+            on = guarded(self, topic.path, on, self._bug)
+            subscription(self, topic, on, raw=self.foxglove is not None)
         config = ServerConfig(host=host, port=port, rate_hz=rate, max_message_bytes=max_bytes)
         self.server = start_server(self.state, time.monotonic, config)
         self.get_logger().info(f'pit wall at {self.server.url}')
         if self.foxglove is not None:
             self.get_logger().info(f'foxglove at ws://{host}:{self.foxglove.port}')
-        self._diag = self.create_publisher(DiagnosticArray, '/diagnostics', STATE)
+        self._diag = publisher(self, DIAGNOSTICS)
         self.failures = 0
         self._failures_at_beat = 0
         self.last_failure = ''

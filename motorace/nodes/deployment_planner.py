@@ -42,13 +42,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from rclpy.node import Node
-from std_msgs.msg import Float64, Float64MultiArray
+from std_msgs.msg import Float64
 
 from motorace.errors import ConfigError, MotoraceError
 from motorace.estimation.gates import InputGates
 from motorace.io.params import load_vehicle
 from motorace.nodes._msgs import straights_msg
-from motorace.nodes._qos import PLAN
+from motorace.nodes._qos import publisher
 from motorace.nodes._runtime import (
     Health,
     NodeStatus,
@@ -60,6 +60,7 @@ from motorace.nodes._runtime import (
 from motorace.strategy import STRATEGIES
 from motorace.strategy.limits import Limits, read_limits, write_limits
 from motorace.strategy.live import REPUBLISH_NM, plan_drift, plan_mismatch
+from motorace.topics import TORQUE_LIMIT, TORQUE_LIMITS
 
 if TYPE_CHECKING:
     from motorace.strategy.laps import MidLapState
@@ -82,8 +83,8 @@ class DeploymentPlanner(Node):
         self.lock = threading.Lock()
         self.limits: Limits | None = None
         self.current: float | None = None  # the torque limit last published
-        self.pub_limits = self.create_publisher(Float64MultiArray, '/strategy/torque_limits', PLAN)
-        self.pub_limit = self.create_publisher(Float64, '/strategy/torque_limit', PLAN)
+        self.pub_limits = publisher(self, TORQUE_LIMITS)
+        self.pub_limit = publisher(self, TORQUE_LIMIT)
         self.inputs: RaceInputs | None = None
         self.vehicle = load_vehicle(
             declare(self, 'vehicle', 'tt2018', 'vehicle name or YAML path')
@@ -271,7 +272,7 @@ class DeploymentPlanner(Node):
             if self.current is not None and abs(limit - self.current) < REPUBLISH_NM:
                 return
             self.current = limit
-        self.health.publish(self.pub_limit, '/strategy/torque_limit', Float64(data=float(limit)))
+        self.health.publish(self.pub_limit, TORQUE_LIMIT.path, Float64(data=float(limit)))
 
     def _status(self) -> NodeStatus:
         plan = self.plan

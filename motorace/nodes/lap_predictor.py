@@ -43,7 +43,7 @@ from motorace.io.tracks import load_track
 from motorace.model.battery import PackState
 from motorace.model.lapsim import LapOptions, LapSimulator
 from motorace.nodes._msgs import labelled_msg, straights_in
-from motorace.nodes._qos import PLAN, STATE
+from motorace.nodes._qos import publisher, subscription
 from motorace.nodes._runtime import (
     Health,
     NodeStatus,
@@ -53,10 +53,11 @@ from motorace.nodes._runtime import (
     spin_node,
 )
 from motorace.strategy.limits import power_capped
+from motorace.topics import LAP_PREDICTION, TORQUE_LIMITS
 
 __all__ = ['LapPredictor', 'create_node', 'main']
 
-_PLAN = '/strategy/torque_limits'
+_PLAN = TORQUE_LIMITS.path
 
 
 class LapPredictor(Node):
@@ -82,14 +83,12 @@ class LapPredictor(Node):
         self.lap_start: tuple[float, float, float] | None = None  # lap, SOC, peak temp
         self.last: dict[str, float] = {}
         self.compute_s = math.nan
-        self.pub = self.create_publisher(Float64MultiArray, '/lap/prediction', STATE)
+        self.pub = publisher(self, LAP_PREDICTION)
         required = (RaceInputs.PROGRESS, RaceInputs.BATTERY)
         self.health = Health(self, required, self._status, rate_hz=diag, stale_after_s=stale)
         self.inputs = RaceInputs(self, self.health, self.predictor.gates)
         self.inputs.on_battery = self._track_lap
-        self.create_subscription(
-            Float64MultiArray, _PLAN, self.health.guard(_PLAN, self.on_plan), PLAN
-        )
+        subscription(self, TORQUE_LIMITS, self.health.guard(_PLAN, self.on_plan))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0 / rate, self.health.guard('prediction', self.predict), clock=steady)
 
@@ -164,7 +163,7 @@ class LapPredictor(Node):
                 strict=True,
             )
         )
-        self.health.publish(self.pub, '/lap/prediction', labelled_msg(self.last))
+        self.health.publish(self.pub, LAP_PREDICTION.path, labelled_msg(self.last))
 
     def _status(self) -> NodeStatus:
         values: dict[str, object] = {

@@ -41,10 +41,8 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import TwistStamped
-from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState, NavSatFix
-from std_msgs.msg import Float64MultiArray
 
 from motorace.config import build
 from motorace.estimation.live import TelemetryCore
@@ -62,12 +60,21 @@ from motorace.nodes._msgs import (
     odometry_msg,
     speed_in,
 )
-from motorace.nodes._qos import SENSOR, STATE
+from motorace.nodes._qos import publisher, subscription
 from motorace.nodes._runtime import Health, NodeStatus, declare, declare_positive, spin_node
+from motorace.topics import (
+    GPS_FIX,
+    GPS_VEL,
+    IMU_COG,
+    IMU_RAW,
+    LAP_PROGRESS,
+    MOTOR_STATE,
+    VEHICLE_ODOM,
+)
 
 __all__ = ['Telemetry', 'create_node', 'main']
 
-_IMU, _FIX, _VEL, _MOTOR = '/imu/data_raw', '/gps/fix', '/gps/vel', '/motor/state'
+_IMU, _FIX, _VEL, _MOTOR = IMU_RAW.path, GPS_FIX.path, GPS_VEL.path, MOTOR_STATE.path
 _S = 0  # TrackPosition state index of the distance
 
 
@@ -83,20 +90,20 @@ class Telemetry(Node):
         rate = declare_positive(self, 'diagnostics_rate_hz', 1.0, 'heartbeat on /diagnostics')
         stale = declare_positive(self, 'stale_after_s', 2.0, 'input silence that is STALE [s]')
         self.core = TelemetryCore(sensors, vehicle, self.track)
-        self.pub_cog = self.create_publisher(Imu, '/imu/cog', STATE)
-        self.pub_odom = self.create_publisher(Odometry, '/vehicle/odom', STATE)
-        self.pub_progress = self.create_publisher(Float64MultiArray, '/lap/progress', STATE)
+        self.pub_cog = publisher(self, IMU_COG)
+        self.pub_odom = publisher(self, VEHICLE_ODOM)
+        self.pub_progress = publisher(self, LAP_PROGRESS)
         self.health = Health(
             self, (_IMU, _FIX, _VEL), self._status, rate_hz=rate, stale_after_s=stale
         )
         self.health.watch('filters', self.core.faults)
-        for cls, topic, cb in (
-            (Imu, _IMU, self.on_imu),
-            (NavSatFix, _FIX, self.on_fix),
-            (TwistStamped, _VEL, self.on_vel),
-            (JointState, _MOTOR, self.on_motor),
+        for topic, cb in (
+            (IMU_RAW, self.on_imu),
+            (GPS_FIX, self.on_fix),
+            (GPS_VEL, self.on_vel),
+            (MOTOR_STATE, self.on_motor),
         ):
-            self.create_subscription(cls, topic, self.health.guard(topic, cb), SENSOR)
+            subscription(self, topic, self.health.guard(topic.path, cb))
 
     def _sensor_params(self) -> dict:
         d = SensorParams()
@@ -140,7 +147,7 @@ class Telemetry(Node):
             return
         out = self.core.imu(t_ns, gyro, accel)
         if out is not None:
-            self.health.publish(self.pub_cog, '/imu/cog', cog_imu_msg(out.pop('t_ns'), **out))
+            self.health.publish(self.pub_cog, IMU_COG.path, cog_imu_msg(out.pop('t_ns'), **out))
 
     def on_vel(self, msg: TwistStamped) -> None:
         """GPS speed into the roll EKF and the track filter; heading for the odometry."""
@@ -168,8 +175,10 @@ class Telemetry(Node):
         progress, odom, status = matched
         if status != 'ok':
             self.health.reject(_FIX, f'gps_{status}')
-        self.health.publish(self.pub_odom, '/vehicle/odom', odometry_msg(odom.pop('t_ns'), **odom))
-        self.health.publish(self.pub_progress, '/lap/progress', labelled_msg(progress))
+        self.health.publish(
+            self.pub_odom, VEHICLE_ODOM.path, odometry_msg(odom.pop('t_ns'), **odom)
+        )
+        self.health.publish(self.pub_progress, LAP_PROGRESS.path, labelled_msg(progress))
 
     def _status(self) -> NodeStatus:
         values: dict[str, object] = {'track': self.track.name}

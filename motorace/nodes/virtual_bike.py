@@ -53,9 +53,10 @@ from std_msgs.msg import Float64, Float64MultiArray
 from motorace.errors import ConfigError, DataError, MotoraceError
 from motorace.estimation.gates import InputGates
 from motorace.nodes._msgs import straights_in
-from motorace.nodes._qos import CLOCK, PLAN, SENSOR, message_class
+from motorace.nodes._qos import publisher, subscription
 from motorace.nodes._runtime import declare, guarded, spin_node
 from motorace.strategy.limits import read_limits
+from motorace.topics import CLOCK, DIAGNOSTICS, SYNTH, TORQUE_LIMIT, TORQUE_LIMITS
 
 __all__ = ['VirtualBike', 'create_node', 'main']
 
@@ -77,7 +78,7 @@ class VirtualBike(Node):
         from motorace.io.tracks import load_track
         from motorace.synth.effects import RealBike, apply_effects, parse_effects
         from motorace.synth.live import LiveRide
-        from motorace.synth.sensors import TOPICS, SensorNoise
+        from motorace.synth.sensors import SensorNoise
 
         vehicle = declare(self, 'vehicle', 'tt2018', 'vehicle name or YAML path')
         track = declare(self, 'track', 'isle_of_man_tt', 'track name or file')
@@ -132,12 +133,9 @@ class VirtualBike(Node):
             initial_cell_temp_c=temp,
             noise=SensorNoise(battery_rate_hz=bms_hz, motor_rate_hz=bms_hz),
         )
-        self._pubs = {
-            topic: self.create_publisher(message_class(kind), topic, SENSOR)
-            for topic, kind in TOPICS.items()
-        }
-        self._clock_pub = self.create_publisher(ClockMsg, '/clock', CLOCK)
-        self._diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._pubs = {topic.path: publisher(self, topic) for topic in SYNTH}
+        self._clock_pub = publisher(self, CLOCK)
+        self._diag = publisher(self, DIAGNOSTICS)
         self.limits_received = 0
         self.plans_received = 0
         self.published = 0
@@ -145,12 +143,8 @@ class VirtualBike(Node):
         self.failures: Counter[str] = Counter()  # exceptions per callback
         self._at_report = (0, 0)
         self.last_problem = ''
-        self.create_subscription(
-            Float64, '/strategy/torque_limit', self._guard('limit', self._on_limit), PLAN
-        )
-        self.create_subscription(
-            Float64MultiArray, '/strategy/torque_limits', self._guard('plan', self._on_plan), PLAN
-        )
+        subscription(self, TORQUE_LIMIT, self._guard('limit', self._on_limit))
+        subscription(self, TORQUE_LIMITS, self._guard('plan', self._on_plan))
         self._wall0: float | None = None
         self._created = time.monotonic()
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)

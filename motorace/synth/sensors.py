@@ -41,6 +41,16 @@ from motorace.frames import rotation_rpy
 from motorace.io import bags
 from motorace.io.bags import RawMessage
 from motorace.synth.trajectory import TruthSample, enu_to_latlon
+from motorace.topics import (
+    BATTERY_MEASURED,
+    GPS_FIX,
+    GPS_VEL,
+    IMU_RAW,
+    MOTOR_STATE,
+    MOTOR_TEMPERATURE,
+    SYNTH,
+    type_map,
+)
 
 __all__ = [
     'TEMPERATURE',
@@ -53,9 +63,9 @@ __all__ = [
 ]
 
 _NS = 1_000_000_000
-TEMPERATURE = 'sensor_msgs/msg/Temperature'
-TOPICS: dict[str, str] = {**bags.INPUT_TOPICS, '/motor/temperature': TEMPERATURE}
-"""Topics the virtual bike publishes: the node suite's inputs plus the winding temperature."""
+TEMPERATURE = MOTOR_TEMPERATURE.msgtype
+TOPICS: dict[str, str] = type_map(SYNTH)
+"""Topics the virtual bike publishes (:data:`motorace.topics.SYNTH`): topic -> type."""
 
 Array = NDArray[np.float64]
 
@@ -183,13 +193,13 @@ class SensorSynth:
         """Per-topic ``(log_time_ns, CDR payloads)`` of messages stamped in ``[t0_s, t1_s)``."""
         n = self.noise
         out = {
-            '/imu/data_raw': self._imu(truth, t0_s, t1_s),
+            IMU_RAW.path: self._imu(truth, t0_s, t1_s),
             **self._gps(truth, t0_s, t1_s),
-            '/battery/measured': self._sampled(
+            BATTERY_MEASURED.path: self._sampled(
                 truth, t0_s, t1_s, n.battery_rate_hz, self._battery
             ),
-            '/motor/state': self._sampled(truth, t0_s, t1_s, n.motor_rate_hz, self._motor),
-            '/motor/temperature': self._sampled(
+            MOTOR_STATE.path: self._sampled(truth, t0_s, t1_s, n.motor_rate_hz, self._motor),
+            MOTOR_TEMPERATURE.path: self._sampled(
                 truth, t0_s, t1_s, n.motor_temp_rate_hz, self._winding
             ),
         }
@@ -276,7 +286,7 @@ class SensorSynth:
             tw = bags.twist_msg(stamp, linear_m_s=vel[i])
             vels.append(bytes(store.serialize_cdr(tw, bags.TWIST)))
         log = self._log_ns(stamps)
-        return {'/gps/fix': (log, fixes), '/gps/vel': (log, vels)}
+        return {GPS_FIX.path: (log, fixes), GPS_VEL.path: (log, vels)}
 
     def _sampled(
         self,

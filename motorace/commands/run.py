@@ -11,6 +11,12 @@ node runs on sim time; the player waits (up to 10 s) until the nodes subscribe, 
 pipeline stops when the bag ends. Node parameters beyond vehicle and track:
 ``--params-file`` (one YAML with a section per node, as ``params/nodes/<node>.yaml``).
 
+- Namespace: ``--namespace /bike2`` starts every node (and the player) under ``/bike2``
+  (``-r __ns:=/bike2``): its topics are ``/bike2/battery/measured``, ... and its sim time
+  ``/bike2/clock`` (``-r /clock:=/bike2/clock``), so pipelines of several bikes run side by
+  side; ``/diagnostics`` stays global (:mod:`motorace.topics`). Default ``/``: the topics
+  of the contract as they are.
+
 - Course: ``--track``; without it, with ``--bag``, the shipped course the bag's GPS fixes lie
   on (:mod:`motorace.io.track_match`), else ``isle_of_man_tt``; a line on stderr says which
   and why, and a warning when an explicit ``--track`` is not the bag's.
@@ -60,6 +66,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         '--nodes', default=','.join(PIPELINE), help='comma-separated executables to start'
     )
     parser.add_argument('--params-file', help='ROS parameter YAML passed to every node')
+    parser.add_argument(
+        '--namespace', default='/', help='ROS namespace of the whole pipeline (e.g. /bike2)'
+    )
     parser.add_argument('--duration', type=float, help='stop after this many seconds')
     parser.add_argument(
         '--single-process', action='store_true', help='all nodes in one multi-threaded process'
@@ -95,12 +104,17 @@ class Setup:
 
 def _check(args: argparse.Namespace) -> list[str]:
     from motorace.errors import UsageError
+    from motorace.topics import check_namespace
 
     nodes = [n for n in args.nodes.split(',') if n]
     known = {*PIPELINE, 'virtual_bike', 'dashboard'}
     unknown = sorted(set(nodes) - known)
     if unknown:
         raise UsageError(f'--nodes: unknown node(s) {unknown} (known: {sorted(known)})')
+    try:
+        check_namespace(args.namespace)
+    except UsageError as exc:
+        raise UsageError(f'--namespace: {exc}') from None
     if args.bag and not Path(args.bag).exists():
         raise UsageError(f'--bag: {args.bag}: no such file or directory')
     for key in ('rate', 'stop_timeout'):
@@ -165,6 +179,15 @@ def _ros_args(args: argparse.Namespace, setup: Setup, node: str | None = None) -
         out += ['-p', 'use_sim_time:=true']
     if args.params_file:  # after the defaults above: its values win
         out += ['--params-file', args.params_file]
+    if args.namespace != '/':
+        from motorace.topics import CLOCK
+
+        out += [
+            '-r',
+            f'__ns:={args.namespace}',
+            '-r',
+            f'{CLOCK.name}:={args.namespace}{CLOCK.name}',
+        ]
     return out
 
 

@@ -85,3 +85,21 @@ def test_two_namespaced_pipelines_keep_to_their_own_inputs(tmp_path):
     assert not first & second  # the stamps tell the bikes apart
     names = {s.name for m in diagnostics for s in m.status}
     assert {'telemetry', 'battery_estimator', 'bag_player'} <= names  # global, not namespaced
+
+
+def test_every_qos_class_has_its_profile():
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
+
+    from motorace.nodes import _qos
+    from motorace.topics import REGISTRY, TORQUE_LIMIT
+
+    assert {t.qos for t in REGISTRY.values()} == {
+        'SENSOR', 'STATE', 'PLAN', 'CLOCK', 'DIAGNOSTICS'
+    }  # fmt: skip
+    profile = qos(DIAGNOSTICS)
+    assert profile is _qos.DIAGNOSTICS
+    assert profile.reliability == ReliabilityPolicy.RELIABLE
+    assert profile.durability == DurabilityPolicy.VOLATILE
+    assert (profile.history, profile.depth) == (HistoryPolicy.KEEP_LAST, 50)
+    assert qos(BATTERY_STATE) is _qos.STATE
+    assert qos(TORQUE_LIMIT) is _qos.PLAN

@@ -165,3 +165,20 @@ def test_under_is_the_namespace_then_the_name(parts):
         got = t.under(namespace)
         assert ABSOLUTE_NAME.fullmatch(got)
         assert got == (t.name if t.is_global else f'{namespace.rstrip("/")}/{t.name}')
+
+
+def test_endpoints_are_made_from_the_contract_only():
+    """Publishers and subscriptions come from ``nodes._qos`` (contract name, type and QoS);
+    only the bag player and the recorder, which handle any topic of a bag, make their own."""
+    own = {'nodes/_qos.py', 'nodes/bag_player.py', 'nodes/_recorder.py'}
+    makers = set()
+    for f in sorted(ROOT.rglob('*.py')):
+        tree = ast.parse(f.read_text(), filename=str(f))
+        calls = {
+            n.func.attr
+            for n in ast.walk(tree)
+            if isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute)
+        }
+        if calls & {'create_publisher', 'create_subscription'}:
+            makers.add(str(f.relative_to(ROOT)))
+    assert makers == own

@@ -15,7 +15,7 @@ pipeline under ``/bike2``; with no namespace the topics are the same as ever
 Bags record root names (:attr:`Topic.path`, ``/battery/measured``), as the node suite
 publishes them without a namespace; :meth:`Topic.under` gives the name under another one.
 
-QoS classes (built into rclpy profiles by :mod:`motorace.nodes._qos`):
+QoS classes (built into rclpy profiles by :mod:`motorace.nodes.qos`):
 
 - ``SENSOR``: best-effort, keep-last 200 (raw measurements: a late sample is worthless).
 - ``STATE``: reliable, keep-last 50, volatile (derived state).

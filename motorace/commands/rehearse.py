@@ -39,8 +39,8 @@ from pathlib import Path
 from typing import Any
 
 from motorace.commands._args import CELL_TEMP_C, integer, number
-from motorace.commands.run import PIPELINE
-from motorace.processes import stop_processes
+from motorace.nodes import PIPELINE
+from motorace.processes import spawn, stop_processes
 
 NAME = 'rehearse'
 HELP = 'closed-loop race rehearsal: virtual bike + node suite, bag and replay report'
@@ -107,7 +107,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _check(args: argparse.Namespace) -> None:
-    from motorace.synth.effects import parse_effects
+    from motorace.model.effects import parse_effects
 
     parse_effects(args.effect)
 
@@ -137,7 +137,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     _check(args)
     from motorace.io.params import load_vehicle
     from motorace.io.tracks import load_track
-    from motorace.nodes._recorder import recording
+    from motorace.nodes.recorder import recording
     from motorace.topics import LIVE, SYNTH, type_map
 
     vehicle = load_vehicle(args.vehicle)
@@ -157,13 +157,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         node_args, bike_args = _ros_args(args, energy, work)
         with recording(args.bag, topics, name='rehearsal', overwrite=args.force) as recorder:
             try:
-                # own sessions: Ctrl-C reaches the nodes once, from stop_processes
+                # own process groups: Ctrl-C reaches the nodes once, from stop_processes;
+                # SIGTERMed if rehearse itself is killed (no node outlives it)
                 for name in nodes:
                     cmd = [str(bindir / name), *node_args]
-                    procs[name] = subprocess.Popen(cmd, start_new_session=True)
+                    procs[name] = spawn(cmd)
                 time.sleep(1.0)
                 bike = [str(bindir / 'virtual_bike'), *bike_args]
-                procs['virtual_bike'] = subprocess.Popen(bike, start_new_session=True)
+                procs['virtual_bike'] = spawn(bike)
                 end = time.monotonic() + timeout
                 while procs['virtual_bike'].poll() is None:
                     if time.monotonic() > end:

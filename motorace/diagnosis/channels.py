@@ -34,7 +34,7 @@ in groups that share one computation (:data:`GROUPS`):
 ``torque``
     ``motor_torque``: in every 10 s window the sample nearest the torque ceiling (demand map
     and voltage limit at the nominal voltage) against that ceiling capped by the winding
-    derate of :class:`~motorace.synth.effects.MotorThermal` (a rider asks for full torque at
+    derate of :class:`~motorace.model.effects.MotorThermal` (a rider asks for full torque at
     least once in 10 s of racing); the winding temperature is logged.
 
 Approximations: rolling resistance at static loads, no tyre slip; the lean is the steady
@@ -58,10 +58,10 @@ from motorace.diagnosis.log import DiagLog
 from motorace.errors import DataError
 from motorace.model.battery import Pack
 from motorace.model.chassis import effective_mass, normal_loads
+from motorace.model.effects import EFFECTS, MotorThermal
 from motorace.model.track import Track
 from motorace.model.tyre import tyres_of
 from motorace.model.vehicle import Vehicle
-from motorace.synth.effects import EFFECTS, MotorThermal
 
 __all__ = [
     'CHANNELS',
@@ -322,18 +322,18 @@ class Context:
     @functools.cached_property
     def lap_position(self) -> Array | None:
         """Distance along the course of every grid sample, m (None without a track or GPS)."""
-        idx = self.track_index
-        return None if idx is None else np.asarray(self.track.s_m, dtype=float)[idx]
+        track, idx = self.track, self.track_index
+        return None if track is None or idx is None else np.asarray(track.s_m, dtype=float)[idx]
 
     @functools.cached_property
     def gradients(self) -> tuple[Array, Array]:
         """Course-file gradient and the reference profile of ``road_gradient`` along the log."""
-        idx, n = self.track_index, self.log.t_s.size
-        if idx is None:
+        track, idx, n = self.track, self.track_index, self.log.t_s.size
+        if track is None or idx is None:
             return np.zeros(n), np.zeros(n)
-        from motorace.synth.effects import reference_gradient
+        from motorace.model.effects import reference_gradient
 
-        return self.track.gradient[idx], reference_gradient(self.track)[idx]
+        return track.gradient[idx], reference_gradient(track)[idx]
 
     @functools.cached_property
     def wind_cosine(self) -> Array:
@@ -348,7 +348,7 @@ class Context:
         ve, vn = _bridged(log['gps_ve_mps']), _bridged(log['gps_vn_mps'])
         heading = np.arctan2(ve, vn)
         if self.track is not None:
-            from motorace.synth.effects import wind_from_deg
+            from motorace.model.effects import wind_from_deg
 
             source = np.radians(wind_from_deg(self.track))
         else:
@@ -472,14 +472,19 @@ def _battery(ctx: Context, eff: Effects) -> dict[str, Prediction]:
     t0 = _start_temperature(log.t_s, temp)
     state0 = _initial_state(pack, log, current, t0)
     speed = _filled(log['gps_speed_mps']) if log.has('gps_speed_mps') else 0.0
-    run = {'t_s': log.t_s, 't_air_c': t0, 'speed_mps': speed}
-    if log.has('current_sq_a2'):
-        run['current_ms_a2'] = _bridged(log['current_sq_a2'])
-    sim = pack.simulate(state0, current, **run)
+    run = functools.partial(
+        pack.simulate,
+        current_a=current,
+        t_s=log.t_s,
+        t_air_c=t0,
+        speed_mps=speed,
+        current_ms_a2=_bridged(log['current_sq_a2']) if log.has('current_sq_a2') else None,
+    )
+    sim = run(state0)
     refined = _refined_soc(pack, log, current, sim, state0.soc)
     if refined != state0.soc:
         state0 = dataclasses.replace(state0, soc=refined)
-        sim = pack.simulate(state0, current, **run)
+        sim = run(state0)
     early = np.isfinite(temp) & (log.t_s <= log.t_s[0] + _T0_WINDOW_S)
     offset = float(np.mean(temp[early] - sim.t_cell_c[early])) if early.sum() > 2 else 0.0
     return {
@@ -553,7 +558,7 @@ def _imu(ctx: Context, eff: Effects) -> dict[str, Prediction]:
     constant bias is a nuisance: the mean residual is removed.
     """
     from motorace.estimation.roll import kinematic_lean
-    from motorace.estimation.sensors import SensorParams
+    from motorace.model.sensors import SensorParams
 
     log, veh = ctx.log, ctx.vehicle
     v = _road_speed(ctx, eff)

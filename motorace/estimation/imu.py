@@ -23,8 +23,8 @@ from numpy.typing import ArrayLike
 from scipy import signal
 
 from motorace.errors import DataError
-from motorace.estimation.sensors import ImuParams
 from motorace.frames import rotation_rpy
+from motorace.model.sensors import ImuParams
 
 __all__ = ['CogSample', 'ImuBuffer', 'ImuToCog', 'lever_arm_acceleration']
 
@@ -32,6 +32,7 @@ __all__ = ['CogSample', 'ImuBuffer', 'ImuToCog', 'lever_arm_acceleration']
 def lever_arm_acceleration(omega: ArrayLike, alpha: ArrayLike, r: ArrayLike) -> np.ndarray:
     """α × r + ω × (ω × r): what a point at ``r`` feels beyond the reference point."""
     omega = np.asarray(omega, dtype=float)
+    alpha = np.asarray(alpha, dtype=float)
     r = np.asarray(r, dtype=float)
     return np.cross(alpha, r) + np.cross(omega, np.cross(omega, r))
 
@@ -63,7 +64,7 @@ class ImuToCog:
     Parameters
     ----------
     imu
-        Mounting, lever arm, rate and noise (:class:`~motorace.estimation.sensors.ImuParams`).
+        Mounting, lever arm, rate and noise (:class:`~motorace.model.sensors.ImuParams`).
     """
 
     def __init__(self, imu: ImuParams) -> None:

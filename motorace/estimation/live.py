@@ -17,8 +17,9 @@ Robustness (the same in the nodes and the replay): every input passes its range 
 it raises :class:`~motorace.estimation.gates.RejectedError` and touches no filter. After
 every step the filter state is checked against its physical box
 (:class:`~motorace.estimation.kalman.StateBox`); a non-finite or impossible state (or an
-output that would be non-finite, or time running backwards by more than
-:data:`BACKWARDS_S`) re-initialises that filter from the next good sample, is counted in
+output that would be non-finite, time running backwards by more than
+:data:`BACKWARDS_S`, or a track-filter prediction longer than :data:`TRACK_GAP_S`)
+re-initialises that filter from the next good sample, is counted in
 :attr:`FaultLog.counts` and the output is withheld (``None``).
 """
 
@@ -36,10 +37,10 @@ from motorace.estimation.battery_ekf import SOC, STATE_BOX, TEMP, BatteryEKF, Ba
 from motorace.estimation.gates import InputGates
 from motorace.estimation.imu import ImuToCog
 from motorace.estimation.kalman import StateBox
-from motorace.estimation.roll import PITCH, ROLL, RollEstimator
-from motorace.estimation.sensors import SensorParams
-from motorace.estimation.trackpos import CoursePath, TrackPosition
+from motorace.estimation.roll import PITCH, ROLL, RollEstimator, RollState
+from motorace.estimation.trackpos import CoursePath, TrackPosition, TrackPosState
 from motorace.model.battery import Pack
+from motorace.model.sensors import SensorParams
 from motorace.model.track import Track
 from motorace.model.vehicle import Vehicle
 
@@ -48,6 +49,7 @@ __all__ = [
     'NUMERIC_FAILURES',
     'PREDICTION_FIELDS',
     'PROGRESS_FIELDS',
+    'TRACK_GAP_S',
     'BatteryCore',
     'FaultLog',
     'TelemetryCore',
@@ -83,6 +85,11 @@ PREDICTION_FIELDS = (
 _S, _V = 0, 1  # TrackPosition state indices
 BACKWARDS_S = 1.0
 """A sample this much older than the filter state means time restarted: re-initialise."""
+TRACK_GAP_S = 60.0
+"""A track input this much newer than the track filter re-initialises it instead of
+predicting: its distance (and the lap crossings counted on the way) would be a guess, and a
+far-future stamp would count millions of phantom laps (the box's distance variance limit
+is reached after about 70 s at any rate)."""
 NUMERIC_FAILURES = (ArithmeticError, ValueError, np.linalg.LinAlgError)
 """What a filter step on a broken state raises; the filter re-initialises instead."""
 OPTIONAL_NAN = frozenset({'lap_time_s'})
@@ -167,8 +174,8 @@ class TelemetryCore:
         self.roll_box, self.track_box = _roll_box(v_max), _track_box(v_max)
         self.faults = FaultLog()
         self.buf = self.cog.initial()
-        self.roll = None
-        self.pos = None
+        self.roll: RollState | None = None
+        self.pos: TrackPosState | None = None
         self.gps_speed: float | None = None
         self.yaw = 0.0
         self.yaw_rate = 0.0
@@ -285,6 +292,7 @@ class TelemetryCore:
         status = 'ok'
         if self.pos is not None and t_ns * 1e-9 < self.pos.t_s - BACKWARDS_S:
             self._reset_track('time went backwards')
+        self._reset_after_gap(t_ns)
         if self.pos is None:
             self.pos = self.trackpos.initial(t_ns * 1e-9, east_m, north_m, self.gps_speed or 0.0)
         else:
@@ -296,15 +304,15 @@ class TelemetryCore:
                 self._reset_track(f'{type(exc).__name__}: {exc}')
         if self.pos is None or not self._check_track():
             return None
-        progress, odom = self._outputs(t_ns)
+        progress, odom = self._outputs(t_ns, self.pos)
         bad = finite_values(progress) or finite_values(odom, frozenset())
         if bad:
             self._reset_track(f'non-finite {bad}')
             return None
         return progress, odom, status
 
-    def _outputs(self, t_ns: int) -> tuple[dict, dict]:
-        x, std = self.pos.filt.x, self.pos.filt.std()
+    def _outputs(self, t_ns: int, pos: TrackPosState) -> tuple[dict, dict]:
+        x, std = pos.filt.x, pos.filt.std()
         s_lap = float(self.path.wrap(x[_S] - self.trackpos.opt.s_line_m))
         east, north = self.path.position(x[_S])
         roll, pitch = (0.0, 0.0) if self.roll is None else self.roll.filt.x[[ROLL, PITCH]]
@@ -320,7 +328,7 @@ class TelemetryCore:
             'yaw_rate_radps': self.yaw_rate,
             'position_std_m': float(std[_S]),
         }
-        laps = self.pos.laps
+        laps = pos.laps
         values = (
             float(len(laps)),
             s_lap,
@@ -339,13 +347,22 @@ class TelemetryCore:
         return () if self.pos is None else self.pos.laps
 
     def _predict(self, t_ns: int) -> bool:
-        """Predict the track filter to ``t_ns``; False if it has not started."""
+        """Predict the track filter to ``t_ns``; False if it has not started (or restarts)."""
+        self._reset_after_gap(t_ns)
         if self.pos is None:
             return False
         self.pos = self.trackpos.predict(self.pos, t_ns * 1e-9 - self.pos.t_s)
         return self._check_track()
 
+    def _reset_after_gap(self, t_ns: int) -> None:
+        """Re-initialise the track filter if ``t_ns`` is more than :data:`TRACK_GAP_S` ahead."""
+        gap_s = t_ns * 1e-9 - self.pos.t_s if self.pos is not None else 0.0
+        if gap_s > TRACK_GAP_S:
+            self._reset_track(f'time jumped forward {gap_s:.0f} s')
+
     def _check_track(self) -> bool:
+        if self.pos is None:
+            return False
         fault = self.track_box.fault(self.pos.filt)
         if fault:
             self._reset_track(fault)
@@ -410,15 +427,16 @@ class BatteryCore:
             temperature_c = g.temperature_c.check(temperature_c)
         if self.est is not None and t_ns < self.t_ns - BACKWARDS_S * 1e9:
             self._reset('time went backwards')
-        if self.est is not None and STATE_BOX.fault(self.est.filt):
-            self._reset(STATE_BOX.fault(self.est.filt))
+        old_fault = None if self.est is None else STATE_BOX.fault(self.est.filt)
+        if old_fault:
+            self._reset(old_fault)
         try:
-            self._step(t_ns, voltage_v, current_a, temperature_c)
+            est = self._step(t_ns, voltage_v, current_a, temperature_c)
         except NUMERIC_FAILURES as exc:  # a numerically hopeless step: start again
             self._reset(f'{type(exc).__name__}: {exc}')
             return None
-        fault = STATE_BOX.fault(self.est.filt)
-        out = None if fault else self._outputs()
+        fault = STATE_BOX.fault(est.filt)
+        out = None if fault else self._outputs(est)
         if out is not None and finite_values(out, frozenset()):
             fault = f'non-finite {finite_values(out, frozenset())}'
         if fault:
@@ -426,7 +444,10 @@ class BatteryCore:
             return None
         return out
 
-    def _step(self, t_ns: int, voltage_v: float, current_a: float, temperature_c: float) -> None:
+    def _step(
+        self, t_ns: int, voltage_v: float, current_a: float, temperature_c: float
+    ) -> BatteryEstimate:
+        """Initialise or predict, then update the estimate; the new estimate."""
         if self.est is None:
             t0 = temperature_c if math.isfinite(temperature_c) else self.air_c
             soc0 = (
@@ -444,10 +465,11 @@ class BatteryCore:
         self.voltage_status[info.status] = self.voltage_status.get(info.status, 0) + 1
         if math.isfinite(temperature_c):
             self.est, _ = self.ekf.update_temperature(self.est, temperature_c)
+        return self.est
 
-    def _outputs(self) -> dict[str, float]:
-        x, P = self.est.filt.x, self.est.filt.P
-        energy, energy_std = self.ekf.energy_remaining_wh(self.est)
+    def _outputs(self, est: BatteryEstimate) -> dict[str, float]:
+        x, P = est.filt.x, est.filt.P
+        energy, energy_std = self.ekf.energy_remaining_wh(est)
         return {
             'soc': min(max(float(x[SOC]), 0.0), 1.0),
             'soc_std': float(math.sqrt(P[SOC, SOC])),

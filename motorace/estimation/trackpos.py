@@ -29,7 +29,7 @@ from scipy.spatial import cKDTree
 
 from motorace.errors import TrackError
 from motorace.estimation.kalman import Gaussian, UpdateInfo, ekf_update
-from motorace.estimation.sensors import GpsParams
+from motorace.model.sensors import GpsParams
 
 __all__ = [
     'CoursePath',
@@ -44,11 +44,16 @@ S, V, A, K = range(4)
 
 
 class _HasPath(Protocol):
-    s_m: np.ndarray
-    east_m: np.ndarray
-    north_m: np.ndarray
-    closed: bool
-    length_m: float
+    @property
+    def s_m(self) -> np.ndarray: ...
+    @property
+    def east_m(self) -> np.ndarray: ...
+    @property
+    def north_m(self) -> np.ndarray: ...
+    @property
+    def closed(self) -> bool: ...
+    @property
+    def length_m(self) -> float: ...
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -283,9 +288,9 @@ class TrackPosition:
         if self.path.closed and x_new[S] > x[S]:
             n_before = math.floor((x[S] - line) / L)
             n_after = math.floor((x_new[S] - line) / L)
-            for n in range(n_before + 1, n_after + 1):
-                frac = (n * L + line - x[S]) / (x_new[S] - x[S])
-                laps = (*laps, state.t_s + frac * dt_s)
+            step = x_new[S] - x[S]  # every crossing at once: a long gap crosses many
+            crossings = range(n_before + 1, n_after + 1)
+            laps = (*laps, *(state.t_s + (n * L + line - x[S]) / step * dt_s for n in crossings))
         return replace(state, t_s=state.t_s + dt_s, filt=filt, laps=laps)
 
     def _update(
@@ -365,9 +370,9 @@ class TrackPosition:
         wt = np.asarray([] if wheel_t is None else wheel_t, dtype=float)
         wv = np.asarray([] if wheel_speed is None else wheel_speed, dtype=float)
         state, j0 = None, -1
-        for j in np.flatnonzero(np.isfinite(ge) & np.isfinite(gn) & np.isfinite(gv)):
-            if abs(self.path.project(ge[j], gn[j]).offset_m) <= self.opt.max_offset_m:
-                state, j0 = self.initial(gt[j], ge[j], gn[j], gv[j]), int(j)
+        for k in np.flatnonzero(np.isfinite(ge) & np.isfinite(gn) & np.isfinite(gv)):
+            if abs(self.path.project(ge[k], gn[k]).offset_m) <= self.opt.max_offset_m:
+                state, j0 = self.initial(gt[k], ge[k], gn[k], gv[k]), int(k)
                 break
         if state is None:
             raise TrackError('track position: no GPS fix on the course to start from')

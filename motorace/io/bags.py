@@ -72,6 +72,7 @@ __all__ = [
     'float64_cdr',
     'float64_msg',
     'imu_msg',
+    'imu_payloads',
     'joint_state_msg',
     'labelled_array_msg',
     'navsatfix_msg',
@@ -468,7 +469,9 @@ class _McapIndex:
                 ids = struct.unpack_from('<' + 'HQ' * (n // 10), summary, body + 36)[::2]
                 chunks.append((offset, t0, t1, frozenset(ids)))
         chunks.sort()
-        ends = np.maximum.accumulate([c[2] for c in chunks]) if chunks else []
+        ends: np.ndarray | list[int] = (
+            np.maximum.accumulate([c[2] for c in chunks]) if chunks else []
+        )
         if not chunks or any(c[1] < e for c, e in zip(chunks[1:], ends[:-1], strict=True)):
             return None
         return cls(path=path, channels=channels, chunks_at=tuple((c[0], c[3]) for c in chunks))
@@ -1064,8 +1067,8 @@ def battery_msg(
     percentage: float = float('nan'),
     charge_ah: float = float('nan'),
     capacity_ah: float = float('nan'),
-    cell_voltage_v: Sequence[float] = (),
-    cell_temperature_c: Sequence[float] = (),
+    cell_voltage_v: Sequence[float] | np.ndarray = (),
+    cell_temperature_c: Sequence[float] | np.ndarray = (),
     frame_id: str = 'battery',
     location: str = '',
 ) -> Any:
@@ -1565,7 +1568,7 @@ def read_series(reader: BagReader, topic: str) -> Series:
     return series
 
 
-def _imu_payloads(stamps: np.ndarray, gyro: np.ndarray, acc: np.ndarray, frame_id: str) -> list:
+def imu_payloads(stamps: np.ndarray, gyro: np.ndarray, acc: np.ndarray, frame_id: str) -> list:
     """CDR payloads of many Imu messages at once (the inverse of the fast decoder)."""
     template = typestore().serialize_cdr(
         imu_msg(
@@ -1625,7 +1628,7 @@ def synthetic_session(
     streams: list[list[RawMessage]] = [
         [
             RawMessage(IMU_RAW.path, IMU, int(t) + 1_000_000, data)
-            for t, data in zip(t_imu, _imu_payloads(t_imu, gyro, acc, 'imu_link'), strict=True)
+            for t, data in zip(t_imu, imu_payloads(t_imu, gyro, acc, 'imu_link'), strict=True)
         ]
     ]
     store = typestore()

@@ -13,14 +13,14 @@ from __future__ import annotations
 import csv
 import math
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from motorace.config import build, load_yaml, param
+from motorace.config import build, load_yaml, param, resolve
 from motorace.errors import DataError
 from motorace.io import bags
-from motorace.io.params import resolve
 from motorace.topics import BATTERY_MEASURED, GPS_FIX, GPS_VEL, IMU_RAW, MOTOR_STATE
 
 __all__ = [
@@ -216,7 +216,10 @@ def _motor(m: MotorMap, row: dict[str, str], t: int) -> Any:
     return bags.joint_state_msg(t, velocity=[_value(row, m.speed_rad_s)], effort=[torque])
 
 
-_BUILDERS = {
+#: Builds one topic's message from its column mapping, the row and its time (ns).
+_Builder = Callable[[Any, dict[str, str], int], Any]
+
+_BUILDERS: dict[str, tuple[str, _Builder]] = {
     'gps_fix': (GPS_FIX.path, _gps_fix),
     'gps_vel': (GPS_VEL.path, _gps_vel),
     'imu': (IMU_RAW.path, _imu),

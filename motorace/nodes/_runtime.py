@@ -40,7 +40,7 @@ from motorace.errors import ConfigError, MotoraceError
 from motorace.estimation.gates import Gate, InputGates, RejectedError
 from motorace.estimation.live import FaultLog
 from motorace.nodes._msgs import diagnostics_msg, labelled_in, nonfinite_field, stamp_ns
-from motorace.nodes._qos import publisher, subscription
+from motorace.nodes.qos import publisher, subscription
 from motorace.topics import BATTERY_STATE, DIAGNOSTICS, LAP_PROGRESS
 
 __all__ = [

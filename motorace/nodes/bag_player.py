@@ -29,8 +29,8 @@ from rosgraph_msgs.msg import Clock
 
 from motorace.errors import BagError, ConfigError
 from motorace.io.bags import BagReader
-from motorace.nodes._qos import STATE, message_class, publisher, qos
 from motorace.nodes._runtime import declare, spin_node
+from motorace.nodes.qos import STATE, message_class, publisher, qos
 from motorace.topics import CLOCK, DIAGNOSTICS, by_path
 
 __all__ = ['BagPlayer', 'create_node', 'main']

@@ -53,8 +53,8 @@ from std_msgs.msg import Float64, Float64MultiArray
 from motorace.errors import ConfigError, DataError, MotoraceError
 from motorace.estimation.gates import InputGates
 from motorace.nodes._msgs import straights_in
-from motorace.nodes._qos import publisher, subscription
 from motorace.nodes._runtime import declare, guarded, spin_node
+from motorace.nodes.qos import publisher, subscription
 from motorace.strategy.limits import read_limits
 from motorace.topics import CLOCK, DIAGNOSTICS, SYNTH, TORQUE_LIMIT, TORQUE_LIMITS
 
@@ -73,10 +73,10 @@ class VirtualBike(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('virtual_bike', **kwargs)
-        from motorace.commands.synth import load_sensors
         from motorace.io.params import load_vehicle
         from motorace.io.tracks import load_track
-        from motorace.synth.effects import RealBike, apply_effects, parse_effects
+        from motorace.model.effects import RealBike, apply_effects, parse_effects
+        from motorace.model.sensors import load_sensors
         from motorace.synth.live import LiveRide
         from motorace.synth.sensors import SensorNoise
 

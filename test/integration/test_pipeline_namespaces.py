@@ -23,7 +23,7 @@ from test_pipeline_bag import NS, race_session
 
 from motorace.io.bags import write_bag
 from motorace.nodes._msgs import labelled_in, stamp_ns
-from motorace.nodes._qos import qos
+from motorace.nodes.qos import qos
 from motorace.topics import BATTERY_STATE, DIAGNOSTICS, LAP_PROGRESS
 
 BIN = Path(sys.executable).parent
@@ -90,16 +90,16 @@ def test_two_namespaced_pipelines_keep_to_their_own_inputs(tmp_path):
 def test_every_qos_class_has_its_profile():
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
-    from motorace.nodes import _qos
+    from motorace.nodes import qos as profiles
     from motorace.topics import REGISTRY, TORQUE_LIMIT
 
     assert {t.qos for t in REGISTRY.values()} == {
         'SENSOR', 'STATE', 'PLAN', 'CLOCK', 'DIAGNOSTICS'
     }  # fmt: skip
     profile = qos(DIAGNOSTICS)
-    assert profile is _qos.DIAGNOSTICS
+    assert profile is profiles.DIAGNOSTICS
     assert profile.reliability == ReliabilityPolicy.RELIABLE
     assert profile.durability == DurabilityPolicy.VOLATILE
     assert (profile.history, profile.depth) == (HistoryPolicy.KEEP_LAST, 50)
-    assert qos(BATTERY_STATE) is _qos.STATE
-    assert qos(TORQUE_LIMIT) is _qos.PLAN
+    assert qos(BATTERY_STATE) is profiles.STATE
+    assert qos(TORQUE_LIMIT) is profiles.PLAN

@@ -168,9 +168,9 @@ def test_under_is_the_namespace_then_the_name(parts):
 
 
 def test_endpoints_are_made_from_the_contract_only():
-    """Publishers and subscriptions come from ``nodes._qos`` (contract name, type and QoS);
+    """Publishers and subscriptions come from ``nodes.qos`` (contract name, type and QoS);
     only the bag player and the recorder, which handle any topic of a bag, make their own."""
-    own = {'nodes/_qos.py', 'nodes/bag_player.py', 'nodes/_recorder.py'}
+    own = {'nodes/qos.py', 'nodes/bag_player.py', 'nodes/recorder.py'}
     makers = set()
     for f in sorted(ROOT.rglob('*.py')):
         tree = ast.parse(f.read_text(), filename=str(f))

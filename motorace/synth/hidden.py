@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from motorace.diagnosis.log import DiagLog, log_from_messages
+from motorace.errors import ModelError
 from motorace.model.track import Track
 from motorace.model.vehicle import Vehicle
 
@@ -70,12 +71,17 @@ def unresolved_bands(
     vehicle, track = load_vehicle('tt2018'), load_track(ride.track)
     log = synth_log(vehicle, track, laps=ride.laps, seed=seed, imu_rate_hz=ride.imu_rate_hz)
     null = diagnose(vehicle, log, track=track, split=ride.split, resolve_gain_pct=gain_pct)
-    return {c.cause: c.unresolved for c in null.candidates}
+    bands = {}
+    for c in null.candidates:
+        if c.unresolved is None:  # its channel has no held-out residual on this ride
+            raise ModelError(f'{c.cause}: no unresolved band on a null log of {ride.track}')
+        bands[c.cause] = c.unresolved
+    return bands
 
 
 def resolvable(name: str, band: tuple[float, float]) -> list[tuple[float, float]]:
     """The pieces of ``name``'s documented range outside ``band``."""
-    from motorace.synth.effects import EFFECTS
+    from motorace.model.effects import EFFECTS
 
     e = EFFECTS[name]
     pieces = [(e.low, min(band[0], e.high)), (max(band[1], e.low), e.high)]
@@ -95,7 +101,7 @@ def synth_log(
     """A log of ``laps`` laps of the real bike with ``effects`` hidden (seeded)."""
     import dataclasses
 
-    from motorace.synth.effects import apply_effects
+    from motorace.model.effects import apply_effects
     from motorace.synth.sensors import SensorSynth
     from motorace.synth.session import ride, trajectory_of
 
@@ -122,7 +128,7 @@ def synth_log(
 
 def resolvable_share(name: str, ride: Ride, gain_pct: float = 50.0) -> float:
     """Share of ``name``'s documented range that ``ride`` resolves at ``gain_pct``."""
-    from motorace.synth.effects import EFFECTS
+    from motorace.model.effects import EFFECTS
 
     e = EFFECTS[name]
     pieces = resolvable(name, unresolved_bands(ride, gain_pct)[name])

@@ -27,7 +27,7 @@ class DiagnosticsWatch:
             from rclpy.signals import SignalHandlerOptions
 
             from motorace.nodes._msgs import LEVELS
-            from motorace.nodes._qos import subscription
+            from motorace.nodes.qos import subscription
             from motorace.topics import DIAGNOSTICS
 
             self._levels = {v: k for k, v in LEVELS.items()}

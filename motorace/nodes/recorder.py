@@ -24,7 +24,7 @@ def _recorder(writer: Any, topics: Mapping[str, str], name: str) -> Any:
     from rclpy.parameter import Parameter
 
     from motorace.io.bags import RawMessage
-    from motorace.nodes._qos import STATE, message_class, qos
+    from motorace.nodes.qos import STATE, message_class, qos
     from motorace.topics import by_path
 
     class Recorder(Node):

@@ -32,7 +32,17 @@ import motorace
 ROOT = Path(motorace.__file__).parent
 README = ROOT.parent / 'README.md'
 
-BASE = ('motorace', 'errors', 'atomic', 'resources', 'config', 'frames', 'interrupts', 'processes')
+BASE = (
+    'motorace',
+    'errors',
+    'atomic',
+    'resources',
+    'config',
+    'frames',
+    'topics',
+    'interrupts',
+    'processes',
+)
 """The foundation: small modules every layer above the model may use (``motorace``: the
 package's own ``__init__``, ``__version__`` and the error names)."""
 
@@ -47,6 +57,7 @@ MAY_IMPORT: dict[str, str] = {
     'atomic': 'errors',
     'resources': 'errors',
     'config': 'errors, resources',
+    'topics': 'errors',
     'motorace': 'errors',
     'model': 'errors, config, atomic',
     'io': 'base, model',

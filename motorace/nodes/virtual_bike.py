@@ -138,6 +138,7 @@ class VirtualBike(Node):
         self._diag = publisher(self, DIAGNOSTICS)
         self.limits_received = 0
         self.plans_received = 0
+        self.infeasible_plans = 0  # plan files adopted although the planner marked them so
         self.published = 0
         self.rejected: Counter[str] = Counter()  # per input topic
         self.failures: Counter[str] = Counter()  # exceptions per callback
@@ -200,6 +201,10 @@ class VirtualBike(Node):
             self.get_logger().debug(f'plan file not readable yet: {exc}')
             return
         self._plan_mtime = mtime
+        if not limits.feasible:  # still the planner's best deployment: ride it, say so
+            why = '; '.join(limits.violations) or 'no reason given'
+            self.get_logger().warning(f'{self._plan_file}: infeasible plan adopted ({why})')
+            self.infeasible_plans += 1
         self.ride.set_limits(limits)
 
     def _tick(self) -> None:
@@ -272,6 +277,7 @@ class VirtualBike(Node):
             'race_time_s': round(self.ride.t_s, 3),
             'replans': self.ride.replans,
             'limits_received': self.limits_received,
+            'infeasible_plans': self.infeasible_plans,
             'effects': dict(self.ride.bike.effects),
         }
         outputs = [(self._summary, summary)]

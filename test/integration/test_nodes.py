@@ -7,6 +7,7 @@ stamps and the bad-message counters without DDS timing. Real DDS: test_pipeline_
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -27,7 +28,7 @@ from motorace.model.battery import Pack
 from motorace.nodes._msgs import labelled_in, labelled_msg, stamp_ns, straights_in, straights_msg
 from motorace.resources import params_dir
 from motorace.strategy.laps import MidLapState
-from motorace.strategy.limits import Segment
+from motorace.strategy.limits import Segment, write_limits
 from motorace.strategy.live import plan_drift
 from motorace.strategy.replan import replan
 from motorace.strategy.strategies import make_plan
@@ -402,3 +403,21 @@ def to_rclpy_cdr(msg):
     from rclpy.serialization import deserialize_message, serialize_message
 
     return deserialize_message(serialize_message(msg), type(msg))
+
+
+def test_virtual_bike_rides_an_infeasible_plan_file_and_says_so(tmp_path):
+    from motorace.nodes.virtual_bike import VirtualBike
+
+    plan = make_plan(load_vehicle('tt2018'), load_track('jerez'), 'energy', **PLAN_ARGS)
+    path = tmp_path / 'plan.yaml'
+    broken = ('peak cell 75.2 °C > 73.0 °C',)
+    write_limits(dataclasses.replace(plan.limits, feasible=False, violations=broken), path)
+    node = VirtualBike(
+        parameter_overrides=_params(track='jerez', obey='plan', plan_file=str(path))
+    )
+    node._load_plan_file()
+    assert node.infeasible_plans == 1
+    assert node.ride.replans == 1  # still ridden: the planner's best deployment
+    node._load_plan_file()  # the same file again: not counted twice
+    assert node.infeasible_plans == 1
+    node.destroy_node()

@@ -171,3 +171,27 @@ def test_a_dead_node_is_replaced_by_its_warm_spare(tmp_path, monkeypatch):
         sup.stop(5.0)
     assert not _alive(spare_pid)
     assert not _alive(next_spare)
+
+
+def test_forked_workers_die_with_a_killed_parent(tmp_path):
+    pidfile = tmp_path / 'workers'
+    parent_code = (
+        'import multiprocessing, os, time\n'
+        'from motorace import interrupts\n'
+        'with interrupts.forking():\n'
+        '    pool = multiprocessing.get_context("fork").Pool(2, interrupts.worker_start)\n'
+        'busy = [pool.apply_async(time.sleep, (60,)) for _ in range(2)]\n'
+        f'open({str(pidfile)!r}, "w").write(" ".join(str(p.pid) for p in pool._pool))\n'
+        'time.sleep(60)\n'
+    )
+    parent = subprocess.Popen([PY, '-c', parent_code])
+    try:
+        assert _until(lambda: pidfile.exists() and pidfile.read_text())
+        workers = [int(p) for p in pidfile.read_text().split()]
+        assert all(_alive(w) for w in workers)
+        parent.kill()  # kill -9 while the workers are busy: no pool shutdown runs
+        parent.wait()
+        assert _until(lambda: not any(_alive(w) for w in workers), 10.0)
+    finally:
+        parent.kill()
+        parent.wait()

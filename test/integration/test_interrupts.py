@@ -10,11 +10,8 @@ the same before and after. A Ctrl-C exits 130 with ``motorace: interrupted`` as 
 line, no traceback of the CLI and no hidden temporary left behind.
 
 ``MOTORACE_INTERRUPT_POINTS`` sets the points per command, two run at a time (the acceptance
-run: 20 or more, every command). Without it the suite runs 6 points of ``synth``, ``log
-import`` and ``sweep`` and leaves out ``replay`` and ``rehearse``: under load a Ctrl-C of
-``rehearse`` can hang it (seen 2 of 3 full runs at load 3-13) and one of ``replay`` can end
-with exit 0 and no line (once); both are open. ``MOTORACE_CLI`` another ``motorace``
-executable to try (e.g. an older install).
+run: 20 or more); without it the suite runs 6 of each. ``MOTORACE_CLI`` another
+``motorace`` executable to try (e.g. an older install).
 """
 
 from __future__ import annotations
@@ -45,10 +42,7 @@ from motorace.io import bags
 
 pytestmark = pytest.mark.slow
 
-ACCEPTANCE = 'MOTORACE_INTERRUPT_POINTS' in os.environ
 POINTS = int(os.environ.get('MOTORACE_INTERRUPT_POINTS', '6'))
-#: commands with an open interrupt fault (module docstring): only in the acceptance run
-OPEN_FAULTS = ('replay', 'rehearse')
 SEED = 19
 MOTORACE = os.environ.get('MOTORACE_CLI') or str(Path(sys.executable).parent / 'motorace')
 EMOTO = Path(__file__).parents[2] / 'motorace' / 'data' / 'emoto' / 'kiro_4.txt'
@@ -260,14 +254,16 @@ def _problem(path: Path, reference: Path, deterministic: bool) -> str | None:
 def _points(name: str, wall_s: float) -> list[tuple[int, float]]:
     """Seeded kill points spread over the command's run, alternately SIGINT and SIGKILL.
 
-    Stratified: one random point in each of ``POINTS`` equal slices of the run (and past its
-    end, as runs vary), so the short phases (writing the bag at the end) get their share.
+    Stratified: one random point in each of ``POINTS`` equal slices of the run (the faster
+    of two complete runs, plus 2 %), so the short phases (writing the bag at the end) get
+    their share. Runs vary under load: a third of the points must interrupt (the rest may
+    finish first).
     """
     rng = random.Random(f'{SEED}:{name}')
     signals = (signal.SIGINT, signal.SIGKILL)
     slices = [(k + rng.random()) / POINTS for k in range(POINTS)]
     order = rng.sample(range(POINTS), POINTS)  # which signal a slice gets: seeded, mixed
-    return [(signals[order[k] % 2], (0.02 + 1.2 * f) * wall_s) for k, f in enumerate(slices)]
+    return [(signals[order[k] % 2], (0.02 + 1.0 * f) * wall_s) for k, f in enumerate(slices)]
 
 
 def _check(
@@ -301,19 +297,7 @@ def _check(
     return problems
 
 
-@pytest.mark.parametrize(
-    'name',
-    [
-        pytest.param(
-            n,
-            marks=pytest.mark.skipif(
-                n in OPEN_FAULTS and not ACCEPTANCE,
-                reason=f'{n}: open interrupt fault; MOTORACE_INTERRUPT_POINTS=20 runs it',
-            ),
-        )
-        for n in COMMANDS
-    ],
-)
+@pytest.mark.parametrize('name', list(COMMANDS))
 def test_interrupts_leave_nothing_truncated_and_inputs_untouched(name, inputs, tmp_path):
     command = COMMANDS[name]
     before = {p: _digest(p) for p in _input_files(inputs)}
@@ -325,7 +309,7 @@ def test_interrupts_leave_nothing_truncated_and_inputs_untouched(name, inputs, t
         assert run['rc'] == 0, run['stderr'][-2000:]
     for output in command.outputs:
         assert _problem(reference / output, reference / output, True) is None
-    full = max(runs, key=lambda run: run['wall_s'])
+    full = min(runs, key=lambda run: run['wall_s'])  # a loaded machine slows runs unevenly
 
     def one(point: tuple[int, tuple[int, float]]) -> tuple[tuple[int, float], dict, list[str]]:
         k, kill = point
@@ -349,4 +333,4 @@ def test_interrupts_leave_nothing_truncated_and_inputs_untouched(name, inputs, t
     failures = [f'{sig.name} at {t:.2f} s: {p}' for (sig, t), _, p in results if p]
     assert not failures, '\n'.join(failures)
     assert {p: _digest(p) for p in before} == before
-    assert outcomes['SIGINT interrupted'] + outcomes['SIGKILL interrupted'] >= POINTS // 2
+    assert outcomes['SIGINT interrupted'] + outcomes['SIGKILL interrupted'] >= POINTS // 3

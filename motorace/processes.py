@@ -170,13 +170,15 @@ class Supervisor:
         for child in self.children:
             self._start(child)
 
-    def _start(self, child: Child) -> None:
-        child.proc = self._take_spare(child) or spawn(child.argv, stdout=2)  # stdout: result's
+    def _start(self, child: Child) -> subprocess.Popen:
+        proc = self._take_spare(child) or spawn(child.argv, stdout=2)  # stdout: result's
+        child.proc = proc
         child.started_s = time.monotonic()
         child.due_s = None
         child.ended = False
         if child.spare:  # the next spare once this start is done (not to slow it)
             child.spare_due_s = child.started_s + SPARE_DELAY_S
+        return proc
 
     @staticmethod
     def _take_spare(child: Child) -> subprocess.Popen | None:
@@ -221,8 +223,8 @@ class Supervisor:
                     events.append(f'{c.name} {exit_text(code)}{left}')
             if c.due_s is not None and now >= c.due_s:
                 c.restarts += 1
-                self._start(c)
-                events.append(f'{c.name} restarted (pid {c.proc.pid}, restart {c.restarts})')
+                pid = self._start(c).pid
+                events.append(f'{c.name} restarted (pid {pid}, restart {c.restarts})')
         self._spares(now)
         return events
 

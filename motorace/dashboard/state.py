@@ -86,9 +86,11 @@ def _labelled(found: tuple[str, float | None] | None) -> dict[str, Any] | None:
 
 def _soc_fraction(found: tuple[str, float | None] | None) -> float | None:
     """A SOC field as a fraction; labels with ``pct``/``percent``/``%`` are in percent."""
-    if found is None or found[1] is None:
+    if found is None:
         return None
     label, value = found
+    if value is None:
+        return None
     percent = any(w in label.lower() for w in ('pct', 'percent', '%'))
     return value / 100.0 if percent else value
 
@@ -111,7 +113,7 @@ class DashboardState:
         self._lock = threading.Lock()
         self._last: dict[str, tuple[float, Any]] = {}
         self._diag: dict[str, tuple[float, dict[str, Any]]] = {}
-        self._history: deque[tuple[float | None, ...]] = deque()
+        self._history: deque[tuple[float, *tuple[float | None, ...]]] = deque()  # t, values
         self.received: dict[str, int] = {}
         self.rejected: dict[str, int] = {}
 

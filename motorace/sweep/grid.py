@@ -122,8 +122,8 @@ def parse_values(spec: Any, source: str, key: str) -> tuple[Any, ...]:
     if isinstance(spec, list | tuple):
         values = tuple(spec)
     elif isinstance(spec, str) and spec.count(':') == 2:
-        parts = [_scalar(p, source, key) for p in spec.split(':')]
-        return _linspace(*parts, source, key)
+        start, stop, count = (_scalar(p, source, key) for p in spec.split(':'))
+        return _linspace(start, stop, count, source, key)
     elif isinstance(spec, str):
         values = tuple(_scalar(p.strip(), source, key) for p in spec.split(',') if p.strip())
     else:

@@ -45,7 +45,7 @@ RUN_PREFIX = 'run'
 class RunOptions:
     """How each point is run: strategy, simulator mode and the planner's targets."""
 
-    strategy: Literal[SWEEP_STRATEGIES] = param(
+    strategy: Literal[SWEEP_STRATEGIES] = param(  # type: ignore[valid-type]  # choices at run time
         'none (plain lap) or a planner strategy', default='none'
     )
     mode: Literal['fast', 'full'] = param('lap simulator mode', default='fast')
@@ -75,7 +75,7 @@ def _leaves(cls: type, prefix: str) -> dict[str, Any]:
         if typing.get_origin(tp) in (typing.Union, types.UnionType):
             args = [a for a in typing.get_args(tp) if a is not type(None)]
             inner = args[0] if len(args) == 1 else tp
-        if dataclasses.is_dataclass(inner):
+        if isinstance(inner, type) and dataclasses.is_dataclass(inner):
             out.update(_leaves(inner, key))
         else:
             out[key] = tp

@@ -1,11 +1,12 @@
 """Atomic outputs: nothing appears under an output's name until it is complete.
 
 Every output file or directory is written into a hidden temporary sibling
-(``.<name>.<random>.partial/<name>``: same directory, so the rename stays on one file
-system, and a name no command takes for a finished output), flushed to disk (``fsync``)
-and renamed over the target only when the writing succeeded. An exception, Ctrl-C
-included, removes the temporary and leaves an existing target as it was; a process killed
-outright (``kill -9``) leaves at most the hidden temporary. Missing parent directories are
+(``.<name>.<pid>.<random>.partial/<name>``: same directory, so the rename stays on one
+file system, and a name no command takes for a finished output), flushed to disk
+(``fsync``) and renamed over the target only when the writing succeeded. An exception,
+Ctrl-C included, removes the temporary and leaves an existing target as it was; a process
+killed outright (``kill -9``) leaves at most the hidden temporary, which the next write of
+the same output removes (its writer's pid is gone). Missing parent directories are
 created.
 
 :func:`check_outputs` refuses, before any work is done, an output that cannot be written
@@ -17,6 +18,7 @@ output. Only the standard library: any layer may use it.
 from __future__ import annotations
 
 import contextlib
+import glob
 import os
 import shutil
 import tempfile
@@ -167,6 +169,24 @@ def _commit(built: Path, target: Path, work: Path) -> None:
     _fsync(target.parent)
 
 
+def _remove_stale(target: Path) -> None:
+    """Remove the temporaries of ``target`` left by writers that are gone (``kill -9``)."""
+    for old in target.parent.glob(f'.{glob.escape(target.name)}.*{PARTIAL_SUFFIX}'):
+        pid = old.name[len(target.name) + 2 :].split('.', 1)[0]
+        if pid.isdigit() and not _alive(int(pid)):
+            shutil.rmtree(old, ignore_errors=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
 @contextlib.contextmanager
 def replacing(
     target: PathLike,
@@ -196,8 +216,9 @@ def replacing(
     _replaceable(target, directory, marker)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
-        work = Path(tempfile.mkdtemp(prefix=f'.{target.name}.', suffix=PARTIAL_SUFFIX,
-                                     dir=target.parent))  # fmt: skip
+        _remove_stale(target)
+        work = Path(tempfile.mkdtemp(prefix=f'.{target.name}.{os.getpid()}.',
+                                     suffix=PARTIAL_SUFFIX, dir=target.parent))  # fmt: skip
     except OSError as exc:
         raise _write_error(target, exc) from exc
     built = work / target.name

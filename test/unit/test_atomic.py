@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -176,3 +177,19 @@ def test_bag_writer_abort_leaves_nothing(tmp_path):
     (tmp_path / 'b.mcap').write_bytes(b'')
     with pytest.raises(BagError, match='exists already'):
         bags.BagWriter(tmp_path / 'b.mcap')
+
+
+def test_a_killed_writers_temporary_goes_with_the_next_write(tmp_path):
+    gone = subprocess.Popen(['true'])
+    gone.wait()  # reaped: its pid names no process (until reused, then it is kept)
+    stale = tmp_path / f'.out.json.{gone.pid}.x1{atomic.PARTIAL_SUFFIX}'
+    live = tmp_path / f'.out.json.{os.getpid()}.x2{atomic.PARTIAL_SUFFIX}'  # a writer at work
+    other = tmp_path / f'.other.json.{gone.pid}.x3{atomic.PARTIAL_SUFFIX}'  # another output's
+    for d in (stale, live, other):
+        d.mkdir()
+        (d / 'out.json').write_text('{"trunc')
+    atomic.write_text(tmp_path / 'out.json', '{}')
+    assert (tmp_path / 'out.json').read_text() == '{}'
+    assert not stale.exists()
+    assert live.exists()
+    assert other.exists()

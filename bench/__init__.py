@@ -2,11 +2,19 @@
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 __all__ = ['Figure', 'best_time']
+
+TEST_HELPERS = Path(__file__).parents[1] / 'test' / 'unit'
+"""The tests' data helpers (``session_synth``: a synthetic input session), which the
+benchmarks feed too: importable as top-level modules, as in the tests."""
+if str(TEST_HELPERS) not in sys.path:
+    sys.path.append(str(TEST_HELPERS))
 
 
 @dataclass(frozen=True)

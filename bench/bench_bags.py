@@ -90,6 +90,8 @@ def _tt_figures(tmp: Path) -> list[Figure]:
 
 
 def run() -> list[Figure]:
+    from session_synth import synthetic_session
+
     from motorace import replay
     from motorace.io import bags, emoto
 
@@ -98,7 +100,7 @@ def run() -> list[Figure]:
         log = tmp / 'tt.mcap'
         start = time.perf_counter()
         with bags.BagWriter(log) as writer:
-            for m in bags.synthetic_session(DURATION_S):
+            for m in synthetic_session(DURATION_S):
                 writer.write_raw(m)
         written = writer.count
         write_s = time.perf_counter() - start

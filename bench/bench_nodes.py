@@ -2,7 +2,7 @@
 
 - Telemetry in this process: the subscription callbacks (decode checks, IMU-to-CoG, roll EKF,
   map matching, message build and publish) fed 400 Hz IMU + 10 Hz GPS + 50 Hz motor of
-  ``motorace.io.bags.synthetic_session`` on its 1 km circle (written as a track CSV).
+  ``synthetic_session`` (test/unit/session_synth.py) on its 1 km circle (written as a track CSV).
 - The same session replayed in real time by a ``bag_player`` process to a ``telemetry``
   process over loopback DDS: IMU messages used by telemetry / IMU messages played.
 - Planner in this process on the TT course (energy strategy, 22.5 kWh): start-up plan time,
@@ -43,8 +43,8 @@ def _telemetry_in_process(track: Path) -> tuple[float, float, float]:
     from rclpy.context import Context
     from rclpy.parameter import Parameter
     from rclpy.serialization import deserialize_message
+    from session_synth import synthetic_session
 
-    from motorace.io.bags import synthetic_session
     from motorace.nodes.qos import message_class
     from motorace.nodes.telemetry import Telemetry
 
@@ -86,8 +86,9 @@ def _loopback(track: Path, tmp: Path) -> float:
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
+    from session_synth import synthetic_session
 
-    from motorace.io.bags import BagWriter, synthetic_session
+    from motorace.io.bags import BagWriter
     from motorace.nodes.qos import STATE
 
     bag = tmp / 'session.mcap'

@@ -4,9 +4,12 @@ import itertools
 
 import numpy as np
 import pytest
+from session_synth import synthetic_session
 
 from motorace.errors import BagError
 from motorace.io import bags
+from motorace.io.bags.cdr import columns_fast
+from motorace.io.bags.core import FLOAT64
 
 NS = 1_000_000_000
 
@@ -125,9 +128,9 @@ def _series_equal(a, b):
 
 @pytest.mark.parametrize('topic', list(bags.INPUT_TOPICS))
 def test_vectorised_decoders_match_the_message_decoder(topic):
-    raws = [m for m in bags.synthetic_session(2.0, seed=3) if m.topic == topic]
+    raws = [m for m in synthetic_session(2.0, seed=3) if m.topic == topic]
     msgtype = bags.INPUT_TOPICS[topic]
-    assert bags._columns_fast(msgtype, raws) is not None  # one layout: decoded from bytes
+    assert columns_fast(msgtype, raws) is not None  # one layout: decoded from bytes
     fast, bad = bags.decode_series(msgtype, raws)
     slow, slow_bad = bags.decode_series(msgtype, raws, vectorised=False)
     assert bad == slow_bad == 0
@@ -152,8 +155,8 @@ def test_mixed_layouts_are_decoded_message_by_message():
         )
         for k, m in enumerate(msgs)
     ]
-    assert bags._columns_fast(bags.BATTERY, raws) is None
-    assert bags._columns_fast(bags.BATTERY, raws[:1]) is not None
+    assert columns_fast(bags.BATTERY, raws) is None
+    assert columns_fast(bags.BATTERY, raws[:1]) is not None
     series, bad = bags.decode_series(bags.BATTERY, raws)
     assert bad == 0
     np.testing.assert_array_equal(series.voltage_v, [118.0, 117.0, 116.0])
@@ -187,7 +190,7 @@ def test_nan_and_undecodable_messages_are_flagged_not_fatal():
 def _session_bag(tmp_path, name, seconds=20.0):
     path = tmp_path / name
     with bags.BagWriter(path) as writer:
-        for m in bags.synthetic_session(seconds, seed=1):
+        for m in synthetic_session(seconds, seed=1):
             writer.write_raw(m)
     return path
 
@@ -313,7 +316,7 @@ def test_corrupt_middle_of_an_indexed_mcap_is_reported(tmp_path, fill):
 def test_bulk_copy_writes_the_bytes_of_the_rosbags_writer(tmp_path):
     """write_many fills rosbags' MCAP chunks itself: the file must be rosbags' own, byte for byte
     (several chunks, topics appearing mid-stream, batches of every size)."""
-    raws = list(bags.synthetic_session(20.0, seed=2))
+    raws = list(synthetic_session(20.0, seed=2))
     late = [
         bags.serialized('/late/topic', bags.float64_msg(k), raws[-1].log_time_ns + k)
         for k in range(3)
@@ -347,9 +350,7 @@ def test_bulk_copy_writes_the_bytes_of_the_rosbags_writer(tmp_path):
 def test_float64_cdr_and_the_encoder_write_the_bytes_of_rosbags():
     store = bags.typestore()
     for v in (1.5, -0.0, np.nan, 1e300):
-        assert bags.float64_cdr(v).data == bytes(
-            store.serialize_cdr(bags.float64_msg(v), bags._FLOAT64)
-        )
+        assert bags.float64_cdr(v).data == bytes(store.serialize_cdr(bags.float64_msg(v), FLOAT64))
     rng = np.random.default_rng(4)
     paths = ('header.stamp.sec', 'header.stamp.nanosec', 'voltage', 'percentage', 'cell_voltage')
     template = bags.battery_msg(

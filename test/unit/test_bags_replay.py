@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 from report_html import PNG_MAGIC, image_sources
+from session_synth import synthetic_session
 
 from motorace import replay
 from motorace.cli import main
@@ -20,7 +21,7 @@ def _damaged_session(tmp_path):
     path = tmp_path / 'session.mcap'
     nan = float('nan')
     with bags.BagWriter(path) as writer:
-        for m in bags.synthetic_session(90.0, seed=2):
+        for m in synthetic_session(90.0, seed=2):
             t = m.log_time_ns
             if m.topic.startswith('/gps/') and DROP[0] <= t < DROP[1]:
                 continue
@@ -149,7 +150,7 @@ class _Recorder:
 def test_pluggable_stage_sees_every_window_in_time_order(tmp_path):
     path = tmp_path / 's.mcap'
     with bags.BagWriter(path) as writer:
-        for m in bags.synthetic_session(5.0):
+        for m in synthetic_session(5.0):
             writer.write_raw(m)
     stage = _Recorder()
     out = tmp_path / 'd.db3'
@@ -163,7 +164,7 @@ def test_pluggable_stage_sees_every_window_in_time_order(tmp_path):
 def test_cli_replay(tmp_path, capsys):
     path = tmp_path / 's.mcap'
     with bags.BagWriter(path) as writer:
-        for m in bags.synthetic_session(3.0):
+        for m in synthetic_session(3.0):
             writer.write_raw(m)
     report = tmp_path / 'r'
     args = [

@@ -9,6 +9,7 @@ import hashlib
 from pathlib import Path
 
 import pytest
+from session_synth import synthetic_session
 
 from motorace import atomic
 from motorace.cli import main
@@ -21,7 +22,7 @@ def log(tmp_path_factory) -> Path:
     """Twelve seconds of the input topics."""
     path = tmp_path_factory.mktemp('log') / 'in.mcap'
     with bags.BagWriter(path) as writer:
-        writer.write_many(bags.synthetic_session(12.0, imu_hz=100.0))
+        writer.write_many(synthetic_session(12.0, imu_hz=100.0))
     return path
 
 

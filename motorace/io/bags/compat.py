@@ -109,7 +109,7 @@ def missing(writer: Any = None) -> list[str]:
 
 
 def decompress(data: bytes, compression: str, size: int, crc: int) -> bytes:
-    """An MCAP chunk's records (``rosbags``' decompression: size and CRC 0 = none checked).
+    """An MCAP chunk's records, by ``rosbags``' decompression (size checked; CRC unless 0).
 
     Raises ValueError without the ``rosbags`` internals.
     """
@@ -125,7 +125,7 @@ def mcap_chunks(writer: Any) -> McapChunks | None:
     None for sqlite3 storage, for per-message compression, and if :func:`missing` finds
     anything missing.
     """
-    from rosbags.rosbag2.enums import CompressionMode
+    from rosbags.rosbag2 import CompressionMode
 
     internals, _ = _internals()
     if internals is None or not isinstance(

@@ -40,11 +40,14 @@ def _tt_figures(tmp: Path) -> list[Figure]:
     from motorace.io.tracks import load_track
     from motorace.model.effects import apply_effects
     from motorace.replay_stages import ReplaySetup
-    from motorace.synth.session import synth_session
+    from motorace.synth.session import RideSpec, synth_session
 
     log = tmp / 'tt_lap.mcap'
     ride = synth_session(
-        apply_effects(load_vehicle('tt2018'), {}), load_track('isle_of_man_tt'), log, seed=1
+        apply_effects(load_vehicle('tt2018'), {}),
+        load_track('isle_of_man_tt'),
+        log,
+        RideSpec(seed=1),
     )
     duration = ride['duration_s']
     setup = ReplaySetup.load('tt2018', 'isle_of_man_tt', plan_cache=tmp / 'plans')

@@ -39,13 +39,15 @@ def run() -> list[Figure]:
     from motorace.io.params import load_vehicle
     from motorace.io.tracks import load_track
     from motorace.model.effects import apply_effects
-    from motorace.synth.session import synth_session
+    from motorace.synth.session import RideSpec, synth_session
 
     vehicle, track = load_vehicle('tt2018'), load_track('assen')
     bike = apply_effects(vehicle, {'battery_resistance': 1.4})
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / 'log.mcap'
-        synth_session(bike, track, bag, laps=11, seed=1)  # IMU 400 Hz, GPS 10 Hz, BMS 50 Hz
+        synth_session(
+            bike, track, bag, RideSpec(laps=11, seed=1)
+        )  # IMU 400 Hz, GPS 10 Hz, BMS 50 Hz
         start, cpu0 = time.perf_counter(), time.process_time()
         log = load_log(bag)
         loaded, cpu1 = time.perf_counter(), time.process_time()

@@ -15,7 +15,7 @@ def run() -> list[Figure]:
     from motorace.model.effects import apply_effects
     from motorace.synth.live import LiveRide
     from motorace.synth.sensors import SensorSynth
-    from motorace.synth.session import ride, synth_session, trajectory_of
+    from motorace.synth.session import RideSpec, ride, synth_session, trajectory_of
 
     vehicle = load_vehicle('tt2018')
     tt = load_track('isle_of_man_tt')
@@ -23,7 +23,7 @@ def run() -> list[Figure]:
     ride(bike, load_track('assen'))  # warm the lap-simulation tables
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
-        summary = synth_session(bike, tt, Path(tmp) / 'tt.mcap', seed=7)
+        summary = synth_session(bike, tt, Path(tmp) / 'tt.mcap', RideSpec(seed=7))
         tt_lap = time.perf_counter() - start
     messages = sum(summary['messages'].values())
     assen = load_track('assen')
@@ -36,7 +36,7 @@ def run() -> list[Figure]:
         origin_deg=(assen.centre_lat_deg, assen.centre_lon_deg),
     )
     gen = best_time(lambda: synth.messages(traj, 0.0, 60.0), repeat=3)
-    live = LiveRide(bike, tt, laps=1)
+    live = LiveRide(bike, tt, RideSpec(laps=1))
     live.advance(60.0)
     limits = iter(range(150, 250, 10))
     replan = best_time(lambda: live.set_torque_limit(float(next(limits))), repeat=3)

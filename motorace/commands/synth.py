@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from motorace.io.params import load_vehicle
     from motorace.model.effects import apply_effects
     from motorace.model.sensors import load_sensors
-    from motorace.synth.session import synth_session
+    from motorace.synth.session import RideSpec, synth_session
 
     effects = parse_effects(args.effect)
     vehicle = load_vehicle(args.vehicle)
@@ -73,11 +73,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         bike,
         track,
         args.out,
-        laps=args.laps,
-        seed=args.seed,
+        RideSpec(laps=args.laps, seed=args.seed, mode='full' if args.full else 'fast'),
         truth=args.truth,
         overwrite=args.force,
-        mode='full' if args.full else 'fast',
     )
 
 

@@ -79,6 +79,7 @@ class VirtualBike(Node):
         from motorace.model.sensors import load_sensors
         from motorace.synth.live import LiveRide
         from motorace.synth.sensors import SensorNoise
+        from motorace.synth.session import RideSpec
 
         vehicle = declare(self, 'vehicle', 'tt2018', 'vehicle name or YAML path')
         track = declare(self, 'track', 'isle_of_man_tt', 'track name or file')
@@ -124,13 +125,11 @@ class VirtualBike(Node):
         base = load_vehicle(vehicle)
         self._gates = InputGates.from_vehicle(base)
         bike = apply_effects(base, parse_effects(e for e in effects if e), sensors=params)
+        start = bike.pack().initial_state(soc=soc, t_cell_c=temp)
         self.ride = LiveRide(
             bike,
             load_track(track),
-            laps=laps,
-            seed=seed,
-            initial_soc=soc,
-            initial_cell_temp_c=temp,
+            RideSpec(laps=laps, seed=seed, initial_state=start),
             noise=SensorNoise(battery_rate_hz=bms_hz, motor_rate_hz=bms_hz),
         )
         self._pubs = {topic.path: publisher(self, topic) for topic in SYNTH}

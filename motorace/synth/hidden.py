@@ -103,7 +103,7 @@ def synth_log(
 
     from motorace.model.effects import apply_effects
     from motorace.synth.sensors import SensorSynth
-    from motorace.synth.session import ride, trajectory_of
+    from motorace.synth.session import RideSpec, ride, trajectory_of
 
     nominal = apply_effects(vehicle, {}).sensors
     sensors = dataclasses.replace(
@@ -113,7 +113,7 @@ def synth_log(
     ride_seed, sensor_seed = (
         int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(2)
     )
-    traj = trajectory_of(ride(bike, track, laps=laps, seed=ride_seed))
+    traj = trajectory_of(ride(bike, track, RideSpec(laps=laps, seed=ride_seed)))
     v = bike.vehicle
     synth = SensorSynth(
         bike.sensors,

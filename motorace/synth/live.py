@@ -32,7 +32,8 @@ from motorace.strategy.limits import Limits, power_capped
 from motorace.synth.sensors import SensorNoise, SensorSynth
 from motorace.synth.session import (
     Ride,
-    Rider,
+    RideLeg,
+    RideSpec,
     corner_fractions,
     ride,
     split_seed,
@@ -89,20 +90,17 @@ class _Plan:
 
 
 class LiveRide:
-    """A race of ``laps`` laps ridden live (see the module docstring).
+    """A race of ``spec.laps`` laps ridden live (see the module docstring).
 
     Parameters
     ----------
     bike, track
         The real bike and the course file.
-    laps
-        Race distance in laps.
-    seed
-        Seeds the rider and the sensors.
-    rider, noise
-        Rider variation and sensor imperfections.
-    initial_soc, initial_cell_temp_c, air_temp_c
-        Start of the race.
+    spec
+        The race: laps, seed (of the rider and the sensors), rider, lap simulator mode, the
+        pack state and air temperature at the start.
+    noise
+        Sensor imperfections.
     replan_tolerance_nm
         Smaller torque-limit changes are ignored.
     """
@@ -111,29 +109,25 @@ class LiveRide:
         self,
         bike: RealBike,
         track: Track,
+        spec: RideSpec | None = None,
         *,
-        laps: int = 1,
-        seed: int = 0,
-        rider: Rider | None = None,
         noise: SensorNoise | None = None,
-        initial_soc: float = 1.0,
-        initial_cell_temp_c: float = 25.0,
-        air_temp_c: float = 25.0,
         replan_tolerance_nm: float = 0.5,
     ) -> None:
-        if laps < 1 or not track.closed:
-            raise ModelError(f'{track.name}: a live race needs a closed course and laps >= 1')
+        spec = spec or RideSpec()
+        if not track.closed:
+            raise ModelError(f'{track.name}: a live race needs a closed course')
         self.bike = bike
         self.track = track
         self.course = bike.course(track)
-        self.laps = laps
-        self.race_m = laps * track.length_m
-        self.air_temp_c = air_temp_c
+        self.spec = spec
+        self.laps = spec.laps
+        self.race_m = spec.laps * track.length_m
         self.tolerance_nm = replan_tolerance_nm
-        ride_seed, sensor_seed = split_seed(seed)
+        ride_seed, sensor_seed = split_seed(spec.seed)
         n = track.n_points
         self._frac = corner_fractions(
-            rider or Rider(), n, laps + 2, float(np.median(track.ds_m)), ride_seed
+            spec.rider, n, spec.laps + 2, float(np.median(track.ds_m)), ride_seed
         )
         v = bike.vehicle
         self.synth = SensorSynth(
@@ -154,7 +148,7 @@ class LiveRide:
         self.replans = 0
         self._log: list[TruthSample] = []
         self._log_next = 0.0
-        state = self._pack.initial_state(soc=initial_soc, t_cell_c=initial_cell_temp_c)
+        state = spec.initial_state or self._pack.initial_state()
         self._plan = self._new_plan(0, 0.0, None, state, None)
 
     # ---------------------------------------------------------------- planning
@@ -167,18 +161,16 @@ class LiveRide:
         bike = self.bike
         if self._power_w is not None:
             bike = dataclasses.replace(bike, vehicle=power_capped(bike.vehicle, self._power_w))
-        r = ride(
-            bike,
-            self.track,
-            laps=1,
+        leg = RideLeg(
+            start_index=i,
+            start_speed_mps=v0,
+            initial_winding_c=winding,
+            corner_fraction=frac,
             torque_limit_nm=np.roll(self._cap, -i),
             speed_limit_mps=np.roll(self._speed, -i),
-            initial_state=state,
-            initial_winding_c=winding,
-            start_speed_mps=v0,
-            air_temp_c=self.air_temp_c,
-            start_index=i,
-            corner_fraction=frac,
+        )
+        r = ride(
+            bike, self.track, dataclasses.replace(self.spec, laps=1, initial_state=state), leg
         )
         offset = (point // n) * self.track.length_m + float(self.track.s_m[point % n])
         traj = trajectory_of(r, t0, course=self.course, distance_offset_m=offset)

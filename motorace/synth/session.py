@@ -36,13 +36,22 @@ from motorace.errors import DataError, ModelError
 from motorace.io.bags import BagWriter
 from motorace.model.battery import PackState
 from motorace.model.effects import RealBike, motor_torque_cap_nm, winding_temperature_c
-from motorace.model.lapsim import LapOptions, LapResult, LapSimulator, lateral_speed_limit
+from motorace.model.lapsim import (
+    LapOptions,
+    LapResult,
+    LapSimulator,
+    Mode,
+    lap_mode,
+    lateral_speed_limit,
+)
 from motorace.model.track import Track
 from motorace.synth.sensors import SensorNoise, SensorSynth
 from motorace.synth.trajectory import Trajectory, TruthSample
 
 __all__ = [
     'Ride',
+    'RideLeg',
+    'RideSpec',
     'Rider',
     'corner_fractions',
     'lap_summary',
@@ -69,6 +78,69 @@ class Rider:
     lap_sigma: float = param('lap-to-lap σ of that fraction', default=0.02, ge=0.0, le=0.1)
     local_sigma: float = param('σ of its variation along a lap', default=0.01, ge=0.0, le=0.1)
     local_length_m: float = param('length scale of that variation', default=300.0, gt=0.0)
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class RideSpec:
+    """What is ridden: the race, the rider and the conditions at the start.
+
+    Parameters
+    ----------
+    laps
+        Race distance in laps (battery and thermal state carried across them).
+    seed
+        Seeds the rider's variation (:func:`ride`); :func:`synth_session` and
+        :class:`~motorace.synth.live.LiveRide` split it into a rider and a sensor seed.
+    rider
+        How the rider varies from lap to lap.
+    mode
+        Lap simulator mode (``'fast'`` or ``'full'``).
+    initial_state
+        Pack state at the start (default: rested, full, at 25 °C).
+    air_temp_c
+        Ambient air.
+    """
+
+    laps: int = 1
+    seed: int = 0
+    rider: Rider = Rider()
+    mode: Mode = 'fast'
+    initial_state: PackState | None = None
+    air_temp_c: float = 25.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.laps, int) or self.laps < 1:
+            raise ModelError(f'laps must be >= 1, got {self.laps!r}')
+        lap_mode(self.mode)
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class RideLeg:
+    """Where a ride continues another (a live race re-planned mid-lap), the planner's limits.
+
+    Arrays are per simulated point (scalars broadcast).
+
+    Parameters
+    ----------
+    start_index
+        Course point of the start (a closed course rotated to start there;
+        ``Ride.course`` is then the rotated course).
+    start_speed_mps
+        Speed there (default: the lap simulator's flying or standing start).
+    initial_winding_c
+        Motor winding temperature there (default: the air temperature).
+    corner_fraction
+        Replaces the rider's drawn fractions of the lateral limit.
+    torque_limit_nm, speed_limit_mps
+        The planner's motor torque caps and speed limits (inf = none).
+    """
+
+    start_index: int = 0
+    start_speed_mps: float | None = None
+    initial_winding_c: float | None = None
+    corner_fraction: ArrayLike | None = None
+    torque_limit_nm: ArrayLike | None = None
+    speed_limit_mps: ArrayLike | None = None
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -125,46 +197,32 @@ def corner_fractions(rider: Rider, n_lap: int, laps: int, step_m: float, seed: i
 
 
 def ride(
-    bike: RealBike,
-    track: Track,
-    *,
-    laps: int = 1,
-    seed: int = 0,
-    rider: Rider | None = None,
-    torque_limit_nm: ArrayLike | None = None,
-    mode: str = 'fast',
-    initial_state: PackState | None = None,
-    initial_winding_c: float | None = None,
-    start_speed_mps: float | None = None,
-    air_temp_c: float = 25.0,
-    start_index: int = 0,
-    corner_fraction: ArrayLike | None = None,
-    speed_limit_mps: ArrayLike | None = None,
+    bike: RealBike, track: Track, spec: RideSpec | None = None, leg: RideLeg | None = None
 ) -> Ride:
-    """Simulate ``laps`` laps of the real bike on ``track`` (see the module docstring).
+    """Simulate ``spec.laps`` laps of the real bike on ``track`` (see the module docstring).
 
-    ``torque_limit_nm`` is the rider's own torque cap (the planner's), scalar or per point.
-    ``start_index`` starts the laps at that course point (a closed course rotated to start
-    there; ``Ride.course`` is then the rotated course). ``corner_fraction`` replaces the
-    rider's drawn fractions of the lateral limit (one per simulated point).
-    ``speed_limit_mps`` adds the planner's speed limits (scalar or per simulated point).
+    From the start line (default :class:`RideSpec`), or with ``leg`` continuing a ride from
+    a point of the course under the planner's limits.
     """
+    spec = spec or RideSpec()
+    leg = leg or RideLeg()
     course = bike.course(track)
     weather = bike.lap_options(course)
-    if start_index:
-        course = rotate_course(course, start_index)
+    if leg.start_index:
+        course = rotate_course(course, leg.start_index)
     sim = LapSimulator(bike.vehicle, pack=bike.pack())
     n = course.n_points
-    if corner_fraction is None:
-        frac = corner_fractions(rider or Rider(), n, laps, float(np.median(course.ds_m)), seed)
+    laps = spec.laps
+    if leg.corner_fraction is None:
+        frac = corner_fractions(spec.rider, n, laps, float(np.median(course.ds_m)), spec.seed)
     else:
-        frac = np.broadcast_to(np.asarray(corner_fraction, dtype=float), (n * laps,))
+        frac = np.broadcast_to(np.asarray(leg.corner_fraction, dtype=float), (n * laps,))
     v_lat = lateral_speed_limit(sim.ggv, np.tile(course.curvature_1pm, laps), sim.tables.v_top)
     speed_limit = frac * v_lat
-    if speed_limit_mps is not None:
-        speed_limit = np.minimum(speed_limit, np.asarray(speed_limit_mps, dtype=float))
+    if leg.speed_limit_mps is not None:
+        speed_limit = np.minimum(speed_limit, np.asarray(leg.speed_limit_mps, dtype=float))
     base_cap = np.broadcast_to(
-        np.inf if torque_limit_nm is None else np.asarray(torque_limit_nm, dtype=float),
+        np.inf if leg.torque_limit_nm is None else np.asarray(leg.torque_limit_nm, dtype=float),
         (n * laps,),
     ).astype(float)
     if np.any(np.isnan(base_cap)) or np.any(base_cap < 0.0):
@@ -175,19 +233,19 @@ def ride(
     for _ in range(_DERATE_ITER):
         cap = np.minimum(base_cap, np.where(derate < 1.0, derate * peak, np.inf))
         opts = LapOptions(
-            mode=mode,
+            mode=spec.mode,
             laps=laps,
             torque_limit_nm=cap,
             speed_limit_mps=speed_limit,
-            initial_state=initial_state,
-            start_speed_mps=start_speed_mps,
-            air_temp_c=air_temp_c,
+            initial_state=spec.initial_state,
+            start_speed_mps=leg.start_speed_mps,
+            air_temp_c=spec.air_temp_c,
             **weather,
         )
         result = sim.simulate(course, opts)
         dt = np.append(np.diff(result.t_s), 0.0)
         winding = winding_temperature_c(
-            bike.vehicle, bike.motor_thermal, result.motor_torque_nm, dt, initial_winding_c
+            bike.vehicle, bike.motor_thermal, result.motor_torque_nm, dt, leg.initial_winding_c
         )
         if not math.isfinite(bike.motor_derate_c):
             break
@@ -203,15 +261,10 @@ def trajectory_of(
     r: Ride, t0_s: float = 0.0, *, course: Track | None = None, distance_offset_m: float = 0.0
 ) -> Trajectory:
     """The continuous truth of a ride (on ``course``, default the ride's own, from an offset)."""
-    v = r.bike.vehicle
     return Trajectory(
         r.result,
         r.course if course is None else course,
-        h_cg_m=v.chassis.h_cg_m,
-        crown_m=r.bike.sensors.crown_radius_m,
-        gravity_mps2=v.chassis.gravity_mps2,
-        cells_series=v.battery.cells_series,
-        r_dc_ohm=v.battery.r_dc_ohm,
+        r.bike,
         winding_c=r.winding_c,
         t0_s=t0_s,
         distance_offset_m=distance_offset_m,
@@ -274,24 +327,21 @@ def synth_session(
     bike: RealBike,
     track: Track,
     out: str | Path,
+    spec: RideSpec | None = None,
     *,
-    laps: int = 1,
-    seed: int = 0,
-    rider: Rider | None = None,
     noise: SensorNoise | None = None,
     truth: str | Path | None = None,
     overwrite: bool = False,
-    mode: str = 'fast',
 ) -> dict[str, Any]:
-    """Ride, synthesise the sensors into the bag ``out`` and (optionally) the truth JSON.
+    """Ride ``spec``, synthesise the sensors into the bag ``out`` and (optionally) the truth.
 
-    The truth file holds the true states at 10 Hz, the effects, the per-lap summary and the
-    initial sensor biases; none of it is written into the log.
+    ``spec.seed`` seeds the rider and the sensors (:func:`split_seed`). The truth file holds
+    the true states at 10 Hz, the effects, the per-lap summary and the initial sensor biases;
+    none of it is written into the log.
     """
-    if laps < 1:
-        raise ModelError(f'laps must be >= 1, got {laps}')
-    ride_seed, sensor_seed = split_seed(seed)
-    r = ride(bike, track, laps=laps, seed=ride_seed, rider=rider, mode=mode)
+    spec = spec or RideSpec()
+    ride_seed, sensor_seed = split_seed(spec.seed)
+    r = ride(bike, track, dataclasses.replace(spec, seed=ride_seed))
     traj = trajectory_of(r)
     v = bike.vehicle
     synth = SensorSynth(
@@ -315,8 +365,8 @@ def synth_session(
     summary = {
         'vehicle': v.name,
         'track': track.name,
-        'laps': laps,
-        'seed': seed,
+        'laps': spec.laps,
+        'seed': spec.seed,
         'effects': dict(bike.effects),
         'out': str(out),
         'messages': counts,

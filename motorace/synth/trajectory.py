@@ -33,6 +33,7 @@ from scipy.ndimage import gaussian_filter1d
 
 from motorace.errors import ModelError
 from motorace.frames import rotation_rpy
+from motorace.model.effects import RealBike
 from motorace.model.lapsim import LapResult
 from motorace.model.track import EARTH_RADIUS_M, Track
 
@@ -113,10 +114,9 @@ class Trajectory:
         The lap simulation of the real bike on the course as ridden.
     track
         That course (``result`` distances wrap around its length when closed).
-    h_cg_m, crown_m, gravity_mps2
-        CoG height, tyre crown radius and g for the lean.
-    cells_series, r_dc_ohm
-        Pack layout: the per-cell terminal voltage is ``(V + I R_DC) / N_s``.
+    bike
+        That bike: its CoG height, tyre crown radius and g set the lean; its pack layout
+        the per-cell terminal voltage ``(V + I R_DC) / N_s``.
     winding_c
         Motor winding temperature per point (default: NaN).
     t0_s
@@ -130,12 +130,8 @@ class Trajectory:
         self,
         result: LapResult,
         track: Track,
+        bike: RealBike,
         *,
-        h_cg_m: float,
-        crown_m: float,
-        gravity_mps2: float,
-        cells_series: int,
-        r_dc_ohm: float,
         winding_c: ArrayLike | None = None,
         t0_s: float = 0.0,
         distance_offset_m: float = 0.0,
@@ -147,8 +143,9 @@ class Trajectory:
         self.track = track
         self.t_start_s, self.t_end_s = float(t[0]), float(t[-1])
         self._t = t
-        self._g = gravity_mps2
-        self._ns, self._r_dc = cells_series, r_dc_ohm
+        chassis, pack = bike.vehicle.chassis, bike.vehicle.battery
+        self._g = chassis.gravity_mps2
+        self._ns, self._r_dc = pack.cells_series, pack.r_dc_ohm
         self._winding = (
             np.full(t.size, np.nan) if winding_c is None else np.asarray(winding_c, dtype=float)
         )
@@ -161,7 +158,7 @@ class Trajectory:
         pitch = -np.arcsin(np.clip(tang[:, 2], -1.0, 1.0))
         horiz = np.hypot(tang[:, 0], tang[:, 1])
         a_left = (tang[:, 0] * acc[:, 1] - tang[:, 1] * acc[:, 0]) / horiz
-        roll = crown_lean(a_left, crown_m, h_cg_m, gravity_mps2)
+        roll = crown_lean(a_left, bike.sensors.crown_radius_m, chassis.h_cg_m, self._g)
         sigma = _ROLL_SMOOTH_S * _GRID_HZ
         roll = gaussian_filter1d(roll, sigma, mode='nearest')
         self._euler = CubicSpline(grid, np.column_stack([roll, pitch, yaw]), axis=0)

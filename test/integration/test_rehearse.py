@@ -11,6 +11,7 @@ from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
 from motorace.model.effects import apply_effects
 from motorace.synth.live import LiveRide
+from motorace.synth.session import RideSpec
 
 pytestmark = pytest.mark.slow
 
@@ -20,7 +21,11 @@ LAPS, SOC = 2, 0.1  # 2.5 kWh for two 1.7 kWh laps of Assen: flat out cannot mak
 def test_unlimited_rider_runs_out():
     """The same live ride without a planner (the physics the virtual_bike node runs)."""
     bike = apply_effects(load_vehicle('tt2018'), {})
-    race = LiveRide(bike, load_track('assen'), laps=LAPS, seed=0, initial_soc=SOC)
+    race = LiveRide(
+        bike,
+        load_track('assen'),
+        RideSpec(laps=LAPS, seed=0, initial_state=bike.pack().initial_state(soc=SOC)),
+    )
     t = 0.0
     while not race.finished:
         t += 5.0

@@ -9,7 +9,7 @@ from motorace.io import bags
 from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
 from motorace.model.effects import apply_effects
-from motorace.synth.session import synth_session
+from motorace.synth.session import RideSpec, synth_session
 
 pytestmark = pytest.mark.slow
 
@@ -22,7 +22,7 @@ def test_live_replay_records_the_nodes_and_reports_the_lap(tmp_path, capsys):
         apply_effects(load_vehicle('tt2018'), {}),
         load_track('assen'),
         log,
-        seed=5,
+        RideSpec(seed=5),
         truth=truth_path,
     )
     truth = json.loads(truth_path.read_text())

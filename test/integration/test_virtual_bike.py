@@ -17,7 +17,7 @@ from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
 from motorace.model.effects import apply_effects
 from motorace.nodes.qos import PLAN, SENSOR
-from motorace.synth.session import ride
+from motorace.synth.session import RideSpec, ride
 
 BIN = Path(sys.executable).parent
 RATE = 20.0
@@ -64,7 +64,9 @@ def test_rides_a_lap_on_sim_time(tmp_path):
     summary = json.loads((tmp_path / 'summary.json').read_text())
     lap = summary['laps'][0]
     # the live ride is the offline ride of the same bike and rider (lap time within 0.5 %)
-    offline = ride(apply_effects(load_vehicle('tt2018'), {}), load_track('assen'), laps=1)
+    offline = ride(
+        apply_effects(load_vehicle('tt2018'), {}), load_track('assen'), RideSpec(laps=1)
+    )
     assert lap['lap_time_s'] == pytest.approx(offline.result.lap_time_s, rel=0.005)
     assert lap['energy_kwh'] == pytest.approx(offline.result.energy_kwh, rel=0.02)
     clock = np.array([c.clock.sec + 1e-9 * c.clock.nanosec for c in got['clock']])
@@ -102,7 +104,9 @@ def test_obeys_the_torque_limit(tmp_path):
     t = np.array([_stamp(m) for m in torque])
     late = t > 2.0  # from the first course point after the limit arrived
     assert effort[late].max() < 80.0 + 4 * 2.0  # noise σ 2 N·m
-    unlimited = ride(apply_effects(load_vehicle('tt2018'), {}), load_track('assen'), laps=1)
+    unlimited = ride(
+        apply_effects(load_vehicle('tt2018'), {}), load_track('assen'), RideSpec(laps=1)
+    )
     assert unlimited.result.motor_torque_nm.max() > 200.0
     assert summary['laps'][0]['lap_time_s'] > unlimited.result.lap_time_s + 2.0
     assert summary['laps'][0]['energy_kwh'] < unlimited.result.energy_kwh

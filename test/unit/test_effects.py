@@ -22,7 +22,7 @@ from motorace.model.effects import (
     winding_temperature_c,
 )
 from motorace.model.lapsim import LapSimulator
-from motorace.synth.session import ride
+from motorace.synth.session import RideSpec, ride
 
 ISSUE_NAMES = (
     'tyre_grip',
@@ -109,8 +109,8 @@ def test_vehicle_scales(vehicle):
 
 
 def test_lower_grip_lowers_corner_speeds(vehicle, assen):
-    base = ride(apply_effects(vehicle, {}), assen, seed=3)
-    slick = ride(apply_effects(vehicle, {'tyre_grip': 0.85}), assen, seed=3)
+    base = ride(apply_effects(vehicle, {}), assen, RideSpec(seed=3))
+    slick = ride(apply_effects(vehicle, {'tyre_grip': 0.85}), assen, RideSpec(seed=3))
     assert slick.result.lap_time_s > base.result.lap_time_s + 1.0
     corners = np.abs(assen.curvature_1pm) > 0.01
     v0, v1 = base.result.v_mps[:-1][corners], slick.result.v_mps[:-1][corners]
@@ -166,8 +166,8 @@ def test_headwind_is_against_the_bike_at_the_start(vehicle, assen):
     bearing = math.radians(wind_from_deg(assen))
     de, dn = assen.east_m[1] - assen.east_m[-1], assen.north_m[1] - assen.north_m[-1]
     assert math.cos(math.atan2(de, dn) - bearing) == pytest.approx(1.0)
-    calm = ride(apply_effects(vehicle, {}), assen, seed=1)
-    windy = ride(apply_effects(vehicle, {'headwind_mps': 10.0}), assen, seed=1)
+    calm = ride(apply_effects(vehicle, {}), assen, RideSpec(seed=1))
+    windy = ride(apply_effects(vehicle, {'headwind_mps': 10.0}), assen, RideSpec(seed=1))
     assert windy.result.energy_kwh != calm.result.energy_kwh
     opts = apply_effects(vehicle, {'headwind_mps': 10.0}).lap_options(assen)
     assert opts['wind_mps'] == 10.0
@@ -205,8 +205,8 @@ def test_derate_cap_law(vehicle):
 
 
 def test_motor_derate_slows_the_hot_laps(vehicle, assen):
-    base = ride(apply_effects(vehicle, {}), assen, laps=4, seed=2)
-    hot = ride(apply_effects(vehicle, {'motor_derate_c': 80.0}), assen, laps=4, seed=2)
+    base = ride(apply_effects(vehicle, {}), assen, RideSpec(laps=4, seed=2))
+    hot = ride(apply_effects(vehicle, {'motor_derate_c': 80.0}), assen, RideSpec(laps=4, seed=2))
     over = base.winding_c > 80.0
     assert over.any()
     assert not (base.winding_c[:100] > 80.0).any()

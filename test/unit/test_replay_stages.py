@@ -14,7 +14,7 @@ from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
 from motorace.model.effects import apply_effects
 from motorace.replay_stages import PROGRESS_FIELDS, ReplaySetup, _CogChunks, _Decimator
-from motorace.synth.session import synth_session
+from motorace.synth.session import RideSpec, synth_session
 
 NS = 1_000_000_000
 ODOM = '/vehicle/odom'
@@ -36,7 +36,11 @@ def assen(tmp_path_factory):
     log, truth = tmp / 'assen.mcap', tmp / 'truth.json'
     track = load_track('assen')
     synth_session(
-        apply_effects(load_vehicle('tt2018'), {}), track, log, laps=2, seed=3, truth=truth
+        apply_effects(load_vehicle('tt2018'), {}),
+        track,
+        log,
+        RideSpec(laps=2, seed=3),
+        truth=truth,
     )
     setup = ReplaySetup.load(
         'tt2018', 'assen', energy_kwh=1.5, prediction_every_m=1000.0, plan_cache=tmp / 'plans'

@@ -17,7 +17,7 @@ from motorace.replay_stages import ReplaySetup
 from motorace.strategy import STRATEGIES
 from motorace.strategy.limits import read_limits, write_limits
 from motorace.strategy.strategies import PlanSettings, make_plan
-from motorace.synth.session import synth_session
+from motorace.synth.session import RideSpec, synth_session
 
 NS = 1_000_000_000
 
@@ -146,7 +146,9 @@ def one_lap(tmp_path_factory):
     """One synthetic lap of Assen (seeded) and a copy with a 4.6 s battery gap at 50 s."""
     tmp = tmp_path_factory.mktemp('flags')
     log = tmp / 'assen.mcap'
-    synth_session(apply_effects(load_vehicle('tt2018'), {}), load_track('assen'), log, seed=3)
+    synth_session(
+        apply_effects(load_vehicle('tt2018'), {}), load_track('assen'), log, RideSpec(seed=3)
+    )
     damaged = tmp / 'gap.mcap'
     with bags.BagReader(log) as reader:
         lo, hi = reader.start_ns + 50 * NS, reader.start_ns + round(54.6 * NS)

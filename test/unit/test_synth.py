@@ -18,7 +18,7 @@ from motorace.model.effects import apply_effects
 from motorace.model.sensors import GpsParams, ImuParams, SensorParams
 from motorace.model.track import azimuthal_equidistant
 from motorace.synth.sensors import TOPICS, SensorNoise, SensorSynth
-from motorace.synth.session import Rider, ride, synth_session, trajectory_of
+from motorace.synth.session import Rider, RideSpec, ride, synth_session, trajectory_of
 
 NS = 1_000_000_000
 SENSORS = SensorParams(
@@ -47,7 +47,7 @@ def bike():
 
 @pytest.fixture(scope='module')
 def traj(bike, track):
-    return trajectory_of(ride(bike, track, seed=5))
+    return trajectory_of(ride(bike, track, RideSpec(seed=5)))
 
 
 def _synth(bike, track, sensors=SENSORS, noise=None, seed=11):
@@ -225,9 +225,11 @@ def test_session_is_deterministic_and_truth_stays_out_of_the_log(bike, track, tm
         with bags.BagReader(path) as reader:
             return [(m.topic, m.log_time_ns, m.data) for m in reader.raw_messages()]
 
-    out = synth_session(bike, track, tmp_path / 'a.mcap', seed=7, truth=tmp_path / 't.json')
-    synth_session(bike, track, tmp_path / 'b.mcap', seed=7)
-    synth_session(bike, track, tmp_path / 'c.mcap', seed=8)
+    out = synth_session(
+        bike, track, tmp_path / 'a.mcap', RideSpec(seed=7), truth=tmp_path / 't.json'
+    )
+    synth_session(bike, track, tmp_path / 'b.mcap', RideSpec(seed=7))
+    synth_session(bike, track, tmp_path / 'c.mcap', RideSpec(seed=8))
     a, b, c = (messages(tmp_path / f'{x}.mcap') for x in 'abc')
     assert a == b
     assert a != c
@@ -243,10 +245,14 @@ def test_session_is_deterministic_and_truth_stays_out_of_the_log(bike, track, tm
 
 
 def test_rider_varies_lap_to_lap_deterministically(bike, track):
-    varied = ride(bike, track, laps=5, seed=4)
-    again = ride(bike, track, laps=5, seed=4)
-    steady = ride(bike, track, laps=5, seed=4, rider=Rider(lap_sigma=0.0, local_sigma=0.0))
-    limit = ride(bike, track, laps=1, seed=4, rider=Rider(pace=1.0, lap_sigma=0, local_sigma=0))
+    varied = ride(bike, track, RideSpec(laps=5, seed=4))
+    again = ride(bike, track, RideSpec(laps=5, seed=4))
+    steady = ride(
+        bike, track, RideSpec(laps=5, seed=4, rider=Rider(lap_sigma=0.0, local_sigma=0.0))
+    )
+    limit = ride(
+        bike, track, RideSpec(laps=1, seed=4, rider=Rider(pace=1.0, lap_sigma=0, local_sigma=0))
+    )
     assert varied.result.lap_times_s == again.result.lap_times_s
     # σ 2 % on the corner speeds: a few tenths of a second lap to lap (≈ 0.3 % of 110 s)
     assert 0.3 < np.ptp(varied.result.lap_times_s) < 3.0

@@ -7,7 +7,7 @@ from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
 from motorace.model.effects import apply_effects
 from motorace.synth.live import LiveRide
-from motorace.synth.session import Rider, ride, rotate_course
+from motorace.synth.session import Rider, RideSpec, ride, rotate_course
 
 
 @pytest.fixture(scope='module')
@@ -32,9 +32,9 @@ def _race(live, step_s=2.0, at=None):
 
 def test_unlimited_live_ride_is_the_offline_ride(bike, assen):
     steady = Rider(lap_sigma=0.0, local_sigma=0.0)
-    live = LiveRide(bike, assen, laps=2, rider=steady)
+    live = LiveRide(bike, assen, RideSpec(laps=2, rider=steady))
     truth = _race(live)
-    offline = ride(bike, assen, laps=2, rider=steady)
+    offline = ride(bike, assen, RideSpec(laps=2, rider=steady))
     assert live.t_s == pytest.approx(offline.result.lap_time_s, rel=2e-3)
     assert truth.distance_m[-1] <= 2 * assen.length_m + 1e-6
     laps = live.lap_table()
@@ -52,7 +52,7 @@ def test_limits_are_obeyed_and_states_stay_continuous(bike, assen):
         if t == 60.0:
             assert live.set_torque_plan([(0.0, 1500.0, 0.0), (3000.0, 4000.0, 120.0)])
 
-    live = LiveRide(bike, assen, laps=2, seed=1)
+    live = LiveRide(bike, assen, RideSpec(laps=2, seed=1))
     truth = _race(live, at=script)
     assert live.replans >= 2
     t = truth.t_s
@@ -92,7 +92,7 @@ def test_a_limits_file_sets_speed_limits_and_the_power_cap(bike, assen):
         ),
         power_limit_w=60_000.0,
     )
-    live = LiveRide(bike, assen, laps=1, seed=2)
+    live = LiveRide(bike, assen, RideSpec(laps=1, seed=2))
     live.advance(1.0)
     assert live.set_limits(limits)
     assert not live.set_limits(limits)  # the same plan again: nothing to do
@@ -114,11 +114,13 @@ def test_riding_the_planners_plan_reproduces_its_prediction(bike, assen):
     from motorace.strategy.strategies import make_plan
 
     plan = make_plan(bike.vehicle, assen, 'energy', energy_kwh=1.2)
-    live = LiveRide(bike, assen, laps=1, rider=Rider(pace=1.0, lap_sigma=0.0, local_sigma=0.0))
+    live = LiveRide(
+        bike, assen, RideSpec(laps=1, rider=Rider(pace=1.0, lap_sigma=0.0, local_sigma=0.0))
+    )
     assert live.set_limits(plan.limits)
     _race(live, step_s=10.0)
     lap = live.lap_table()[0]
     assert lap['lap_time_s'] == pytest.approx(plan.limits.predicted['lap_time_s'], rel=0.015)
     assert lap['energy_kwh'] == pytest.approx(plan.limits.predicted['energy_kwh'], rel=0.05)
-    unlimited = ride(bike, assen, rider=Rider(pace=1.0, lap_sigma=0.0, local_sigma=0.0))
+    unlimited = ride(bike, assen, RideSpec(rider=Rider(pace=1.0, lap_sigma=0.0, local_sigma=0.0)))
     assert lap['energy_kwh'] < 0.8 * unlimited.result.energy_kwh

@@ -28,7 +28,7 @@ def run() -> list[Figure]:
     from motorace.io.tracks import load_track
     from motorace.strategy.laps import MidLapState
     from motorace.strategy.replan import replan
-    from motorace.strategy.strategies import make_plan
+    from motorace.strategy.strategies import PlanSettings, make_plan
 
     vehicle = load_vehicle('tt2018')
     duct = vehicle_from_args(argparse.Namespace(vehicle='tt2018', duct='40x6'))
@@ -36,12 +36,14 @@ def run() -> list[Figure]:
     make_plan(vehicle, load_track('assen'), 'energy')  # warm the GGV/drive-map caches
 
     energy, t_energy, c_energy = _timed(
-        lambda: make_plan(vehicle, tt, 'energy', energy_kwh=22.5, workers=2)
+        lambda: make_plan(vehicle, tt, 'energy', PlanSettings(energy_kwh=22.5, workers=2))
     )
-    temp, t_temp, c_temp = _timed(lambda: make_plan(vehicle, tt, 'temperature', workers=2))
-    glob = make_plan(vehicle, tt, 'global', workers=2)
-    ducted = make_plan(duct, tt, 'energy', workers=2)
-    combined = make_plan(vehicle, tt, 'combined', workers=2)
+    temp, t_temp, c_temp = _timed(
+        lambda: make_plan(vehicle, tt, 'temperature', PlanSettings(workers=2))
+    )
+    glob = make_plan(vehicle, tt, 'global', PlanSettings(workers=2))
+    ducted = make_plan(duct, tt, 'energy', PlanSettings(workers=2))
+    combined = make_plan(vehicle, tt, 'combined', PlanSettings(workers=2))
     r = temp.result
     i = int(r.s_m.searchsorted(30000.0))
     state = MidLapState(

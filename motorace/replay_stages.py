@@ -901,7 +901,7 @@ class PlannerStage(_LapStage):
         self._limit_rows: list[tuple[int, float]] = []
 
     def _make_plan(self) -> Any:
-        from motorace.strategy.strategies import make_plan
+        from motorace.strategy.strategies import PlanSettings, make_plan
 
         s = self.setup
         args = {
@@ -929,7 +929,8 @@ class PlannerStage(_LapStage):
                     return pickle.loads(path.read_bytes())
                 except Exception:  # a stale or corrupt cache entry: plan again
                     self.plan_cached = False
-        plan = make_plan(s.vehicle, s.track, **args)
+        knobs = {k: v for k, v in args.items() if k != 'strategy'}
+        plan = make_plan(s.vehicle, s.track, s.strategy, PlanSettings(**knobs))
         if path is not None:
             atomic.write_bytes(path, pickle.dumps(plan))  # concurrent replays: one wins
         return plan

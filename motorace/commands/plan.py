@@ -120,15 +120,18 @@ def plan_from_args(args: argparse.Namespace, vehicle: Any = None, track: Any = N
         vehicle if vehicle is not None else vehicle_from_args(args),
         track if track is not None else track_from_args(args),
         args.strategy,
-        track_key=Path(args.track).stem,
-        energy_kwh=args.energy_kwh,
-        max_cell_temp_c=args.max_cell_temp_c,
-        power_limit_w=power,
-        initial_soc=args.soc,
-        initial_cell_temp_c=args.cell_temp,
-        workers=args.workers,
-        mode='full' if args.full else 'fast',
-        settings=PlanSettings(samples=args.samples, max_apex_speed_mps=args.max_apex_speed),
+        PlanSettings(
+            track_key=Path(args.track).stem,
+            energy_kwh=args.energy_kwh,
+            max_cell_temp_c=args.max_cell_temp_c,
+            power_limit_w=power,
+            initial_soc=args.soc,
+            initial_cell_temp_c=args.cell_temp,
+            workers=args.workers,
+            mode='full' if args.full else 'fast',
+            samples=args.samples,
+            max_apex_speed_mps=args.max_apex_speed,
+        ),
     )
 
 

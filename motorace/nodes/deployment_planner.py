@@ -162,18 +162,20 @@ class DeploymentPlanner(Node):
         from motorace.io.tracks import load_track
         from motorace.strategy.laps import MidLapState
         from motorace.strategy.replan import replan
-        from motorace.strategy.strategies import make_plan
+        from motorace.strategy.strategies import PlanSettings, make_plan
 
         track = load_track(self.track_key)
         plan = make_plan(
             self.vehicle,
             track,
             self.strategy,
-            track_key=self.track_key,
-            initial_soc=self.soc0,
-            initial_cell_temp_c=self.temp0,
-            workers=self.workers,
-            **self.plan_args,
+            PlanSettings(
+                track_key=self.track_key,
+                initial_soc=self.soc0,
+                initial_cell_temp_c=self.temp0,
+                workers=self.workers,
+                **self.plan_args,
+            ),
         )
         self.base = plan
         state = self.inputs.state()

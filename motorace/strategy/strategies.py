@@ -26,7 +26,6 @@ corner (or a downhill into it) forces it, as the simulator's braking envelope do
 from __future__ import annotations
 
 import dataclasses
-import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -34,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from motorace.errors import ModelError
-from motorace.model.lapsim import LapResult
+from motorace.model.lapsim import LapResult, Mode, lap_mode
 from motorace.model.track import Track
 from motorace.model.vehicle import Vehicle
 from motorace.strategy import STRATEGIES
@@ -191,8 +190,39 @@ def _speed_of(u: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, kw_only=True)
 class PlanSettings:
-    """Search settings of the planner (thesis values by default)."""
+    """What the planner aims at, where the lap starts, and how it searches (thesis defaults).
 
+    Parameters
+    ----------
+    track_key
+        Name written to the limits file (default ``track.name``).
+    energy_kwh
+        Energy target of the lap (default none: only the pack must not run empty).
+    max_cell_temp_c
+        Cell temperature limit (default the vehicle's ``battery.max_cell_temperature_c``).
+    power_limit_w
+        Global motor power cap; ``'default'`` is 120 kW for ``global`` and ``temperature``
+        (thesis 7.1.2), none for ``energy``; ``combined`` plans both and keeps the faster.
+    initial_soc, initial_cell_temp_c
+        The pack at the start of the lap.
+    workers
+        Processes for the sampling and the parallel bisection.
+    mode
+        Lap simulator mode (``'fast'`` or ``'full'``).
+    samples, target_speed_mps, min_gap_m, max_apex_speed_mps, tol, max_rounds
+        The search: responses sampled per straight, the lowest speed a cut may leave,
+        the straights found (:func:`~motorace.strategy.straights.find_straights`), the
+        bisection's relative tolerance and its rounds.
+    """
+
+    track_key: str | None = None
+    energy_kwh: float | None = None
+    max_cell_temp_c: float | None = None
+    power_limit_w: float | str | None = 'default'
+    initial_soc: float = 1.0
+    initial_cell_temp_c: float = 25.0
+    workers: int = 1
+    mode: Mode = 'fast'
     samples: int = 8
     target_speed_mps: float = 10.0
     min_gap_m: float = 50.0
@@ -203,6 +233,19 @@ class PlanSettings:
     def __post_init__(self) -> None:
         if not 0.0 < self.tol < 0.05:
             raise ModelError(f'search tolerance {self.tol!r} out of (0, 0.05)')
+        if self.energy_kwh is not None and not self.energy_kwh > 0.0:
+            raise ModelError(f'energy target {self.energy_kwh!r} kWh must be > 0')
+        if isinstance(self.power_limit_w, str) and self.power_limit_w != 'default':
+            raise ModelError(
+                f"power limit {self.power_limit_w!r} is neither a number nor 'default'"
+            )
+        lap_mode(self.mode)
+
+    def power_limit_for(self, strategy: str) -> float | None:
+        """The global motor power cap of ``strategy`` (``'default'`` resolved)."""
+        if isinstance(self.power_limit_w, str):  # 'default' (__post_init__)
+            return DEFAULT_POWER_LIMIT_W if strategy in ('global', 'temperature') else None
+        return self.power_limit_w
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -365,79 +408,35 @@ def _speed_family(
 
 
 def make_plan(
-    vehicle: Vehicle,
-    track: Track,
-    strategy: str,
-    *,
-    track_key: str | None = None,
-    energy_kwh: float | None = None,
-    max_cell_temp_c: float | None = None,
-    power_limit_w: float | str | None = 'default',
-    initial_soc: float = 1.0,
-    initial_cell_temp_c: float = 25.0,
-    workers: int = 1,
-    mode: str = 'fast',
-    settings: PlanSettings | None = None,
+    vehicle: Vehicle, track: Track, strategy: str, settings: PlanSettings | None = None
 ) -> Plan:
     """Plan one lap's deployment with ``strategy`` (one of :data:`STRATEGIES`).
 
-    Parameters
-    ----------
-    vehicle, track
-        The bike and the course (closed: flying lap; open: standing start).
-    track_key
-        Name written to the limits file (default ``track.name``).
-    energy_kwh
-        Energy target of the lap (default none: only the pack must not run empty).
-    max_cell_temp_c
-        Cell temperature limit (default the vehicle's ``battery.max_cell_temperature_c``).
-    power_limit_w
-        Global motor power cap; ``'default'`` is 120 kW for ``global`` and ``temperature``
-        (thesis 7.1.2), none for ``energy``; ``combined`` plans both and keeps the faster.
-    workers
-        Processes for the sampling and the parallel bisection.
-    mode
-        Lap simulator mode (``'fast'`` or ``'full'``).
+    ``vehicle`` and ``track``: the bike and the course (closed: flying lap; open: standing
+    start); ``settings``: the targets, the start and the search (:class:`PlanSettings`).
     """
     if strategy not in STRATEGIES:
         raise ModelError(f'unknown strategy {strategy!r} (choose from {", ".join(STRATEGIES)})')
     settings = settings or PlanSettings()
-    if power_limit_w == 'default' and strategy == 'combined':
-        plan_at = functools.partial(
-            make_plan,
-            vehicle,
-            track,
-            strategy,
-            track_key=track_key,
-            energy_kwh=energy_kwh,
-            max_cell_temp_c=max_cell_temp_c,
-            initial_soc=initial_soc,
-            initial_cell_temp_c=initial_cell_temp_c,
-            workers=workers,
-            mode=mode,
-            settings=settings,
-        )
-        plans = [plan_at(power_limit_w=p) for p in (None, DEFAULT_POWER_LIMIT_W)]
+    if settings.power_limit_w == 'default' and strategy == 'combined':
+        plans = [
+            make_plan(vehicle, track, strategy, dataclasses.replace(settings, power_limit_w=p))
+            for p in (None, DEFAULT_POWER_LIMIT_W)
+        ]
         return min(plans, key=lambda p: (not p.feasible, p.result.lap_time_s))
-    if power_limit_w == 'default':
-        power_limit_w = DEFAULT_POWER_LIMIT_W if strategy in ('global', 'temperature') else None
-    if isinstance(power_limit_w, str):
-        raise ModelError(f"power limit {power_limit_w!r} is neither a number nor 'default'")
     runner = LapRunner(
         vehicle,
         track,
-        power_limit_w=power_limit_w,
-        max_cell_temp_c=max_cell_temp_c,
-        initial_soc=initial_soc,
-        initial_cell_temp_c=initial_cell_temp_c,
-        workers=workers,
-        mode=mode,
+        power_limit_w=settings.power_limit_for(strategy),
+        max_cell_temp_c=settings.max_cell_temp_c,
+        initial_soc=settings.initial_soc,
+        initial_cell_temp_c=settings.initial_cell_temp_c,
+        workers=settings.workers,
+        mode=settings.mode,
     )
-    if energy_kwh is not None and not energy_kwh > 0.0:
-        raise ModelError(f'energy target {energy_kwh!r} kWh must be > 0')
     t_max = runner.max_cell_temp_c
     cons = Constraints(
-        energy_kwh=energy_kwh, max_cell_temp_c=None if strategy == 'energy' else t_max
+        energy_kwh=settings.energy_kwh, max_cell_temp_c=None if strategy == 'energy' else t_max
     )
     ref, straights = _reference(runner, settings)
     base = Deployment.full(len(straights))
@@ -448,7 +447,7 @@ def make_plan(
             straights,
             runner,
             vehicle=vehicle.name,
-            track=track_key or track.name,
+            track=settings.track_key or track.name,
             strategy=strategy,
         )
 

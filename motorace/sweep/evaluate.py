@@ -73,15 +73,17 @@ def run_strategy(
         vehicle,
         track,
         options.strategy,
-        track_key=track_key,
-        energy_kwh=options.energy_kwh,
-        max_cell_temp_c=options.max_cell_temp_c,
-        power_limit_w=_power_limit_w(options, 'default'),
-        initial_soc=options.initial_soc,
-        initial_cell_temp_c=options.initial_cell_temp_c,
-        workers=1,
-        mode=options.mode,
-        settings=PlanSettings(samples=options.samples),
+        PlanSettings(
+            track_key=track_key,
+            energy_kwh=options.energy_kwh,
+            max_cell_temp_c=options.max_cell_temp_c,
+            power_limit_w=_power_limit_w(options, 'default'),
+            initial_soc=options.initial_soc,
+            initial_cell_temp_c=options.initial_cell_temp_c,
+            workers=1,
+            mode=options.mode,
+            samples=options.samples,
+        ),
     )
     return plan.result, {'feasible': plan.feasible, 'laps': plan.evaluations}
 

@@ -30,7 +30,7 @@ from motorace.strategy.laps import MidLapState
 from motorace.strategy.limits import Segment
 from motorace.strategy.live import plan_drift
 from motorace.strategy.replan import replan
-from motorace.strategy.strategies import make_plan
+from motorace.strategy.strategies import PlanSettings, make_plan
 
 FIELDS = ('current', 'voltage', 'temperature')
 PLAN_ARGS = {'energy_kwh': 1.3, 'initial_soc': 0.9, 'initial_cell_temp_c': 30.0}
@@ -271,7 +271,9 @@ def test_planner_publishes_the_offline_plan_and_replans_on_drift(tmp_path):
     node = DeploymentPlanner(parameter_overrides=params)
     limits, limit = _tap(node.pub_limits), _tap(node.pub_limit)
     assert _wait(lambda: node.plan is not None and limits)
-    offline = make_plan(load_vehicle('tt2018'), load_track('jerez'), 'energy', **PLAN_ARGS)
+    offline = make_plan(
+        load_vehicle('tt2018'), load_track('jerez'), 'energy', PlanSettings(**PLAN_ARGS)
+    )
     got = straights_in(limits[-1])
     want = [(g.start_m, g.end_m, g.torque_limit_nm) for g in offline.limits.segments]
     np.testing.assert_allclose(got, want, atol=0.05)  # labels carry 0.1 m

@@ -33,7 +33,7 @@ from motorace.io.tracks import load_track
 from motorace.nodes._msgs import labelled_in, stamp_ns, straights_in
 from motorace.nodes.qos import PLAN, STATE
 from motorace.strategy.limits import read_limits
-from motorace.strategy.strategies import make_plan
+from motorace.strategy.strategies import PlanSettings, make_plan
 
 BIN = Path(sys.executable).parent
 PIPELINE = ('telemetry', 'battery_estimator', 'lap_predictor', 'deployment_planner')
@@ -153,7 +153,9 @@ def test_chain_publishes_limits_live_and_survives_a_planner_restart(tmp_path):
     for name, err in errors.items():
         assert 'Traceback' not in err, f'{name}: {err}'
     # the start-up plan is the offline plan of the same settings
-    offline = make_plan(load_vehicle('tt2018'), load_track('jerez'), 'energy', **PLAN_ARGS)
+    offline = make_plan(
+        load_vehicle('tt2018'), load_track('jerez'), 'energy', PlanSettings(**PLAN_ARGS)
+    )
     want = [(g.start_m, g.end_m, g.torque_limit_nm) for g in offline.limits.segments]
     np.testing.assert_allclose(first_plan, want, atol=0.05)
     # torque limit updates while the race runs, also from the restarted planner

@@ -13,7 +13,7 @@ from motorace.model.battery import Pack
 from motorace.strategy.laps import MidLapState
 from motorace.strategy.limits import Limits, Segment
 from motorace.strategy.live import ReplanPolicy, lap_start, torque_caps
-from motorace.strategy.strategies import make_plan
+from motorace.strategy.strategies import PlanSettings, make_plan
 
 SEGMENTS = [(0.0, 100.0, 50.0), (200.0, 300.0, 0.0)]
 
@@ -46,7 +46,9 @@ def test_lap_start_keeps_the_start_soc_and_the_peak():
 
 
 def test_replan_policy_on_drift_interval_and_new_lap():
-    plan = make_plan(load_vehicle('tt2018'), load_track('assen'), 'energy', energy_kwh=1.5)
+    plan = make_plan(
+        load_vehicle('tt2018'), load_track('assen'), 'energy', PlanSettings(energy_kwh=1.5)
+    )
     r = plan.result
     i = int(np.searchsorted(r.s_m, 2000.0))
     on_plan = MidLapState(

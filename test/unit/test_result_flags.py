@@ -105,9 +105,8 @@ def test_infeasible_plan_is_marked_in_its_file_and_exits_3(tmp_path, capsys):
 
 def test_limits_files_without_the_flag_read_as_feasible_and_a_bad_flag_is_an_error(tmp_path):
     plan = make_plan(
-        load_vehicle('tt2018'), load_track('assen'), 'global', workers=1,
-        settings=PlanSettings(samples=3),
-    )  # fmt: skip
+        load_vehicle('tt2018'), load_track('assen'), 'global', PlanSettings(workers=1, samples=3)
+    )
     assert plan.limits.feasible is True
     path = tmp_path / 'l.yaml'
     write_limits(plan.limits, path)
@@ -133,9 +132,13 @@ def test_every_strategy_plans_at_most_the_motor_peak_torque(strategy):
     assert peak == pytest.approx(257.5, abs=0.05)  # the demand map says 260
     assert max(vehicle.motor.demand_torque_nm) == 260.0
     plan = make_plan(
-        vehicle, load_track('assen'), strategy, workers=1, settings=PlanSettings(samples=3),
-        energy_kwh=1.5 if strategy in ('energy', 'combined') else None,
-    )  # fmt: skip
+        vehicle,
+        load_track('assen'),
+        strategy,
+        PlanSettings(
+            workers=1, samples=3, energy_kwh=1.5 if strategy in ('energy', 'combined') else None
+        ),
+    )
     torques = [g.torque_limit_nm for g in plan.limits.segments]
     assert max(torques) == 257.5
     assert all(t <= peak for t in torques)

@@ -12,7 +12,7 @@ from motorace.strategy.sensitivities import (
     sensitivities,
     winglet_break_even,
 )
-from motorace.strategy.strategies import make_plan
+from motorace.strategy.strategies import PlanSettings, make_plan
 
 
 @pytest.fixture(scope='module')
@@ -26,7 +26,7 @@ def vehicle():
 def rows(vehicle):
     from motorace.io.tracks import load_track
 
-    plan = make_plan(vehicle, load_track('assen'), 'energy', energy_kwh=1.3)
+    plan = make_plan(vehicle, load_track('assen'), 'energy', PlanSettings(energy_kwh=1.3))
     return {r.name: r for r in sensitivities(plan)}
 
 

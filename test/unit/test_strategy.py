@@ -59,18 +59,18 @@ def assen():
 
 @pytest.fixture(scope='module')
 def energy_plan(vehicle, assen):
-    return make_plan(vehicle, assen, 'energy', energy_kwh=1.3, track_key='assen')
+    return make_plan(vehicle, assen, 'energy', PlanSettings(energy_kwh=1.3, track_key='assen'))
 
 
 @pytest.fixture(scope='module')
 def hot_plans(hot, hot_duct, assen):
     kw = {'max_cell_temp_c': T_MAX, 'initial_cell_temp_c': T0}
     return {
-        'global': make_plan(hot, assen, 'global', **kw),
-        'temperature': make_plan(hot, assen, 'temperature', **kw),
-        'energy': make_plan(hot, assen, 'energy', **kw),
-        'combined': make_plan(hot, assen, 'combined', **kw),
-        'duct': make_plan(hot_duct, assen, 'combined', **kw),
+        'global': make_plan(hot, assen, 'global', PlanSettings(**kw)),
+        'temperature': make_plan(hot, assen, 'temperature', PlanSettings(**kw)),
+        'energy': make_plan(hot, assen, 'energy', PlanSettings(**kw)),
+        'combined': make_plan(hot, assen, 'combined', PlanSettings(**kw)),
+        'duct': make_plan(hot_duct, assen, 'combined', PlanSettings(**kw)),
     }
 
 
@@ -99,7 +99,7 @@ def test_energy_plan_spends_the_target_when_resimulated(energy_plan, vehicle, as
 
 
 def test_clipping_beats_global_limits_at_the_same_energy(energy_plan, vehicle, assen):
-    glob = make_plan(vehicle, assen, 'global', energy_kwh=1.3)
+    glob = make_plan(vehicle, assen, 'global', PlanSettings(energy_kwh=1.3))
     assert glob.result.energy_kwh <= 1.3 * 1.005
     assert energy_plan.result.lap_time_s < glob.result.lap_time_s - 0.5
 
@@ -149,8 +149,8 @@ def test_temperature_limits_sit_between_apex_and_peak_speeds(hot_plans):
 
 
 def test_threshold_falls_as_energy_budget_grows(vehicle, assen):
-    a = make_plan(vehicle, assen, 'energy', energy_kwh=1.2)
-    b = make_plan(vehicle, assen, 'energy', energy_kwh=1.4)
+    a = make_plan(vehicle, assen, 'energy', PlanSettings(energy_kwh=1.2))
+    b = make_plan(vehicle, assen, 'energy', PlanSettings(energy_kwh=1.4))
     assert b.summary()['threshold'] < a.summary()['threshold']
     assert b.result.lap_time_s < a.result.lap_time_s
 
@@ -244,11 +244,11 @@ def test_bad_inputs(vehicle, assen):
     with pytest.raises(ModelError):
         make_plan(vehicle, assen, 'fastest')
     with pytest.raises(ModelError):
-        make_plan(vehicle, assen, 'energy', energy_kwh=-1.0)
+        make_plan(vehicle, assen, 'energy', PlanSettings(energy_kwh=-1.0))
     with pytest.raises(ModelError):
         PlanSettings(tol=0.5)
     with pytest.raises(ModelError, match='power limit'):
-        make_plan(vehicle, assen, 'energy', power_limit_w='120 kW')
+        make_plan(vehicle, assen, 'energy', PlanSettings(power_limit_w='120 kW'))
     with pytest.raises(ModelError, match='lap mode'):
         LapRunner(vehicle, assen, mode='slow')
 
@@ -315,8 +315,8 @@ def test_tt_energy_and_temperature_plans(vehicle, tmp_path):
     from motorace.io.tracks import load_track
 
     tt = load_track('isle_of_man_tt')
-    energy = make_plan(vehicle, tt, 'energy', energy_kwh=22.5, workers=2)
-    temp = make_plan(vehicle, tt, 'temperature', workers=2)
+    energy = make_plan(vehicle, tt, 'energy', PlanSettings(energy_kwh=22.5, workers=2))
+    temp = make_plan(vehicle, tt, 'temperature', PlanSettings(workers=2))
     lap_e = _resimulate(energy, vehicle, tt, tmp_path)
     lap_t = _resimulate(temp, vehicle, tt, tmp_path)
     assert lap_e.energy_kwh <= 22.5 * 1.005
@@ -333,11 +333,7 @@ def test_open_course_pikes_peak(tmp_path):
     pp = load_track('pikes_peak')
     assert not pp.closed
     plan = make_plan(
-        vehicle,
-        pp,
-        'energy',
-        energy_kwh=5.5,
-        settings=PlanSettings(samples=5, max_apex_speed_mps=50.0),
+        vehicle, pp, 'energy', PlanSettings(energy_kwh=5.5, samples=5, max_apex_speed_mps=50.0)
     )
     assert plan.result.t_s[0] == 0.0
     assert plan.result.v_mps[0] == 0.0  # standing start up the mountain

@@ -15,7 +15,7 @@ from motorace.cli import main
 from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
 from motorace.model.lapsim import LapOptions, LapSimulator
-from motorace.strategy.strategies import make_plan
+from motorace.strategy.strategies import PlanSettings, make_plan
 from motorace.sweep.cache import PointCache
 from motorace.sweep.evaluate import METRICS
 from motorace.sweep.executors import LocalExecutor
@@ -133,7 +133,10 @@ def test_planner_points_are_the_plans_of_motorace_plan():
         )
     )
     plan = make_plan(
-        load_vehicle('tt2018'), load_track('assen'), 'energy', energy_kwh=1.6, track_key='assen'
+        load_vehicle('tt2018'),
+        load_track('assen'),
+        'energy',
+        PlanSettings(energy_kwh=1.6, track_key='assen'),
     )
     low, high = table.rows
     assert high['lap_time_s'] == plan.result.lap_time_s

@@ -111,9 +111,9 @@ def test_a_limits_file_sets_speed_limits_and_the_power_cap(bike, assen):
 
 def test_riding_the_planners_plan_reproduces_its_prediction(bike, assen):
     """The plan, applied by position on the virtual bike, gives the lap the planner predicted."""
-    from motorace.strategy.strategies import make_plan
+    from motorace.strategy.strategies import PlanSettings, make_plan
 
-    plan = make_plan(bike.vehicle, assen, 'energy', energy_kwh=1.2)
+    plan = make_plan(bike.vehicle, assen, 'energy', PlanSettings(energy_kwh=1.2))
     live = LiveRide(
         bike, assen, RideSpec(laps=1, rider=Rider(pace=1.0, lap_sigma=0.0, local_sigma=0.0))
     )

@@ -13,8 +13,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from motorace import atomic
 from motorace.commands._args import CELL_TEMP_C, SOC, number
+from motorace.commands._figures import pyplot, save_figure
 
 NAME = 'battery'
 HELP = 'fit cell parameters from pulse tests, simulate a cycle, compare cell models'
@@ -204,11 +204,7 @@ def _compare(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _plot(path: str, sims: dict, data) -> None:
-    import matplotlib
-
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, (ax_v, ax_t) = plt.subplots(2, 1, sharex=True, figsize=(10, 7))
     ax_v.plot(data.time_s, data.voltage_v, 'k', lw=1.5, label='measured')
     ax_t.plot(data.time_s, data.temperature_c, 'k', lw=1.5, label='measured')
@@ -219,9 +215,7 @@ def _plot(path: str, sims: dict, data) -> None:
     ax_t.set_ylabel('cell temperature [°C]')
     ax_t.set_xlabel('time [s]')
     ax_v.legend(fontsize=7)
-    fig.tight_layout()
-    atomic.savefig(fig, path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)
 
 
 def _render_cmp(result: dict[str, Any]) -> str:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from motorace import atomic
 from motorace.commands._args import integer, number
+from motorace.commands._figures import pyplot, save_figure
 
 NAME = 'envelope'
 HELP = 'tyre/wheelie/stoppie performance envelope (g-g diagram) at a speed'
@@ -66,11 +66,7 @@ def _boundary(vehicle: Any, speed: float, points: int) -> tuple[float, list[dict
 
 
 def _plot(vehicle: Any, path: str) -> None:
-    import matplotlib
-
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 6.0))
     g = vehicle.chassis.gravity_mps2
     for speed in _PLOT_SPEEDS_MPS:
@@ -87,9 +83,7 @@ def _plot(vehicle: Any, path: str) -> None:
     ax.set_aspect('equal')
     ax.grid(True, lw=0.3)
     ax.legend()
-    fig.tight_layout()
-    atomic.savefig(fig, path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:

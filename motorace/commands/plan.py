@@ -7,8 +7,8 @@ import re
 from pathlib import Path
 from typing import Any
 
-from motorace import atomic
 from motorace.commands._args import CELL_TEMP_C, integer, number
+from motorace.commands._figures import pyplot, save_figure
 from motorace.commands.track import add_track_arguments, track_from_args
 from motorace.errors import UsageError
 
@@ -136,13 +136,10 @@ def plan_from_args(args: argparse.Namespace, vehicle: Any = None, track: Any = N
 
 
 def _plot(plan: Any, track: Any, path: str) -> None:
-    import matplotlib
-
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
     import numpy as np
 
     r, ref = plan.result, plan.reference
+    plt = pyplot()
     fig, axes = plt.subplots(4, 1, figsize=(12, 10), sharex=True)
     ax = axes[0]
     ax.plot(ref.s_m / 1e3, ref.v_mps * 3.6, lw=0.6, color='grey', label='full deployment')
@@ -184,9 +181,7 @@ def _plot(plan: Any, track: Any, path: str) -> None:
         f'(full deployment {ref.lap_time_s:.1f} s), {r.energy_kwh:.2f} kWh, '
         f'peak {r.max_cell_temp_c:.1f} °C'
     )
-    fig.tight_layout()
-    atomic.savefig(fig, path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:

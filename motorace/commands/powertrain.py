@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from motorace import atomic
 from motorace.commands._args import number
+from motorace.commands._figures import pyplot, save_figure
 
 NAME = 'powertrain'
 HELP = 'full-load torque and wheel power vs motor speed, field-weakening knee, efficiency map'
@@ -89,10 +89,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _plot(drive: Any, v_dc: float, t_c: float, curve: dict[str, Any], path: str) -> str:
-    import matplotlib
-
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
     import numpy as np
 
     rpm = np.linspace(1.0, drive.vehicle.motor.max_speed_rpm, _MAP_SPEEDS)
@@ -101,6 +97,7 @@ def _plot(drive: Any, v_dc: float, t_c: float, curve: dict[str, Any], path: str)
     rr = np.broadcast_to(rpm, (frac.size, rpm.size))
     tt = frac * env
     eff = drive.operating_point(rr.ravel(), tt.ravel(), v_dc, t_c).efficiency.reshape(rr.shape)
+    plt = pyplot()
     fig, (ax1, ax3) = plt.subplots(1, 2, figsize=(12, 4.5))
     ax1.plot(curve['rpm'], curve['torque_nm'], 'C0', label='torque')
     ax1.set_xlabel('motor speed [rpm]')
@@ -115,11 +112,7 @@ def _plot(drive: Any, v_dc: float, t_c: float, curve: dict[str, Any], path: str)
     fig.colorbar(cs, ax=ax3, label='motor + inverter efficiency')
     ax3.set_xlabel('motor speed [rpm]')
     ax3.set_ylabel('torque [N·m]')
-    fig.tight_layout()
-    try:
-        atomic.savefig(fig, path, dpi=110)
-    finally:
-        plt.close(fig)
+    save_figure(fig, path)
     return path
 
 

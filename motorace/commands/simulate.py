@@ -7,8 +7,8 @@ import csv
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from motorace import atomic
 from motorace.commands._args import CELL_TEMP_C, SOC, integer, number
+from motorace.commands._figures import pyplot, save_figure
 from motorace.commands.track import add_track_arguments, track_from_args
 
 if TYPE_CHECKING:
@@ -134,12 +134,9 @@ def _crossings(result: Any) -> list[tuple[float, str, str]]:
 
 
 def _plot(result: Any, track: Any, path: str) -> None:
-    import matplotlib
-
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
     import numpy as np
 
+    plt = pyplot()
     fig = plt.figure(figsize=(12, 9))
     grid = fig.add_gridspec(4, 2, width_ratios=[2, 1])
     s_km = result.s_m / 1e3
@@ -203,9 +200,7 @@ def _plot(result: Any, track: Any, path: str) -> None:
         f'{result.energy_kwh:.2f} kWh ({result.mode} mode){verdict}',
         color='k' if result.valid else 'C3',
     )
-    fig.tight_layout()
-    atomic.savefig(fig, path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:

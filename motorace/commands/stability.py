@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from motorace import atomic
 from motorace.commands._args import integer, number
+from motorace.commands._figures import pyplot, save_figure
 
 NAME = 'stability'
 HELP = 'linear stability modes (capsize, weave, wobble) of the Sharp 1971 model vs speed'
@@ -99,14 +99,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _plot(table, reference, args: argparse.Namespace, path: str) -> None:
-    import matplotlib
-
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
     import numpy as np
 
     from motorace.model.stability import MODE_NAMES
 
+    plt = pyplot()
     fig, (ax_locus, ax_re) = plt.subplots(1, 2, figsize=(11, 4.5))
     colours = dict(zip(MODE_NAMES, ('tab:blue', 'tab:orange', 'tab:green'), strict=True))
     for tab, style, label in ((table, '-', args.vehicle), (reference, ':', args.reference)):
@@ -123,11 +120,7 @@ def _plot(table, reference, args: argparse.Namespace, path: str) -> None:
     ax_re.axhline(0.0, color='k', lw=0.5)
     ax_re.set(xlabel='speed (m/s)', ylabel='Re λ (1/s)', title='damping vs speed')
     ax_re.legend(fontsize=7)
-    fig.tight_layout()
-    try:
-        atomic.savefig(fig, path, dpi=120)
-    finally:
-        plt.close(fig)
+    save_figure(fig, path, dpi=120)
 
 
 def render(result: dict[str, Any]) -> str:

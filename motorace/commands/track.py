@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from motorace import atomic
 from motorace.commands import render_default
 from motorace.commands._args import integer, number
+from motorace.commands._figures import pyplot, save_figure
 
 NAME = 'track'
 HELP = 'list courses and show a processed track (length, curvature, elevation, repairs)'
@@ -82,11 +82,7 @@ def _summary(track: Any) -> dict[str, Any]:
 
 
 def _plot(track: Any, path: str) -> None:
-    import matplotlib
-
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, (ax_map, ax_k, ax_z) = plt.subplots(
         3, 1, figsize=(8, 11), gridspec_kw={'height_ratios': [3, 1, 1]}
     )
@@ -99,9 +95,7 @@ def _plot(track: Any, path: str) -> None:
     ax_k.set(ylabel='curvature [1/m] (+ right)')
     ax_z.plot(s_km, track.elevation_m, lw=0.8)
     ax_z.set(xlabel='distance [km]', ylabel='elevation [m]')
-    fig.tight_layout()
-    atomic.savefig(fig, path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:

@@ -6,6 +6,7 @@ import argparse
 from typing import Any
 
 from motorace.commands import render_default
+from motorace.units import NS_PER_S
 
 NAME = 'log'
 HELP = 'import data-logger files into rosbag2 (MCAP/sqlite3) and describe bags'
@@ -77,9 +78,9 @@ def _info(args: argparse.Namespace) -> dict[str, Any]:
             'path': str(reader.path),
             'storage': reader.kind,
             'messages': sum(len(t) for t in times.values()),
-            'start_s': start / 1e9,
-            'end_s': end / 1e9,
-            'duration_s': (end - start) / 1e9,
+            'start_s': start / NS_PER_S,
+            'end_s': end / NS_PER_S,
+            'duration_s': (end - start) / NS_PER_S,
             'damage': reader.damage,
             'topics': topics,
         }

@@ -18,10 +18,9 @@ from motorace.dashboard.messages import TOPICS
 from motorace.dashboard.server import DashboardServer, ServerConfig, make_app
 from motorace.dashboard.state import DashboardConfig, DashboardState
 from motorace.errors import BagError, ConfigError
+from motorace.units import NS_PER_S
 
 __all__ = ['BagSession', 'build_state', 'start_server']
-
-_NS = 1e9
 
 
 def build_state(
@@ -99,7 +98,7 @@ class BagSession:
             )
         self._reader = reader
         self._start_ns = reader.start_ns
-        self.duration_s = (reader.end_ns - reader.start_ns) / _NS
+        self.duration_s = (reader.end_ns - reader.start_ns) / NS_PER_S
         self.topics = present
         self.fed = 0
         self._wall0 = time.monotonic()
@@ -122,7 +121,7 @@ class BagSession:
     def _feed(self) -> None:
         try:
             for raw, msg in self._reader.messages(self.topics):
-                t = (raw.log_time_ns - self._start_ns) / _NS
+                t = (raw.log_time_ns - self._start_ns) / NS_PER_S
                 if self.rate is not None:
                     delay = self._wall0 + t / self.rate - time.monotonic()
                     if delay > 0:

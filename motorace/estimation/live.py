@@ -43,6 +43,7 @@ from motorace.model.battery import Pack
 from motorace.model.sensors import SensorParams
 from motorace.model.track import Track
 from motorace.model.vehicle import Vehicle
+from motorace.units import NS_PER_S
 
 __all__ = [
     'BACKWARDS_S',
@@ -224,7 +225,7 @@ class TelemetryCore:
         self.yaw_rate = float(gyro_radps[2])
         filt = self.roll.filt
         out = {
-            't_ns': round(t_s * 1e9),
+            't_ns': round(t_s * NS_PER_S),
             'gyro_radps': gyro_radps,
             'accel_mps2': accel_mps2,
             'accel_std_mps2': accel_std,
@@ -425,7 +426,7 @@ class BatteryCore:
         current_a = g.pack_current_a.check(current_a)
         if not math.isnan(temperature_c):
             temperature_c = g.temperature_c.check(temperature_c)
-        if self.est is not None and t_ns < self.t_ns - BACKWARDS_S * 1e9:
+        if self.est is not None and t_ns < self.t_ns - BACKWARDS_S * NS_PER_S:
             self._reset('time went backwards')
         old_fault = None if self.est is None else STATE_BOX.fault(self.est.filt)
         if old_fault:

@@ -22,6 +22,7 @@ from motorace.config import build, load_yaml, param, resolve
 from motorace.errors import DataError
 from motorace.io import bags
 from motorace.topics import BATTERY_MEASURED, GPS_FIX, GPS_VEL, IMU_RAW, MOTOR_STATE
+from motorace.units import NS_PER_S
 
 __all__ = [
     'Column',
@@ -31,8 +32,6 @@ __all__ = [
     'load_logmap',
     'read_csv_log',
 ]
-
-_NS = 1_000_000_000
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -277,7 +276,7 @@ def read_csv_log(path: str | Path, logmap: LogMap) -> CsvImport:
         if t_s < 0:
             rejected['time_negative'] += 1
             continue
-        t = round(t_s * _NS)
+        t = round(t_s * NS_PER_S)
         times.append(t)
         out.extend(_row_messages(logmap.topics, row, t, rejected))
     if not times:
@@ -294,7 +293,7 @@ def read_csv_log(path: str | Path, logmap: LogMap) -> CsvImport:
         messages=tuple(out),
         kept=dict(sorted(Counter(topic for topic, _, _ in out).items())),
         rejected=dict(sorted(rejected.items())),
-        duration_s=(max(times) - min(times)) / _NS,
+        duration_s=(max(times) - min(times)) / NS_PER_S,
     )
 
 

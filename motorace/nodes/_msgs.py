@@ -41,6 +41,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from motorace.estimation.gates import RejectedError
 from motorace.estimation.live import OPTIONAL_NAN
 from motorace.frames import quaternion_rpy
+from motorace.units import NS_PER_S
 
 __all__ = [
     'LEVELS',
@@ -64,7 +65,6 @@ __all__ = [
     'time_msg',
 ]
 
-_NS = 1_000_000_000
 UNKNOWN_VAR = 1e6
 """Variance [rad²] reported for an angle that is not estimated (yaw of ``/imu/cog``)."""
 
@@ -80,13 +80,13 @@ _STRAIGHT = re.compile(r'^\s*(?P<name>[^:]+):(?P<start>[-+0-9.eE]+)-(?P<end>[-+0
 # ---- time ---------------------------------------------------------------------------------
 def stamp_ns(stamp: Time) -> int:
     """``builtin_interfaces/Time`` to integer nanoseconds."""
-    return int(stamp.sec) * _NS + int(stamp.nanosec)
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
 
 
 def time_msg(t_ns: int) -> Time:
     """Integer nanoseconds to ``builtin_interfaces/Time``."""
     t_ns = int(t_ns)
-    return Time(sec=t_ns // _NS, nanosec=t_ns % _NS)
+    return Time(sec=t_ns // NS_PER_S, nanosec=t_ns % NS_PER_S)
 
 
 def _finite(reason_name: str, *values: float) -> None:

@@ -42,6 +42,7 @@ from motorace.estimation.live import FaultLog
 from motorace.nodes._msgs import diagnostics_msg, labelled_in, nonfinite_field, stamp_ns
 from motorace.nodes.qos import publisher, subscription
 from motorace.topics import BATTERY_STATE, DIAGNOSTICS, LAP_PROGRESS
+from motorace.units import NS_PER_S
 
 __all__ = [
     'RESYNC_AFTER',
@@ -333,7 +334,7 @@ class RaceInputs:
         _LAPS.check(fields['lap'])
         if not math.isnan(fields.get('lap_time_s', math.nan)):
             _LAP_TIME.check(fields['lap_time_s'])
-        if self._health.accept(self.PROGRESS, round(fields['stamp_s'] * 1e9)):
+        if self._health.accept(self.PROGRESS, round(fields['stamp_s'] * NS_PER_S)):
             self.progress = fields
             if self.on_progress is not None:
                 self.on_progress()

@@ -21,7 +21,6 @@ import traceback
 from collections.abc import Sequence
 from pathlib import Path
 
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -29,9 +28,11 @@ from rosgraph_msgs.msg import Clock
 
 from motorace.errors import BagError, ConfigError
 from motorace.io.bags import BagReader
+from motorace.nodes._msgs import time_msg
 from motorace.nodes._runtime import declare, spin_node
 from motorace.nodes.qos import STATE, message_class, publisher, qos
 from motorace.topics import CLOCK, DIAGNOSTICS, by_path
+from motorace.units import NS_PER_S
 
 __all__ = ['BagPlayer', 'create_node', 'main']
 
@@ -40,10 +41,6 @@ def _endpoint(path: str) -> tuple[str, QoSProfile]:
     """Name (relative, but a global one) and QoS (the contract's, else STATE) for ``path``."""
     topic = by_path(path)
     return (topic.name, qos(topic)) if topic else (path.lstrip('/'), STATE)
-
-
-def _stamp(t_ns: int) -> Time:
-    return Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
 
 
 class BagPlayer(Node):
@@ -91,7 +88,7 @@ class BagPlayer(Node):
                 p.get_subscription_count() for p in self._pubs.values()
             ):
                 time.sleep(0.02)
-            start_ns = self._reader.start_ns + int(self._offset_s * 1e9)
+            start_ns = self._reader.start_ns + int(self._offset_s * NS_PER_S)
             while True:
                 self._play_once(start_ns)
                 if not self._loop or self.error or not self.context.ok():
@@ -114,11 +111,11 @@ class BagPlayer(Node):
                 return
             if raw.log_time_ns < start_ns:
                 continue
-            delay = wall0 + (raw.log_time_ns - start_ns) / 1e9 / self._rate - time.monotonic()
+            delay = wall0 + (raw.log_time_ns - start_ns) / NS_PER_S / self._rate - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
             if self._clock_on:
-                self._clock_pub.publish(Clock(clock=_stamp(raw.log_time_ns)))
+                self._clock_pub.publish(Clock(clock=time_msg(raw.log_time_ns)))
             self._pubs[raw.topic].publish(bytes(raw.data))
             self.played += 1
         if self._reader.damage:

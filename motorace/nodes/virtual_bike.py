@@ -52,20 +52,18 @@ from std_msgs.msg import Float64, Float64MultiArray
 
 from motorace.errors import ConfigError, DataError, MotoraceError
 from motorace.estimation.gates import InputGates
-from motorace.nodes._msgs import straights_in
+from motorace.nodes._msgs import straights_in, time_msg
 from motorace.nodes._runtime import declare, guarded, spin_node
 from motorace.nodes.qos import publisher, subscription
 from motorace.strategy.limits import read_limits
 from motorace.topics import CLOCK, DIAGNOSTICS, SYNTH, TORQUE_LIMIT, TORQUE_LIMITS
+from motorace.units import NS_PER_S
 
 __all__ = ['VirtualBike', 'create_node', 'main']
 
-_NS = 1_000_000_000
-
 
 def _stamp(t_s: float) -> Time:
-    ns = round(t_s * _NS)
-    return Time(sec=ns // _NS, nanosec=ns % _NS)
+    return time_msg(round(t_s * NS_PER_S))
 
 
 class VirtualBike(Node):

@@ -51,6 +51,7 @@ from motorace.topics import (
     SYNTH,
     type_map,
 )
+from motorace.units import NS_PER_S
 
 __all__ = [
     'TEMPERATURE',
@@ -62,7 +63,6 @@ __all__ = [
     'temperature_msg',
 ]
 
-_NS = 1_000_000_000
 TEMPERATURE = MOTOR_TEMPERATURE.msgtype
 TOPICS: dict[str, str] = type_map(SYNTH)
 """Topics the virtual bike publishes (:data:`motorace.topics.SYNTH`): topic -> type."""
@@ -107,7 +107,7 @@ def temperature_msg(stamp: int, *, temperature_c: float, variance: float, frame_
     return t[TEMPERATURE](
         header=t['std_msgs/msg/Header'](
             stamp=t['builtin_interfaces/msg/Time'](
-                sec=int(stamp // _NS), nanosec=int(stamp % _NS)
+                sec=int(stamp // NS_PER_S), nanosec=int(stamp % NS_PER_S)
             ),
             frame_id=frame_id,
         ),
@@ -124,7 +124,7 @@ def _times(t0: float, t1: float, rate_hz: float) -> Array:
 
 
 def _ns(t: Array) -> NDArray[np.int64]:
-    return np.round(np.asarray(t) * _NS).astype(np.int64)
+    return np.round(np.asarray(t) * NS_PER_S).astype(np.int64)
 
 
 Stream = tuple[NDArray[np.int64], list[bytes]]
@@ -210,7 +210,7 @@ class SensorSynth:
         return merge_streams(self.streams(truth, t0_s, t1_s))
 
     def _log_ns(self, stamp_ns: NDArray[np.int64]) -> NDArray[np.int64]:
-        return stamp_ns + round(self.noise.receive_delay_s * _NS)
+        return stamp_ns + round(self.noise.receive_delay_s * NS_PER_S)
 
     def _walk(self, bias: Array, n: int, dt: float, sigma: float) -> tuple[Array, Array]:
         """Bias at each of ``n`` samples (random walk σ √dt per step) and the bias after."""
@@ -354,8 +354,8 @@ class _Template:
         """Payloads with these stamps and field values (one row per message)."""
         n = stamps.size
         blob = np.tile(np.frombuffer(self.data, dtype=np.uint8), (n, 1))
-        blob[:, 4:8] = (stamps // _NS).astype('<i4').view(np.uint8).reshape(n, 4)
-        blob[:, 8:12] = (stamps % _NS).astype('<u4').view(np.uint8).reshape(n, 4)
+        blob[:, 4:8] = (stamps // NS_PER_S).astype('<i4').view(np.uint8).reshape(n, 4)
+        blob[:, 8:12] = (stamps % NS_PER_S).astype('<u4').view(np.uint8).reshape(n, 4)
         for name, value in values.items():
             offset, dtype, count = self.fields[name]
             raw = np.ascontiguousarray(np.asarray(value).reshape(n, count), dtype=dtype)

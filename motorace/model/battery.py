@@ -140,6 +140,8 @@ def resistance_map(coeffs: ArrayLike, t_cell_c: ArrayLike, ocv_v: ArrayLike) -> 
 
 
 _MAX_DECAY = 30.0
+_THERMAL_TOL_C = 1e-5  # Pack.simulate: relaxation converged (K)
+_THERMAL_ITER = 50  # ... or an error after this many rounds
 
 
 def ltv_filter(a: ArrayLike, u: ArrayLike, x0: float) -> NDArray[np.float64]:
@@ -464,8 +466,6 @@ class Pack:
         speed_mps: ArrayLike = 0.0,
         current_ms_a2: ArrayLike | None = None,
         t_cell_guess_c: ArrayLike | None = None,
-        tol_c: float = 1e-5,
-        max_iter: int = 50,
     ) -> SimResult:
         """Simulate a current profile; the same discrete solution as repeated :meth:`step`.
 
@@ -485,10 +485,11 @@ class Pack:
             ``R0 (⟨i²⟩ − i²)`` of ohmic heat per cell (5.23). Default: no ripple.
         t_cell_guess_c
             Cell temperature per sample to start the thermal relaxation from (e.g. the
-            ``t_cell_c`` of a simulation of a nearly equal current); the same solution to
-            ``tol_c`` in fewer iterations. Default: the start temperature throughout.
-        tol_c, max_iter
-            Convergence of the thermal waveform relaxation.
+            ``t_cell_c`` of a simulation of a nearly equal current); the same solution in
+            fewer iterations. Default: the start temperature throughout.
+
+        The thermal waveform relaxation stops when no cell temperature changes by more than
+        1e-5 K; ModelError if it needs more than 50 rounds.
         """
         current = np.asarray(current_a, dtype=float)
         n = current.size
@@ -516,7 +517,7 @@ class Pack:
             guess = np.asarray(t_cell_guess_c, dtype=float)
             if guess.shape == (n,) and np.all(np.isfinite(guess)):
                 temp[1:] = np.append(guess[1:], guess[-1])
-        for iteration in range(1, max_iter + 1):  # noqa: B007 (reported)
+        for iteration in range(1, _THERMAL_ITER + 1):  # noqa: B007 (reported)
             r0, r1, tau1, r2, tau2 = self.parameters(temp[:-1], ocv)
             a1, a2 = np.exp(-dt / tau1), np.exp(-dt / tau2)
             i_rc1 = ltv_filter(a1, (1 - a1) * i, state0.i_rc[0])
@@ -529,11 +530,11 @@ class Pack:
             new_temp = ltv_filter(a_t, u_t, state0.t_cell_c)
             change = float(np.max(np.abs(new_temp - temp)))
             temp = new_temp
-            if change < tol_c:
+            if change < _THERMAL_TOL_C:
                 break
         else:
             raise ModelError(
-                f'thermal coupling did not converge in {max_iter} iterations ({change:.3g} K)'
+                f'thermal coupling did not converge in {_THERMAL_ITER} iterations ({change:.3g} K)'
             )
         final = PackState(
             soc=float(soc[-1]),

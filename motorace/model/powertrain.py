@@ -103,6 +103,17 @@ class PowertrainPoint:
         return motoring + generating
 
 
+@dataclass(frozen=True, eq=False)
+class _Conditions:
+    """Where the full solver works (broadcast arrays): shaft speed, DC link, winding."""
+
+    omega: np.ndarray  # motor shaft speed (rad/s)
+    v_dc: np.ndarray  # DC-link voltage (V)
+    v_lim: np.ndarray  # phase voltage limit of that link (peak V)
+    r_s: np.ndarray  # stator resistance at the winding temperature (Ω)
+    t_w: np.ndarray  # winding temperature (°C)
+
+
 def _f(x: ArrayLike) -> np.ndarray:
     return np.asarray(x, dtype=float)
 
@@ -166,7 +177,9 @@ class DriveMap:
         return np.where(rpm >= m.max_speed_rpm, 0.0, t)
 
     # ---- the full solver --------------------------------------------------------------
-    def _conditions(self, omega, v_dc, t_winding_c):
+    def _conditions(
+        self, omega: ArrayLike, v_dc: ArrayLike | None, t_winding_c: ArrayLike
+    ) -> _Conditions:
         v_dc = self.v_dc_nominal_v if v_dc is None else v_dc
         v_dc = _f(v_dc)
         if np.any(v_dc <= 0.0) or np.any(v_dc > self.vehicle.inverter.max_dc_voltage_v):
@@ -175,16 +188,23 @@ class DriveMap:
             )
         motor = self.vehicle.motor
         omega, v_dc, t_w = np.broadcast_arrays(_f(omega), v_dc, _f(t_winding_c))
-        return omega, v_dc, voltage_limit_v(motor, v_dc), stator_resistance_ohm(motor, t_w), t_w
+        return _Conditions(
+            omega=omega,
+            v_dc=v_dc,
+            v_lim=voltage_limit_v(motor, v_dc),
+            r_s=stator_resistance_ohm(motor, t_w),
+            t_w=t_w,
+        )
 
-    def _point(self, omega, vec: CurrentVector, v_dc, t_w, region, saturated) -> PowertrainPoint:
+    def _point(self, at: _Conditions, vec: CurrentVector, region, saturated) -> PowertrainPoint:
         veh = self.vehicle
         motor = veh.motor
+        omega, v_dc = at.omega, at.v_dc
         omega_e = omega * motor.pole_pairs
         i_s = vec.i_s_a
         l_d, l_q = inductances_h(motor, i_s)
         t_mech = losses.mechanical_torque_loss_nm(motor, veh.driveline, omega, vec.torque_nm)
-        p_cu = losses.copper_loss_w(motor, i_s, t_w)
+        p_cu = losses.copper_loss_w(motor, i_s, at.t_w)
         p_fe = losses.iron_loss_w(motor, omega_e, vec.i_q_a)
         p_inv = losses.inverter_loss_w(
             veh.inverter, i_s, vec.v_s_v, vec.power_factor, v_dc, 0.5 * (l_d + l_q)
@@ -196,7 +216,7 @@ class DriveMap:
             i_d_a=vec.i_d_a,
             i_q_a=vec.i_q_a,
             v_s_v=vec.v_s_v,
-            v_lim_v=voltage_limit_v(motor, v_dc),
+            v_lim_v=at.v_lim,
             region=region,
             saturated=saturated,
             copper_loss_w=p_cu,
@@ -210,7 +230,8 @@ class DriveMap:
         motor = self.vehicle.motor
         inv = self.vehicle.inverter
         omega, torque = np.broadcast_arrays(_f(omega), _f(torque))
-        omega, v_dc, v_lim, r_s, t_w = self._conditions(omega, v_dc, t_winding_c)
+        at = self._conditions(omega, v_dc, t_winding_c)
+        omega, v_lim, r_s = at.omega, at.v_lim, at.r_s
         torque = np.broadcast_to(torque, omega.shape)
         sign = np.where(torque < 0.0, -1.0, 1.0)
         omega_e = omega * motor.pole_pairs
@@ -225,14 +246,14 @@ class DriveMap:
             lambda i: sign * vector(i).torque_nm >= target, np.zeros_like(i_env), i_env
         )
         vec = vector(i_op)
-        point = self._point(omega, vec, v_dc, t_w, _MTPA, False)
+        point = self._point(at, vec, _MTPA, False)
         if dc_limit:
-            p_lim = np.minimum(inv.dc_power_limit_w, inv.dc_current_limit_a * v_dc)
+            p_lim = np.minimum(inv.dc_power_limit_w, inv.dc_current_limit_a * at.v_dc)
             over = np.abs(point.dc_power_w) > p_lim
             if np.any(over):
 
                 def too_much(i):
-                    p = self._point(omega, vector(i), v_dc, t_w, _MTPA, False).dc_power_w
+                    p = self._point(at, vector(i), _MTPA, False).dc_power_w
                     return np.abs(p) > p_lim
 
                 i_dc, _ = bisect_current(too_much, np.zeros_like(i_op), i_op)
@@ -248,7 +269,7 @@ class DriveMap:
         at_envelope = np.isclose(i_op, i_env, rtol=1e-6, atol=1e-6)
         mtpv = at_envelope & saturated & (i_env < motor.current_limit_a * (1.0 - 1e-9))
         region = np.where(mtpv, _MTPV, np.where(vec.voltage_limited, _FW, _MTPA))
-        return self._point(omega, vec, v_dc, t_w, region, saturated)
+        return self._point(at, vec, region, saturated)
 
     def operating_point(
         self,

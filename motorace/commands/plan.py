@@ -7,8 +7,8 @@ import re
 from pathlib import Path
 from typing import Any
 
-from motorace import atomic
 from motorace.commands._args import CELL_TEMP_C, integer, number
+from motorace.commands._figures import pyplot, save_figure
 from motorace.commands.track import add_track_arguments, track_from_args
 from motorace.errors import UsageError
 
@@ -120,26 +120,26 @@ def plan_from_args(args: argparse.Namespace, vehicle: Any = None, track: Any = N
         vehicle if vehicle is not None else vehicle_from_args(args),
         track if track is not None else track_from_args(args),
         args.strategy,
-        track_key=Path(args.track).stem,
-        energy_kwh=args.energy_kwh,
-        max_cell_temp_c=args.max_cell_temp_c,
-        power_limit_w=power,
-        initial_soc=args.soc,
-        initial_cell_temp_c=args.cell_temp,
-        workers=args.workers,
-        mode='full' if args.full else 'fast',
-        settings=PlanSettings(samples=args.samples, max_apex_speed_mps=args.max_apex_speed),
+        PlanSettings(
+            track_key=Path(args.track).stem,
+            energy_kwh=args.energy_kwh,
+            max_cell_temp_c=args.max_cell_temp_c,
+            power_limit_w=power,
+            initial_soc=args.soc,
+            initial_cell_temp_c=args.cell_temp,
+            workers=args.workers,
+            mode='full' if args.full else 'fast',
+            samples=args.samples,
+            max_apex_speed_mps=args.max_apex_speed,
+        ),
     )
 
 
 def _plot(plan: Any, track: Any, path: str) -> None:
-    import matplotlib
-
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
     import numpy as np
 
     r, ref = plan.result, plan.reference
+    plt = pyplot()
     fig, axes = plt.subplots(4, 1, figsize=(12, 10), sharex=True)
     ax = axes[0]
     ax.plot(ref.s_m / 1e3, ref.v_mps * 3.6, lw=0.6, color='grey', label='full deployment')
@@ -181,9 +181,7 @@ def _plot(plan: Any, track: Any, path: str) -> None:
         f'(full deployment {ref.lap_time_s:.1f} s), {r.energy_kwh:.2f} kWh, '
         f'peak {r.max_cell_temp_c:.1f} °C'
     )
-    fig.tight_layout()
-    atomic.savefig(fig, path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:

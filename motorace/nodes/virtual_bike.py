@@ -52,20 +52,18 @@ from std_msgs.msg import Float64, Float64MultiArray
 
 from motorace.errors import ConfigError, DataError, MotoraceError
 from motorace.estimation.gates import InputGates
-from motorace.nodes._msgs import straights_in
+from motorace.nodes._msgs import straights_in, time_msg
 from motorace.nodes._runtime import declare, guarded, spin_node
 from motorace.nodes.qos import publisher, subscription
 from motorace.strategy.limits import read_limits
 from motorace.topics import CLOCK, DIAGNOSTICS, SYNTH, TORQUE_LIMIT, TORQUE_LIMITS
+from motorace.units import NS_PER_S
 
 __all__ = ['VirtualBike', 'create_node', 'main']
 
-_NS = 1_000_000_000
-
 
 def _stamp(t_s: float) -> Time:
-    ns = round(t_s * _NS)
-    return Time(sec=ns // _NS, nanosec=ns % _NS)
+    return time_msg(round(t_s * NS_PER_S))
 
 
 class VirtualBike(Node):
@@ -79,6 +77,7 @@ class VirtualBike(Node):
         from motorace.model.sensors import load_sensors
         from motorace.synth.live import LiveRide
         from motorace.synth.sensors import SensorNoise
+        from motorace.synth.session import RideSpec
 
         vehicle = declare(self, 'vehicle', 'tt2018', 'vehicle name or YAML path')
         track = declare(self, 'track', 'isle_of_man_tt', 'track name or file')
@@ -124,13 +123,11 @@ class VirtualBike(Node):
         base = load_vehicle(vehicle)
         self._gates = InputGates.from_vehicle(base)
         bike = apply_effects(base, parse_effects(e for e in effects if e), sensors=params)
+        start = bike.pack().initial_state(soc=soc, t_cell_c=temp)
         self.ride = LiveRide(
             bike,
             load_track(track),
-            laps=laps,
-            seed=seed,
-            initial_soc=soc,
-            initial_cell_temp_c=temp,
+            RideSpec(laps=laps, seed=seed, initial_state=start),
             noise=SensorNoise(battery_rate_hz=bms_hz, motor_rate_hz=bms_hz),
         )
         self._pubs = {topic.path: publisher(self, topic) for topic in SYNTH}

@@ -20,6 +20,7 @@ from motorace.topics import (
     MOTOR_STATE,
     type_map,
 )
+from motorace.units import NS_PER_S
 
 __all__ = [
     'BATTERY',
@@ -53,8 +54,6 @@ FLOAT64 = 'std_msgs/msg/Float64'
 INPUT_TOPICS: dict[str, str] = type_map(INPUTS)
 """The node suite's inputs as bags record them (:data:`motorace.topics.INPUTS`): topic ->
 message type."""
-
-NS_PER_S = 1_000_000_000
 
 
 @cache

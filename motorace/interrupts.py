@@ -1,4 +1,4 @@
-"""Ctrl-C with forked workers: the parent handles the interrupt, the workers stay quiet.
+"""Ctrl-C with forked workers and DDS threads: only the main process's main thread sees it.
 
 A terminal's Ctrl-C reaches every process of the group, forked workers included; a worker
 that gets it before it has set its handler prints a ``KeyboardInterrupt`` traceback.
@@ -17,7 +17,7 @@ import signal
 import sys
 from collections.abc import Iterator
 
-__all__ = ['forking', 'worker_start']
+__all__ = ['forking', 'held', 'worker_start']
 
 _PR_SET_PDEATHSIG = 1
 #: The process that last entered :func:`forking` (in a forked worker: its parent).
@@ -25,15 +25,28 @@ _FORKER_PID: int | None = None
 
 
 @contextlib.contextmanager
-def forking() -> Iterator[None]:
-    """Fork workers inside this block: SIGINT is held back until it ends."""
-    global _FORKER_PID
-    _FORKER_PID = os.getpid()  # a forked worker inherits it: its parent's pid
+def held() -> Iterator[None]:
+    """SIGINT held back in this thread until the block ends (then delivered, if it came).
+
+    Threads started inside keep it blocked for good, so it only ever reaches the main
+    thread. Around the start of DDS (``rclpy.init``, the first node, its executor's thread):
+    a Ctrl-C that interrupts Fast DDS while it creates a participant can leave the node's
+    creation blocked for ever (seen under load: ``rehearse`` hung in ``Node.__init__``).
+    """
     old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+@contextlib.contextmanager
+def forking() -> Iterator[None]:
+    """Fork workers inside this block: SIGINT is held back until it ends."""
+    global _FORKER_PID
+    _FORKER_PID = os.getpid()  # a forked worker inherits it: its parent's pid
+    with held():
+        yield
 
 
 def worker_start(exit_code: int | None = None) -> None:

@@ -2,8 +2,9 @@
 
 Every test run gets its own ROS_DOMAIN_ID (from the pid) and localhost-only discovery,
 so concurrent runs on one machine do not see each other's traffic, and its own
-XDG_STATE_HOME (``motorace run`` persists the plan there). Set before any rclpy import so
-subprocesses inherit them too.
+XDG_STATE_HOME (``motorace run`` persists the plan there), and motorace's DDS transport
+(:data:`motorace.nodes.DDS_TRANSPORT_ENV`, set on import) for the test's own participants.
+Set before any rclpy import so subprocesses inherit them too.
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ import atexit
 import os
 import shutil
 import tempfile
+
+import motorace.nodes  # noqa: F401  (its DDS transport: before any participant)
 
 os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 120))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'

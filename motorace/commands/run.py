@@ -40,6 +40,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from motorace import interrupts
 from motorace.nodes import PIPELINE
 
 NAME = 'run'
@@ -306,18 +307,20 @@ def _run_single(args: argparse.Namespace, setup: Setup) -> dict[str, Any]:
     ros = _ros_args(args, setup)
     if args.bag:
         ros += _player_args(args)
-    rclpy.init(args=['motorace', *ros])
-    executor = MultiThreadedExecutor()
+    executor = None
     created = []
     started = []
     reason = 'every node exited'
     try:
         names = [*setup.nodes, 'bag_player'] if args.bag else list(setup.nodes)
-        for name in names:
-            node = importlib.import_module(f'motorace.nodes.{name}').create_node()
-            created.append(node)
-            started.append(node.get_name())
-            executor.add_node(node)
+        with interrupts.held():  # Ctrl-C once DDS is up (its threads never see it)
+            rclpy.init(args=['motorace', *ros])
+            executor = MultiThreadedExecutor()
+            for name in names:
+                node = importlib.import_module(f'motorace.nodes.{name}').create_node()
+                created.append(node)
+                started.append(node.get_name())
+                executor.add_node(node)
         _note(f'started {", ".join(started)} in one process ({os.getpid()})')
         end = time.monotonic() + args.duration if args.duration else float('inf')
         while rclpy.ok() and time.monotonic() < end:
@@ -331,7 +334,8 @@ def _run_single(args: argparse.Namespace, setup: Setup) -> dict[str, Any]:
         reason = 'SIGINT'
         _note('SIGINT: stopping')
     finally:
-        executor.shutdown()
+        if executor is not None:
+            executor.shutdown()
         for node in created:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -9,11 +9,13 @@ block, Ctrl-C included, discards it). Stop the processes being recorded inside t
 
 from __future__ import annotations
 
+import contextlib
 import threading
 from collections.abc import Iterator, Mapping
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
+
+from motorace import interrupts
 
 __all__ = ['recording']
 
@@ -62,7 +64,7 @@ def _stop(executor: Any, recorder: Any) -> None:
     recorder.destroy_node()
 
 
-@contextmanager
+@contextlib.contextmanager
 def recording(
     path: str | Path, topics: Mapping[str, str], *, name: str, overwrite: bool = False
 ) -> Iterator[Any]:
@@ -78,20 +80,24 @@ def recording(
 
     # no rclpy signal handlers: Ctrl-C is a KeyboardInterrupt here, the context stays valid
     # for the spinning thread until the block below shuts it down in order
-    rclpy.init(args=[f'motorace-{name}'], signal_handler_options=SignalHandlerOptions.NO)
+    writer = recorder = executor = None
     try:
-        writer = BagWriter(path, overwrite=overwrite)
-        recorder = _recorder(writer, topics, name)
-        executor = SingleThreadedExecutor()
-        executor.add_node(recorder)
-        threading.Thread(target=executor.spin, daemon=True).start()
-        try:
-            yield recorder
-        except BaseException:  # interrupted or failed: no bag under the name (atomic)
+        with interrupts.held():  # Ctrl-C once DDS is up (its threads never see it)
+            rclpy.init(args=[f'motorace-{name}'], signal_handler_options=SignalHandlerOptions.NO)
+            writer = BagWriter(path, overwrite=overwrite)
+            recorder = _recorder(writer, topics, name)
+            executor = SingleThreadedExecutor()
+            executor.add_node(recorder)
+            threading.Thread(target=executor.spin, daemon=True).start()
+        yield recorder
+    except BaseException:  # interrupted or failed: no bag under the name (atomic)
+        if executor is not None:
             _stop(executor, recorder)
-            with recorder.lock:
+        if writer is not None:
+            with recorder.lock if recorder is not None else contextlib.nullcontext():
                 writer.abort()
-            raise
+        raise
+    else:
         _stop(executor, recorder)
         with recorder.lock:
             writer.close()

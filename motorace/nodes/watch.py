@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 import time
 
+from motorace import interrupts
+
 __all__ = ['DiagnosticsWatch']
 
 
@@ -33,11 +35,12 @@ class DiagnosticsWatch:
             self._levels = {v: k for k, v in LEVELS.items()}
 
             self._context = Context()
-            rclpy.init(context=self._context, signal_handler_options=SignalHandlerOptions.NO)
-            self._node = Node(name, context=self._context)
-            subscription(self._node, DIAGNOSTICS, self._on)
-            self._executor = SingleThreadedExecutor(context=self._context)
-            self._executor.add_node(self._node)
+            with interrupts.held():  # Ctrl-C once DDS is up (its threads never see it)
+                rclpy.init(context=self._context, signal_handler_options=SignalHandlerOptions.NO)
+                self._node = Node(name, context=self._context)
+                subscription(self._node, DIAGNOSTICS, self._on)
+                self._executor = SingleThreadedExecutor(context=self._context)
+                self._executor.add_node(self._node)
         except Exception:  # no ROS here: the status lines show the processes only
             self._executor = None
 

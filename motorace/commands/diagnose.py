@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         return fit_emoto_vehicle(args.log, args.fit_vehicle, fit_fraction=args.fit_fraction)
 
     from motorace.diagnosis.causes import CATALOGUE
-    from motorace.diagnosis.select import diagnose
+    from motorace.diagnosis.select import DiagnoseOptions, diagnose
     from motorace.io.params import load_vehicle
 
     vehicle = load_vehicle(args.vehicle)
@@ -84,17 +84,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         bad = [n for n in names if n not in known]
         if bad:
             raise UsageError(f'--causes: unknown {", ".join(bad)} (known: {", ".join(known)})')
-        causes = [known[n] for n in names]
+        causes = tuple(known[n] for n in names)
     log = load_log(args.log, dt_s=args.dt)
     track = None
     if args.track:
         from motorace.io.tracks import load_track
 
         track = load_track(args.track)
-    result = diagnose(
-        vehicle,
-        log,
-        track=track,
+    options = DiagnoseOptions(
         fit_fraction=args.fit_fraction,
         split=args.split,
         block_s=args.block,
@@ -102,6 +99,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         min_gain_pct=args.min_gain,
         resolve_gain_pct=args.resolve_gain,
     )
+    result = diagnose(vehicle, log, track=track, options=options)
     out = {'log': str(args.log), 'vehicle': vehicle.name, 'damage': log.damage}
     out |= result.as_dict()
     if args.track:

@@ -4,10 +4,20 @@ Names, units, nominal values and prior ranges are those of the hidden-effect cat
 ``motorace synth --effect`` (:data:`motorace.model.effects.EFFECTS`, imported, not copied):
 a parameter is what the real bike has, in the unit given. Each cause names the
 channel groups of :mod:`motorace.diagnosis.channels` whose forward model it changes, the
-channel its gain is measured on, and how to write it into a vehicle file
-(:meth:`Cause.extend`). Adding one: subclass :class:`Cause`, give its fields, override
-``extend`` if it maps to vehicle parameters, read ``effects[name]`` in the forward model, and
-add its gain channel and groups to ``_CHANNEL_OF``.
+channels it **touches** (whose prediction it may move; every other channel's prediction it
+leaves exactly as it is), the channel its gain is measured on, its kind (``physical`` or
+``sensor``: a mis-calibrated logged channel) and how to write it into a vehicle file
+(:meth:`Cause.extend`). Physics that differ in what they change are separate causes: cell
+resistance (``battery_resistance``: voltage and cell heat) against a resistance outside the
+cells (``series_resistance_ohm``: voltage only).
+
+Sensor causes that no log can see are left out: a thermistor offset (the air is at the
+start temperature, so the whole thermal chain moves with it), a pack-voltage offset (the
+fitted start SOC takes it up).
+
+Adding one: subclass :class:`Cause`, give its fields, override ``extend`` if it maps to
+vehicle parameters, read ``effects[name]`` in the forward model, and add its gain channel,
+groups and touched channels to ``_CHANNEL_OF``.
 """
 
 from __future__ import annotations
@@ -19,7 +29,7 @@ from motorace.diagnosis.channels import CHANNELS, scaled_grip
 from motorace.model.effects import EFFECTS
 from motorace.model.vehicle import Vehicle
 
-__all__ = ['CATALOGUE', 'Cause', 'by_name', 'nominal_effects']
+__all__ = ['CATALOGUE', 'Cause', 'by_name', 'invisible_effects', 'nominal_effects']
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -39,6 +49,10 @@ class Cause:
         The channel the cause's gain is measured on.
     groups
         Channel groups whose predictions depend on the parameter.
+    touches
+        Channels whose predictions depend on it (the others never move with it).
+    kind
+        ``'physical'`` or ``'sensor'``.
     resolution
         Smallest departure from nominal the forward model can tell from its own
         approximations; a fit closer to nominal is never significant.
@@ -52,6 +66,8 @@ class Cause:
     high: float
     channel: str
     groups: tuple[str, ...]
+    touches: tuple[str, ...]
+    kind: str = 'physical'
     resolution: float = 0.0
 
     def nominal_value(self, vehicle: Vehicle) -> float:
@@ -81,12 +97,21 @@ class _Hysteresis(Cause):
 @dataclass(frozen=True, kw_only=True)
 class _Resistance(Cause):
     def extend(self, vehicle: Vehicle, value: float) -> Vehicle:
-        from motorace.diagnosis.channels import scaled_battery
+        from motorace.diagnosis.battery import scaled_battery
         from motorace.model.battery import Pack
 
         m1 = vehicle.battery.hysteresis_m1_v
         pack = scaled_battery(Pack.from_vehicle(vehicle), value, m1, 1.0)
         return dataclasses.replace(vehicle, battery=pack.params)
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Series(Cause):
+    def extend(self, vehicle: Vehicle, value: float) -> Vehicle:
+        battery = dataclasses.replace(
+            vehicle.battery, r_dc_ohm=vehicle.battery.r_dc_ohm + float(value)
+        )
+        return dataclasses.replace(vehicle, battery=battery)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -131,25 +156,52 @@ _RESOLUTION = {
     'battery_entropic_heat': 0.15,
 }
 
-_CHANNEL_OF = {
-    'tyre_grip': ('apex_lateral', ('grip',), _Grip),
-    'aero_drag': ('acceleration', ('longitudinal',), _Drag),
-    'headwind_mps': ('acceleration', ('longitudinal',), Cause),
-    'battery_resistance': ('pack_voltage', ('battery',), _Resistance),
-    'battery_hysteresis': ('pack_voltage', ('battery',), _Hysteresis),
-    'battery_entropic_heat': ('cell_temperature', ('battery',), Cause),
-    'motor_derate_c': ('motor_torque', ('torque',), Cause),
-    'rolling_radius': ('motor_speed', ('speed', 'longitudinal', 'imu', 'grip'), _Radius),
-    'road_gradient': ('acceleration', ('longitudinal',), Cause),
-    'imu_lever_arm_m': ('lateral_acceleration', ('imu',), Cause),
-    'gps_latency_s': ('motor_speed', ('speed',), Cause),
+_V, _T = 'pack_voltage', 'cell_temperature'
+_SPEED_CHANNELS = ('motor_speed', 'acceleration', 'lateral_acceleration', 'apex_lateral')
+_CHANNEL_OF: dict[str, tuple[str, tuple[str, ...], tuple[str, ...], type[Cause]]] = {
+    # name: (gain channel, groups, touched channels, class)
+    'tyre_grip': ('apex_lateral', ('grip',), ('apex_lateral',), _Grip),
+    'aero_drag': ('acceleration', ('longitudinal',), ('acceleration',), _Drag),
+    'headwind_mps': ('acceleration', ('longitudinal',), ('acceleration',), Cause),
+    'battery_resistance': (_V, ('battery',), (_V, _T), _Resistance),
+    'series_resistance_ohm': (_V, ('battery',), (_V,), _Series),
+    'battery_hysteresis': (_V, ('battery',), (_V,), _Hysteresis),
+    'battery_entropic_heat': (_T, ('battery',), (_T,), Cause),
+    'motor_derate_c': ('motor_torque', ('torque',), ('motor_torque',), Cause),
+    'rolling_radius': (
+        'motor_speed',
+        ('speed', 'longitudinal', 'imu', 'grip'),
+        _SPEED_CHANNELS,
+        _Radius,
+    ),
+    'road_gradient': ('acceleration', ('longitudinal',), ('acceleration',), Cause),
+    'imu_lever_arm_m': ('lateral_acceleration', ('imu',), ('lateral_acceleration',), Cause),
+    'gps_latency_s': ('motor_speed', ('speed',), ('motor_speed',), Cause),
+    'current_offset_a': (_V, ('battery',), (_V, _T), Cause),
+    'current_gain': (_V, ('battery',), (_V, _T), Cause),
+    'voltage_gain': (_V, ('battery',), (_V,), Cause),
+    'torque_gain': (
+        'motor_torque',
+        ('longitudinal', 'torque'),
+        ('acceleration', 'motor_torque'),
+        Cause,
+    ),
+    'motor_speed_gain': (
+        'motor_speed',
+        ('speed', 'longitudinal', 'imu', 'grip'),
+        _SPEED_CHANNELS,
+        Cause,
+    ),
+    'gps_speed_gain': ('motor_speed', ('speed',), ('motor_speed',), Cause),
+    'imu_ay_gain': ('lateral_acceleration', ('imu',), ('lateral_acceleration',), Cause),
 }
+_INVISIBLE = ('temperature_offset_c', 'voltage_offset_v')  # see the module doc
 
 
 def _catalogue() -> tuple[Cause, ...]:
     """One cause per hidden effect of ``motorace synth``, with its name, unit and range."""
     out = []
-    for name, (channel, groups, cls) in _CHANNEL_OF.items():
+    for name, (channel, groups, touches, cls) in _CHANNEL_OF.items():
         e = EFFECTS[name]
         out.append(
             cls(
@@ -161,6 +213,8 @@ def _catalogue() -> tuple[Cause, ...]:
                 high=e.high,
                 channel=channel,
                 groups=groups,
+                touches=touches,
+                kind=e.kind,
                 resolution=_RESOLUTION.get(name, 0.0),
             )
         )
@@ -168,7 +222,7 @@ def _catalogue() -> tuple[Cause, ...]:
 
 
 CATALOGUE: tuple[Cause, ...] = _catalogue()
-"""Every candidate cause, in the order of the issue's list."""
+"""Every candidate cause: the effect catalogue but for the sensor effects no log can see."""
 
 
 def by_name(name: str) -> Cause:
@@ -182,3 +236,8 @@ def by_name(name: str) -> Cause:
 def nominal_effects(vehicle: Vehicle) -> dict[str, float]:
     """Every cause at its nominal value: the parameters of the nominal model."""
     return {c.name: c.nominal_value(vehicle) for c in CATALOGUE}
+
+
+def invisible_effects() -> tuple[str, ...]:
+    """Effects of the synth catalogue with no cause: no log can tell them (module doc)."""
+    return _INVISIBLE

@@ -33,7 +33,8 @@ in groups that share one computation (:data:`GROUPS`):
     motor parameters at the logged dq currents and speed (logs with controller signals).
 ``torque``
     ``motor_torque``: in every 10 s window the sample nearest the torque ceiling (demand map
-    and voltage limit at the nominal voltage) against that ceiling capped by the winding
+    and voltage limit at the nominal voltage; kept above 80 % of it, so a torque sensor
+    reading 15 % low still shows) against that ceiling capped by the winding
     derate of :class:`~motorace.model.effects.MotorThermal` (a rider asks for full torque at
     least once in 10 s of racing); the winding temperature is logged.
 
@@ -54,8 +55,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.signal import savgol_filter
 
+from motorace.diagnosis.battery import battery_predictions, scaled_battery
 from motorace.diagnosis.log import DiagLog
-from motorace.errors import DataError
 from motorace.model.battery import Pack
 from motorace.model.chassis import effective_mass, normal_loads
 from motorace.model.effects import EFFECTS, MotorThermal
@@ -79,7 +80,7 @@ Array = NDArray[np.float64]
 Effects = Mapping[str, float]
 _GRIPS = np.linspace(0.5, 1.3, 9)
 _TORQUE_WINDOW_S = 10.0
-_T0_WINDOW_S = 10.0  # the initial temperature is a nuisance: matched over the first 10 s
+_FULL_TORQUE = 0.8  # a window's best sample above this share of the ceiling: full demand
 _LONG_WINDOW_S = 1.5  # smoothing of the road acceleration, measured and predicted
 _ERODE_S = 1.0  # driven spans lose this much at each end: the filter reaches over it
 
@@ -224,29 +225,6 @@ def _smooth(x: Array, dt: float, window_s: float) -> Array:
     return np.where(ok, savgol_filter(filled, n, 2, mode='nearest'), np.nan)
 
 
-def scaled_battery(pack: Pack, resistance: float, hysteresis_m1_v: float, entropic: float) -> Pack:
-    """The pack with R0, R1 (and the 0RC resistance) scaled, M1 set and dOCV/dT scaled."""
-
-    def scale(coeffs: tuple[float, ...]) -> tuple[float, ...]:
-        c = list(coeffs)  # (5.26) is linear in a1, a3, a4 together
-        for k in (0, 2, 3):
-            c[k] *= resistance
-        return tuple(c)
-
-    p = pack.params
-    params = dataclasses.replace(
-        p,
-        r0_coeffs=scale(p.r0_coeffs),
-        r1_coeffs=scale(p.r1_coeffs),
-        r_fixed_ohm=p.r_fixed_ohm * resistance,
-        hysteresis_m1_v=hysteresis_m1_v,
-    )
-    table = dataclasses.replace(
-        pack.table, docv_dt_vpk=tuple(entropic * v for v in pack.table.docv_dt_vpk)
-    )
-    return dataclasses.replace(pack, params=params, table=table)
-
-
 def scaled_grip(vehicle: Vehicle, grip: float) -> Vehicle:
     """The vehicle with both tyres' lateral friction λμy scaled by ``grip``."""
     t = vehicle.tyres
@@ -265,12 +243,63 @@ class Context:
         The nominal vehicle.
     log
         The measured log.
+    track
+        The course ridden (gradient, wind bearing, lap position), or None.
+    fit
+        Samples the start states a log leaves unknown are fitted on (the fit part of the
+        split; default: all).
     """
 
-    def __init__(self, vehicle: Vehicle, log: DiagLog, track: Track | None = None) -> None:
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        log: DiagLog,
+        track: Track | None = None,
+        fit: NDArray[np.bool_] | None = None,
+    ) -> None:
         self.vehicle = vehicle
         self.log = log
         self.track = track
+        self.fit = np.ones(log.t_s.size, dtype=bool) if fit is None else fit
+        self.committed: Mapping[str, float] = {}
+        """Effects of the model the diagnosis has accepted so far (sets the thermal SOC)."""
+        self._socs: dict[tuple[float, ...], float] = {}
+
+    @functools.cached_property
+    def current(self) -> Array:
+        """Logged pack current (discharge positive), gaps bridged."""
+        return _bridged(self.log['current_a'])
+
+    @functools.cached_property
+    def current_sq(self) -> Array:
+        """Logged mean square current over each grid step, gaps bridged."""
+        return _bridged(self.log['current_sq_a2'])
+
+    @functools.cached_property
+    def temperature(self) -> Array:
+        """Logged cell temperature (NaN where not logged)."""
+        log = self.log
+        return log['temperature_c'] if log.has('temperature_c') else np.full(log.t_s.size, np.nan)
+
+    @functools.cached_property
+    def speed_for_cooling(self) -> Array | float:
+        """GPS road speed that drives the battery's cooling duct (0 without GPS)."""
+        log = self.log
+        return _filled(log['gps_speed_mps']) if log.has('gps_speed_mps') else 0.0
+
+    def reference_soc(self) -> float:
+        """Start SOC the accepted model (:attr:`committed`) reads from the log's voltage.
+
+        The thermal chain's start SOC: it changes only when the diagnosis accepts a cause,
+        never while a candidate is fitted, so a voltage-only cause cannot move the
+        temperature prediction it is scored against.
+        """
+        from motorace.diagnosis.battery import VOLTAGE_CAUSES, reference_soc
+
+        key = tuple(float(self.committed.get(k, np.nan)) for k in VOLTAGE_CAUSES)
+        if key not in self._socs:
+            self._socs[key] = reference_soc(self, self.committed)
+        return self._socs[key]
 
     @functools.cached_property
     def pack(self) -> Pack:
@@ -405,100 +434,15 @@ class Context:
         return _smooth(np.sign(wz) * np.hypot(wy, wz), log.dt_s, 0.5)
 
 
-def _start_temperature(t_s: Array, temp: Array, span_s: float = 3.0) -> float:
-    """Temperature at the first sample: intercept of a line through the first seconds.
-
-    The pack may heat from the first instant (a flying start); a mean would lag.
-    """
-    ok = np.flatnonzero(np.isfinite(temp))
-    if ok.size == 0:
-        return 25.0
-    head = ok[t_s[ok] <= t_s[ok[0]] + span_s]
-    if head.size < 3:
-        return float(temp[ok[0]])
-    _, intercept = np.polyfit(t_s[head] - t_s[ok[0]], temp[head], 1)
-    return float(intercept)
-
-
-def _initial_state(pack: Pack, log: DiagLog, current: Array, t0_c: float):
-    """Rested state whose terminal voltage matches the first finite voltage sample."""
-    voltage = log['voltage_v']
-    finite = np.isfinite(voltage)
-    if not finite.any():
-        raise DataError(f'{log.source}: voltage_v has no finite sample')
-    ok = np.flatnonzero(finite)
-    k = 0  # skip the precharge ramp: voltage still rising with no current
-    while (
-        k + 1 < ok.size
-        and abs(current[ok[k]]) < 1.0
-        and voltage[ok[k + 1]] > 1.01 * voltage[ok[k]]
-    ):
-        k += 1
-    k = int(ok[k])
-    return pack.rested_state_for(float(voltage[k]), float(current[k]), t0_c)
-
-
-def _refined_soc(pack: Pack, log: DiagLog, current: Array, sim, soc0: float) -> float:
-    """One Newton step on the initial SOC from the early low-current voltage samples.
-
-    A single first sample carries the full voltage noise; the mean error over the samples
-    of the first 30 s whose current is below 10 % of its peak there (where resistance
-    matters least) sets the SOC through the OCV slope.
-    """
-    v = log['voltage_v']
-    early = np.isfinite(v) & (log.t_s <= log.t_s[0] + 30.0)
-    if early.sum() < 5:
-        return soc0
-    quiet = early & (np.abs(current) <= 0.1 * np.max(np.abs(current[early])) + 1.0)
-    if quiet.sum() < 3:
-        return soc0
-    error = float(np.mean(v[quiet] - sim.voltage_v[quiet]))
-    d = 1e-3
-    slope = float(pack.ocv(min(soc0 + d, 1.0)) - pack.ocv(max(soc0 - d, 0.0))) / (2 * d)
-    step = error / (pack.params.cells_series * max(slope, 1e-3))
-    return float(np.clip(soc0 + step, 0.0, 1.0))
-
-
-def _battery(ctx: Context, eff: Effects) -> dict[str, Prediction]:
-    log = ctx.log
-    pack = scaled_battery(
-        ctx.pack,
-        eff['battery_resistance'],
-        eff['battery_hysteresis'],
-        eff['battery_entropic_heat'],
-    )
-    current = _bridged(log['current_a'])
-    temp = log['temperature_c'] if log.has('temperature_c') else np.full(log.t_s.size, np.nan)
-    t0 = _start_temperature(log.t_s, temp)
-    state0 = _initial_state(pack, log, current, t0)
-    speed = _filled(log['gps_speed_mps']) if log.has('gps_speed_mps') else 0.0
-    run = functools.partial(
-        pack.simulate,
-        current_a=current,
-        t_s=log.t_s,
-        t_air_c=t0,
-        speed_mps=speed,
-        current_ms_a2=_bridged(log['current_sq_a2']) if log.has('current_sq_a2') else None,
-    )
-    sim = run(state0)
-    refined = _refined_soc(pack, log, current, sim, state0.soc)
-    if refined != state0.soc:
-        state0 = dataclasses.replace(state0, soc=refined)
-        sim = run(state0)
-    early = np.isfinite(temp) & (log.t_s <= log.t_s[0] + _T0_WINDOW_S)
-    offset = float(np.mean(temp[early] - sim.t_cell_c[early])) if early.sum() > 2 else 0.0
-    return {
-        'pack_voltage': Prediction(measured=log['voltage_v'], predicted=sim.voltage_v),
-        'cell_temperature': Prediction(measured=temp, predicted=sim.t_cell_c + offset),
-    }
-
-
 def _longitudinal(ctx: Context, eff: Effects) -> dict[str, Prediction]:
     log, veh = ctx.log, ctx.vehicle
     radius = eff['rolling_radius']
-    v = ctx.wheel_speed * radius
+    v = ctx.wheel_speed * radius / eff['motor_speed_gain']
     measured = _smooth_derivative(v, log.dt_s, _LONG_WINDOW_S)
     frr, force, m_eq = ctx.resistances
+    if eff['torque_gain'] != 1.0:  # the true torque is the logged one over the gain
+        torque = _filled(log['torque_nm']) / eff['torque_gain']
+        force = ctx.drive.wheel_force_from_torque(_filled(ctx.wheel_speed), torque)
     a = veh.aero
     air = _filled(v) + eff['headwind_mps'] * ctx.wind_cosine
     drag = 0.5 * a.air_density_kgpm3 * (a.cd_a_m2 + a.winglet_cd_a_m2) * eff['aero_drag']
@@ -534,8 +478,9 @@ def _gps_at_truth_time(log: DiagLog, latency_s: float) -> Array:
 
 def _speed(ctx: Context, eff: Effects) -> dict[str, Prediction]:
     log, veh = ctx.log, ctx.vehicle
-    shifted = _gps_at_truth_time(log, eff['gps_latency_s'])
+    shifted = _gps_at_truth_time(log, eff['gps_latency_s']) / eff['gps_speed_gain']
     gain = veh.driveline.gear_ratio / (veh.tyres.rear_rolling_radius_m * eff['rolling_radius'])
+    gain *= eff['motor_speed_gain']
     measured = np.abs(log['motor_speed_rad_s'])
     predicted = np.where(shifted > 3.0, shifted * gain, np.nan)
     return {'motor_speed': Prediction(measured=measured, predicted=predicted)}
@@ -545,8 +490,8 @@ def _road_speed(ctx: Context, eff: Effects) -> Array:
     """Road speed: the wheel speed when the motor speed is logged, else the GPS speed."""
     log = ctx.log
     if log.has('motor_speed_rad_s'):
-        return ctx.wheel_speed * eff['rolling_radius']
-    return _gps_at_truth_time(log, eff['gps_latency_s'])
+        return ctx.wheel_speed * eff['rolling_radius'] / eff['motor_speed_gain']
+    return _gps_at_truth_time(log, eff['gps_latency_s']) / eff['gps_speed_gain']
 
 
 def _imu(ctx: Context, eff: Effects) -> dict[str, Prediction]:
@@ -571,7 +516,7 @@ def _imu(ctx: Context, eff: Effects) -> dict[str, Prediction]:
     alpha = log['imu_alpha_x_radps2']
     lever = eff['imu_lever_arm_m'] * (log['imu_wy_radps'] * log['imu_wz_radps'] - alpha)
     measured = np.where(v > 5.0, log['imu_ay_mps2'], np.nan)
-    predicted = f_cog + lever
+    predicted = eff['imu_ay_gain'] * (f_cog + lever)
     both = np.isfinite(measured) & np.isfinite(predicted)
     bias = float(np.mean(measured[both] - predicted[both])) if both.any() else 0.0
     return {'lateral_acceleration': Prediction(measured=measured, predicted=predicted + bias)}
@@ -626,7 +571,7 @@ def _torque(ctx: Context, eff: Effects) -> dict[str, Prediction]:
     blocks = _filled(ratio[:n], -np.inf).reshape(-1, width)
     k = np.arange(0, n, width) + np.argmax(blocks, axis=1)
     hot = log['motor_temperature_c'][k] > EFFECTS['motor_derate_c'].low
-    keep = np.isfinite(ratio[k]) & ((ratio[k] > 0.9) | (hot & (ratio[k] > 0.1)))
+    keep = np.isfinite(ratio[k]) & ((ratio[k] > _FULL_TORQUE) | (hot & (ratio[k] > 0.1)))
     thermal = MotorThermal()
     excess = (log['motor_temperature_c'][k] - eff['motor_derate_c']) / thermal.derate_band_k
     frac = np.clip(1.0 - excess, thermal.min_torque_fraction, 1.0)
@@ -635,7 +580,7 @@ def _torque(ctx: Context, eff: Effects) -> dict[str, Prediction]:
     measured = np.full(ratio.size, np.nan)
     predicted = np.full(ratio.size, np.nan)
     measured[k[keep]] = log['torque_nm'][k[keep]]
-    predicted[k[keep]] = np.minimum(ceiling[k], cap)[keep]
+    predicted[k[keep]] = eff['torque_gain'] * np.minimum(ceiling[k], cap)[keep]
     return {'motor_torque': Prediction(measured=measured, predicted=predicted)}
 
 
@@ -656,7 +601,7 @@ def _motor(ctx: Context, eff: Effects) -> dict[str, Prediction]:
 
 
 GROUPS: dict[str, Callable[[Context, Effects], dict[str, Prediction]]] = {
-    'battery': _battery,
+    'battery': battery_predictions,
     'longitudinal': _longitudinal,
     'speed': _speed,
     'imu': _imu,

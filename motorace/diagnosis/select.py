@@ -121,6 +121,48 @@ def channel_stats(
 
 
 @dataclass(frozen=True, kw_only=True)
+class DiagnoseOptions:
+    """Settings of :func:`diagnose`.
+
+    Attributes
+    ----------
+    fit_fraction, split, block_s
+        Share of the log used to fit: with ``split='time'`` the first ``fit_fraction`` of
+        it; with ``'blocks'`` the first ``fit_fraction`` of every ``block_s`` (effects that
+        grow over a run, such as a winding derate, then appear in both parts).
+    causes
+        Candidates to consider (default: the whole catalogue the log supports).
+    max_causes
+        Most causes in the diagnosis.
+    min_gain_pct, bic_margin
+        Significance: held-out RMSE gain on the cause's channel and ΔBIC margin.
+    resolve_gain_pct
+        Held-out gain that sets each candidate's ``unresolved`` band
+        (:func:`unresolved_band`): values inside it would not improve its channel that much.
+    explain
+        Report the channels the selected model leaves unexplained
+        (:mod:`motorace.diagnosis.unexplained`).
+    """
+
+    fit_fraction: float = 0.6
+    split: str = 'time'
+    block_s: float = 100.0
+    causes: tuple[Cause, ...] | None = None
+    max_causes: int = 3
+    min_gain_pct: float = 10.0
+    bic_margin: float = 6.0
+    resolve_gain_pct: float = 50.0
+    explain: bool = True
+
+    def check(self) -> None:
+        """DataError on a setting out of range."""
+        if not 0.1 <= self.fit_fraction <= 0.9:
+            raise DataError(f'fit fraction {self.fit_fraction!r} out of [0.1, 0.9]')
+        if self.max_causes < 0:
+            raise DataError(f'max causes {self.max_causes!r} must be >= 0')
+
+
+@dataclass(frozen=True, kw_only=True)
 class CandidateFit:
     """One cause fitted on the fit part and scored on the held-out part."""
 
@@ -133,6 +175,9 @@ class CandidateFit:
     delta_bic: float
     significant: bool
     unresolved: tuple[float, float] | None = None
+    kind: str = 'physical'
+    channels: dict[str, tuple[float, float]] = field(default_factory=dict)
+    """Held-out RMSE ``(before, after)`` of every channel the cause touches."""
 
     @property
     def score(self) -> float:
@@ -150,7 +195,12 @@ class CandidateFit:
             'gain_pct': self.gain_pct,
             'score': round(self.score, 3),
             'significant': self.significant,
+            'kind': self.kind,
             'unresolved': None if self.unresolved is None else [*map(_round, self.unresolved)],
+            'channels': {
+                k: {'rmse_before': _round(b), 'rmse_after': _round(a)}
+                for k, (b, a) in self.channels.items()
+            },
         }
 
 
@@ -165,6 +215,8 @@ class Diagnosis:
     heldout_after: dict[str, dict[str, Any]] = field(default_factory=dict)
     split_s: float = 0.0
     track: Track | None = field(default=None, repr=False)
+    dropped: list[dict[str, Any]] = field(default_factory=list)
+    unexplained: list[dict[str, Any]] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
         """The JSON result of ``motorace diagnose``."""
@@ -173,10 +225,17 @@ class Diagnosis:
             'split_s': self.split_s,
             'candidates': [c.as_dict() for c in self.candidates],
             'diagnosis': [
-                {'cause': c.cause, 'parameters': c.parameters, 'gain_pct': c.gain_pct}
+                {
+                    'cause': c.cause,
+                    'kind': c.kind,
+                    'parameters': c.parameters,
+                    'gain_pct': c.gain_pct,
+                }
                 for c in self.selected
             ],
+            'dropped': self.dropped,
             'extended_heldout': self.heldout_after,
+            'unexplained': self.unexplained,
         }
 
 
@@ -226,12 +285,14 @@ class _Problem:
         """
         self.masks = {k: p.mask for k, p in preds.items()}
         self.weights: dict[str, float] = {}
+        self.noise: dict[str, float] = {}  # white-noise variance of each channel
         for k, p in preds.items():
             r = np.where(self.masks[k] & self.fit, p.residual, np.nan)
             d = np.diff(r)
             d = d[np.isfinite(d)]
             ms = float(np.nanmean(r * r)) if np.isfinite(r).any() else 1.0
             noise = 0.5 * float(np.mean(d * d)) if d.size > 3 else ms
+            self.noise[k] = noise
             self.weights[k] = 1.0 / max(noise, 0.01 * ms, 1e-12)
 
     def sse(
@@ -267,6 +328,14 @@ def _groups_of(causes: Sequence[Cause]) -> list[str]:
     return sorted({g for c in causes for g in c.groups})
 
 
+def _touched(causes: Sequence[Cause]) -> set[str]:
+    return {k for c in causes for k in c.touches}
+
+
+def _only(preds: Mapping[str, Prediction], channels: set[str]) -> dict[str, Prediction]:
+    return {k: p for k, p in preds.items() if k in channels}
+
+
 class _ScoreOptions(TypedDict):
     """The significance settings :func:`_score` takes from :func:`diagnose`."""
 
@@ -285,7 +354,9 @@ class _Fit:
     objective_ratio: float  # fit-part objective at the value over that at the start
 
 
-def _fit_one(problem: _Problem, base: Mapping[str, float], cause: Cause) -> _Fit:
+def _fit_one(
+    problem: _Problem, base: Mapping[str, float], cause: Cause, channel: str | None = None
+) -> _Fit:
     """Bounded 1-D fit of ``cause`` on the fit part, other effects held at ``base``.
 
     The objective is the cause's own gain channel (the other channels of its groups carry
@@ -295,7 +366,7 @@ def _fit_one(problem: _Problem, base: Mapping[str, float], cause: Cause) -> _Fit
     give the cause's held-out signature (for :func:`unresolved_band`).
     """
     groups = list(cause.groups)
-    channel = cause.channel
+    channel = channel or cause.channel
 
     def gain_channel(x: float) -> Prediction | None:
         return problem.predictions({**base, cause.name: x}, groups).get(channel)
@@ -359,14 +430,14 @@ def unresolved_band(
 
 def _fit_joint(problem: _Problem, base: Mapping[str, float], causes: Sequence[Cause]):
     """Bounded Powell refit of several causes together, started from ``base``."""
-    groups = _groups_of(causes)
+    groups, touched = _groups_of(causes), _touched(causes)
     lows = np.array([c.low for c in causes])
     spans = np.array([c.high - c.low for c in causes])
 
     def f(u: Array) -> float:
         values = lows + np.clip(u, 0.0, 1.0) * spans
         eff = {**base, **{c.name: float(v) for c, v in zip(causes, values, strict=True)}}
-        return problem.objective(problem.predictions(eff, groups))
+        return problem.objective(_only(problem.predictions(eff, groups), touched))
 
     u0 = np.clip((np.array([base[c.name] for c in causes]) - lows) / spans, 0.0, 1.0)
     res = minimize(
@@ -396,10 +467,15 @@ def _score(
     parameters: Mapping[str, float],
     fit: _Fit | None = None,
     resolve_gain_pct: float = 50.0,
+    others: Sequence[Cause] = (),
 ) -> CandidateFit:
-    groups = list(cause.groups)
-    before = problem.predictions(base, groups)
-    after = problem.predictions(trial, groups)
+    """Held-out evidence for ``trial`` over ``base``: gain-channel RMSE gain and ΔBIC.
+
+    Scored on the channels ``cause`` (and the ``others`` refitted with it) touch.
+    """
+    groups, touched = _groups_of([cause, *others]), _touched([cause, *others])
+    before = _only(problem.predictions(base, groups), touched)
+    after = _only(problem.predictions(trial, groups), touched)
     sse_b = problem.sse(before, problem.held)
     sse_a = problem.sse(after, problem.held)
     keys = sorted(set(sse_b) & set(sse_a))
@@ -417,8 +493,11 @@ def _score(
         floor = min(ra, rb) ** 2  # what the better of the two models leaves
         start = float(base[cause.name])
         band = unresolved_band(fit.grid, fit.signature_ms, start, floor, resolve_gain_pct)
+    channels = {k: (_rmse(before, problem, k), _rmse(after, problem, k)) for k in keys}
     return CandidateFit(
         cause=cause.name,
+        kind=cause.kind,
+        channels=channels,
         parameters={k: _round(v) for k, v in parameters.items()},
         channel=cause.channel,
         rmse_before=_round(rb),
@@ -476,19 +555,55 @@ def _round(x: float) -> float:
     return float(f'{x:.5g}') if np.isfinite(x) else float('nan')
 
 
+def _prune(
+    problem: _Problem,
+    current: dict[str, float],
+    chosen: list[Cause],
+    nominal: Mapping[str, float],
+    opts: _ScoreOptions,
+) -> tuple[dict[str, float], list[Cause], list[dict[str, Any]]]:
+    """Drop every joined cause the held-out part does not need once the others are in.
+
+    Each cause in turn is removed, the others refitted jointly without it, and it is
+    scored on top of them: a cause that is no longer significant there (it only repaired a
+    side effect of another: a temperature the first cause moved, say) is dropped, the
+    weakest first, and the rest refitted.
+    """
+    dropped: list[dict[str, Any]] = []
+    while len(chosen) >= 2:
+        weakest = None
+        for c in chosen:
+            rest = [o for o in chosen if o is not c]
+            without = _fit_joint(problem, {**current, c.name: nominal[c.name]}, rest)
+            fit = _score(
+                problem, without, current, c, parameters={c.name: current[c.name]}, others=rest,
+                **opts,
+            )  # fmt: skip
+            if not fit.significant and (weakest is None or fit.score < weakest[0]):
+                weakest = (fit.score, c, without, fit)
+        if weakest is None:
+            break
+        _, c, without, fit = weakest
+        dropped.append(
+            {
+                'cause': c.name,
+                'parameters': fit.parameters,
+                'gain_pct_on_top_of_the_others': fit.gain_pct,
+                'reason': 'not significant once the other selected causes are refitted '
+                'without it (it only repaired a side effect of theirs)',
+            }
+        )
+        chosen = [o for o in chosen if o is not c]
+        current = without
+    return current, chosen, dropped
+
+
 def diagnose(
     vehicle: Vehicle,
     log: DiagLog,
     *,
     track: Track | None = None,
-    fit_fraction: float = 0.6,
-    split: str = 'time',
-    block_s: float = 100.0,
-    causes: Sequence[Cause] | None = None,
-    max_causes: int = 3,
-    min_gain_pct: float = 10.0,
-    bic_margin: float = 6.0,
-    resolve_gain_pct: float = 50.0,
+    options: DiagnoseOptions | None = None,
 ) -> Diagnosis:
     """Baseline residuals, candidate fits and greedy held-out selection (see module doc).
 
@@ -501,27 +616,17 @@ def diagnose(
     track
         The course ridden: its gradient, the reference elevation profile and the start
         direction of the wind (without it: flat, wind from the first GPS course).
-    fit_fraction, split, block_s
-        Share of the log used to fit: with ``split='time'`` the first ``fit_fraction`` of
-        it; with ``'blocks'`` the first ``fit_fraction`` of every ``block_s`` (effects that
-        grow over a run, such as a winding derate, then appear in both parts).
-    causes
-        Candidates to consider (default: the whole catalogue the log supports).
-    max_causes
-        Most causes in the diagnosis.
-    min_gain_pct, bic_margin
-        Significance: held-out RMSE gain on the cause's channel and ΔBIC margin.
-    resolve_gain_pct
-        Held-out gain that sets each candidate's ``unresolved`` band
-        (:func:`unresolved_band`): values inside it would not improve its channel that much.
+    options
+        :class:`DiagnoseOptions` (default: its defaults).
     """
-    if not 0.1 <= fit_fraction <= 0.9:
-        raise DataError(f'fit fraction {fit_fraction!r} out of [0.1, 0.9]')
-    ctx = Context(vehicle, log, track)
+    o = options or DiagnoseOptions()
+    o.check()
     groups = available_groups(log)
     if not groups:
         raise DataError(f'{log.source}: the log has none of the signals of any channel')
-    problem = _Problem(ctx, fit_mask(log.t_s, fit_fraction, split, block_s))
+    fit = fit_mask(log.t_s, o.fit_fraction, o.split, o.block_s)
+    ctx = Context(vehicle, log, track, fit=fit)
+    problem = _Problem(ctx, fit)
     effects = nominal_effects(vehicle)
     nominal = problem.predictions(effects, groups)
     problem.set_reference(nominal)
@@ -531,13 +636,14 @@ def diagnose(
         k: channel_stats(p, log.t_s, lap_m=lap_m, lap_length_m=lap_length_m)
         for k, p in nominal.items()
     }
-    pool = usable_causes(log, CATALOGUE if causes is None else causes, has_track=track is not None)
+    pool = usable_causes(
+        log, CATALOGUE if o.causes is None else o.causes, has_track=track is not None
+    )
     opts: _ScoreOptions = {
-        'min_gain_pct': min_gain_pct,
-        'bic_margin': bic_margin,
-        'resolve_gain_pct': resolve_gain_pct,
+        'min_gain_pct': o.min_gain_pct,
+        'bic_margin': o.bic_margin,
+        'resolve_gain_pct': o.resolve_gain_pct,
     }
-
     ratios: dict[str, float] = {}
 
     def round_of(base: Mapping[str, float], pool: Sequence[Cause]) -> list[CandidateFit]:
@@ -555,32 +661,30 @@ def diagnose(
         return sorted(fits, key=lambda c: (c.significant, c.score), reverse=True)
 
     candidates = round_of(effects, pool)
-    selected: list[CandidateFit] = []
     chosen: list[Cause] = []
+    dropped: list[dict[str, Any]] = []
     current = dict(effects)
     fits = candidates
-    while len(chosen) < max_causes:
+    while len(chosen) < o.max_causes:
         if fits and fits[0].significant:
             best = next(c for c in pool if c.name == fits[0].cause)
             trial = _fit_joint(problem, {**current, **fits[0].parameters}, [*chosen, best])
-            pa = {best.name: trial[best.name]}
-            added = [(best, _score(problem, current, trial, best, parameters=pa, **opts))]
+            added = [best]
         else:
             rescue = None
-            if len(chosen) + 2 <= max_causes:
+            if len(chosen) + 2 <= o.max_causes:
                 rescue = _pair(problem, current, chosen, pool, ratios, opts)
             if rescue is None:
                 break
-            trial, added = rescue
-        chosen.extend(c for c, _ in added)
-        params = {c.name: trial[c.name] for c in chosen}
-        selected = [
-            CandidateFit(**{**s.__dict__, 'parameters': {s.cause: _round(params[s.cause])}})
-            for s in [*selected, *(f for _, f in added)]
-        ]
-        current = trial
-        pool = [c for c in pool if c not in chosen]
+            trial, pair = rescue
+            added = [c for c, _ in pair]
+        ctx.committed = trial  # the thermal chain's start SOC follows the accepted model
+        current, chosen, out = _prune(problem, trial, [*chosen, *added], effects, opts)
+        ctx.committed = current
+        dropped += out
+        pool = [c for c in pool if c not in chosen and c.name not in {d['cause'] for d in out}]
         fits = round_of(current, pool)
+    selected = _selected(problem, current, chosen, effects, opts)
     after = problem.predictions(current, groups)
     held = {
         k: channel_stats(
@@ -589,12 +693,37 @@ def diagnose(
         )
         for k, p in after.items()
     }
+    unexplained: list[dict[str, Any]] = []
+    if o.explain:
+        from motorace.diagnosis.unexplained import Explainer
+
+        unexplained = Explainer(
+            problem, usable_causes(log, has_track=track is not None), opts
+        ).report(current, after, fits)
     return Diagnosis(
         baseline=baseline,
         candidates=candidates,
         selected=selected,
         effects=current,
         heldout_after={k: {'rmse': v['rmse'], 'bias': v['bias']} for k, v in held.items()},
-        split_s=float(log.t_s[np.argmax(~problem.fit)]) if split == 'time' else 0.0,
+        split_s=float(log.t_s[np.argmax(~problem.fit)]) if o.split == 'time' else 0.0,
         track=track,
+        dropped=dropped,
+        unexplained=unexplained,
     )
+
+
+def _selected(
+    problem: _Problem,
+    current: Mapping[str, float],
+    chosen: Sequence[Cause],
+    nominal: Mapping[str, float],
+    opts: _ScoreOptions,
+) -> list[CandidateFit]:
+    """Each selected cause scored on top of the others (its value in the final model)."""
+    out = []
+    for c in chosen:
+        base = {**current, c.name: nominal[c.name]}
+        fit = _score(problem, base, current, c, parameters={c.name: current[c.name]}, **opts)
+        out.append(fit)
+    return out

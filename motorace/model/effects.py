@@ -16,6 +16,8 @@ name                       unit    range (nominal)  what the real bike has
 ``headwind_mps``           m/s     0–12 (0)         wind from the start-line heading
 ``battery_resistance``     ×       0.80–1.80 (1)    R0 and R1 maps (5.26) scaled: more sag
                                                     and more ohmic heat (5.24)
+``series_resistance_ohm``  Ω       0–0.2 (0)        resistance outside the cells (connector,
+                                                    busbar): voltage drop, no cell heat
 ``battery_hysteresis``     V       0–0.10 (0.03)    M1 per cell (5.22)
 ``battery_entropic_heat``  ×       0–3 (1)          dOCV/dT scaled (entropic heat, 5.24)
 ``motor_derate_c``         °C      80–120 (200)     winding temperature above which the
@@ -27,6 +29,12 @@ name                       unit    range (nominal)  what the real bike has
                                                     than the lever arm in the params
 ``gps_latency_s``          s       0–1 (0.25)       true GPS latency (params: 0.25 s)
 =========================  ======  ===============  ========================================
+
+Sensor calibration effects follow (``kind='sensor'``): the gain and offset of each logged
+channel, :data:`~motorace.model.calibration.SENSOR_RANGES` (``current_offset_a``,
+``current_gain``, ``voltage_gain``, ``voltage_offset_v``, ``temperature_offset_c``,
+``torque_gain``, ``motor_speed_gain``, ``gps_speed_gain``, ``imu_ay_gain``); the truth is
+unchanged, the sensors read ``gain × true + offset`` (:class:`RealBike.calibration`).
 
 ``headwind_mps`` blows from the bearing the bike rides at the start line
 (:func:`wind_from_deg`), i.e. it is a headwind there and a crosswind/tailwind elsewhere, and
@@ -55,6 +63,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from motorace.errors import ConfigError, UsageError
 from motorace.model.battery import CellTable, Pack, load_cell_table, ltv_filter
+from motorace.model.calibration import SENSOR_RANGES, SensorCalibration
 from motorace.model.sensors import GpsParams, ImuParams, SensorParams
 from motorace.model.thermal import thermal_update
 from motorace.model.track import Track
@@ -129,6 +138,8 @@ class RealBike:
         Winding temperature above which the drive derates (inf: never).
     motor_thermal
         The winding thermal model.
+    calibration
+        How its sensors read against the truth (gains and offsets of the logged channels).
     effects
         The applied effects, ``{name: value}``.
     """
@@ -141,6 +152,7 @@ class RealBike:
     gradient_scale: float = 0.0
     motor_derate_c: float = math.inf
     motor_thermal: MotorThermal = field(default_factory=MotorThermal)
+    calibration: SensorCalibration = field(default_factory=SensorCalibration)
     effects: Mapping[str, float] = field(default_factory=dict)
 
     @staticmethod
@@ -182,7 +194,8 @@ class Effect:
     """One hidden effect: a named, unit-carrying difference of the real bike.
 
     ``apply(bike, value)`` returns a new :class:`RealBike`; ``value`` is what the real bike
-    has, in ``unit``, within ``[low, high]``; ``nominal`` means no effect.
+    has, in ``unit``, within ``[low, high]``; ``nominal`` means no effect. ``kind`` is
+    ``'physical'`` (the bike differs) or ``'sensor'`` (a logged channel reads it wrongly).
     """
 
     name: str
@@ -192,6 +205,7 @@ class Effect:
     nominal: float
     doc: str
     apply: Callable[[RealBike, float], RealBike] = field(repr=False)
+    kind: str = 'physical'
 
     def check(self, value: float) -> float:
         """``value`` as a float if it is nominal or in the documented range (else ConfigError)."""
@@ -248,6 +262,29 @@ def _entropic(bike: RealBike, k: float) -> RealBike:
     table = bike.cell_table
     scaled = tuple(k * x for x in table.docv_dt_vpk)
     return dataclasses.replace(bike, cell_table=dataclasses.replace(table, docv_dt_vpk=scaled))
+
+
+def _series_resistance(bike: RealBike, ohm: float) -> RealBike:
+    return _vehicle(bike, 'battery', r_dc_ohm=bike.vehicle.battery.r_dc_ohm + ohm)
+
+
+def _calibrated(name: str) -> Callable[[RealBike, float], RealBike]:
+    def apply(bike: RealBike, value: float) -> RealBike:
+        calibration = dataclasses.replace(bike.calibration, **{name: value})
+        return dataclasses.replace(bike, calibration=calibration)
+
+    return apply
+
+
+def _sensor_effects() -> tuple[Effect, ...]:
+    nominal = SensorCalibration()
+    return tuple(
+        Effect(
+            name=name, unit=unit, low=low, high=high, nominal=getattr(nominal, name), doc=doc,
+            apply=_calibrated(name), kind='sensor',
+        )
+        for name, (unit, low, high, doc) in SENSOR_RANGES.items()
+    )  # fmt: skip
 
 
 def _rolling_radius(bike: RealBike, k: float) -> RealBike:
@@ -312,6 +349,15 @@ EFFECTS: dict[str, Effect] = {
             apply=_battery_resistance,
         ),
         Effect(
+            name='series_resistance_ohm',
+            unit='Ω',
+            low=0.0,
+            high=0.2,
+            nominal=0.0,
+            doc='resistance outside the cells (connector, busbar): voltage drop, no cell heat',
+            apply=_series_resistance,
+        ),
+        Effect(
             name='battery_hysteresis',
             unit='V',
             low=0.0,
@@ -374,6 +420,7 @@ EFFECTS: dict[str, Effect] = {
             doc=f'true GPS latency (the params say {_GPS_LATENCY_NOMINAL} s)',
             apply=lambda b, v: _sensor(b, 'gps', latency_s=v),
         ),
+        *_sensor_effects(),
     )
 }
 """The catalogue, by name, in a stable order."""
@@ -447,6 +494,7 @@ def describe_effects() -> list[dict[str, Any]]:
             'low': e.low,
             'high': e.high,
             'nominal': e.nominal,
+            'kind': e.kind,
             'doc': e.doc,
         }
         for e in EFFECTS.values()

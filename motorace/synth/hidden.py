@@ -64,13 +64,14 @@ def unresolved_bands(
     ride: Ride, gain_pct: float = 50.0, seed: int = 1000
 ) -> dict[str, tuple[float, float]]:
     """Each cause's ``unresolved`` band reported by ``diagnose`` on a null log of ``ride``."""
-    from motorace.diagnosis.select import diagnose
+    from motorace.diagnosis.select import DiagnoseOptions, diagnose
     from motorace.io.params import load_vehicle
     from motorace.io.tracks import load_track
 
     vehicle, track = load_vehicle('tt2018'), load_track(ride.track)
     log = synth_log(vehicle, track, laps=ride.laps, seed=seed, imu_rate_hz=ride.imu_rate_hz)
-    null = diagnose(vehicle, log, track=track, split=ride.split, resolve_gain_pct=gain_pct)
+    options = DiagnoseOptions(split=ride.split, resolve_gain_pct=gain_pct, explain=False)
+    null = diagnose(vehicle, log, track=track, options=options)
     bands = {}
     for c in null.candidates:
         if c.unresolved is None:  # its channel has no held-out residual on this ride
@@ -121,6 +122,7 @@ def synth_log(
         capacity_ah=v.battery.cells_parallel * v.battery.cell_capacity_ah,
         origin_deg=(track.centre_lat_deg, track.centre_lon_deg),
         seed=sensor_seed,
+        calibration=bike.calibration,
     )
     messages = synth.messages(traj, traj.t_start_s, traj.t_end_s)
     return log_from_messages(messages, f'synth(seed={seed}, effects={dict(effects or {})})', dt_s)

@@ -143,6 +143,7 @@ class LiveRide:
             capacity_ah=v.battery.cells_parallel * v.battery.cell_capacity_ah,
             origin_deg=(track.centre_lat_deg, track.centre_lon_deg),
             seed=sensor_seed,
+            calibration=bike.calibration,
         )
         self._pack = bike.pack()
         self.chain = TrajectoryChain()

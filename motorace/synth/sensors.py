@@ -20,8 +20,11 @@ From a :class:`~motorace.synth.trajectory.Trajectory` (or anything with its ``sa
 - ``/motor/state`` (50 Hz, JointState ``motor``: velocity rad/s, effort N·m) and
   ``/motor/temperature`` (10 Hz, sensor_msgs/Temperature, winding).
 
-Receive (log) time is the stamp plus ``receive_delay_s``. One generator draws every random
-number, so a seed fixes the streams; calls over consecutive intervals continue the biases.
+Every logged channel reads through the sensor calibration (``gain × true + offset``,
+:class:`~motorace.model.calibration.SensorCalibration`; default: perfect sensors) before
+its noise is added. Receive (log) time is the stamp plus ``receive_delay_s``. One generator
+draws every random number, so a seed fixes the streams; calls over consecutive intervals
+continue the biases.
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ from motorace.config import param
 from motorace.frames import rotation_rpy
 from motorace.io import bags
 from motorace.io.bags import RawMessage
+from motorace.model.calibration import SensorCalibration
 from motorace.model.sensors import SensorParams
 from motorace.synth.trajectory import TruthSample, enu_to_latlon
 from motorace.topics import (
@@ -159,6 +163,8 @@ class SensorSynth:
         Latitude and longitude of the local east/north origin (the track centre).
     seed
         Seeds the one random generator.
+    calibration
+        Gains and offsets of the logged channels (default: perfect sensors).
     """
 
     def __init__(
@@ -170,8 +176,10 @@ class SensorSynth:
         capacity_ah: float,
         origin_deg: tuple[float, float],
         seed: int = 0,
+        calibration: SensorCalibration | None = None,
     ) -> None:
         self.sensors = sensors
+        self.calibration = calibration or SensorCalibration()
         self.origin_deg = origin_deg
         self.noise = noise or SensorNoise()
         self.rng = np.random.default_rng(seed)
@@ -231,7 +239,9 @@ class SensorSynth:
         b_g, self.gyro_bias = self._walk(self.gyro_bias, t.size, dt, imu.gyro_bias_walk_radps2)
         b_a, self.accel_bias = self._walk(self.accel_bias, t.size, dt, self.noise.accel_bias_walk)
         gyro = w @ self.R_mount + b_g + self.rng.normal(0.0, imu.gyro_noise_radps, w.shape)
-        accel = f @ self.R_mount + b_a + self.rng.normal(0.0, imu.accel_noise_mps2, f.shape)
+        accel = f @ self.R_mount
+        accel[:, 1] *= self.calibration.imu_ay_gain
+        accel += b_a + self.rng.normal(0.0, imu.accel_noise_mps2, f.shape)
         return t, gyro, accel
 
     def _imu(self, truth: Sampler, t0_s: float, t1_s: float) -> Stream:
@@ -265,7 +275,7 @@ class SensorSynth:
         east = s.east_m + self.rng.normal(0.0, gps.position_noise_m, k)
         north = s.north_m + self.rng.normal(0.0, gps.position_noise_m, k)
         up = s.up_m + self.rng.normal(0.0, 2.0 * gps.position_noise_m, k)
-        vel = s.vel_enu_mps + np.column_stack(
+        vel = self.calibration.gps_speed_gain * s.vel_enu_mps + np.column_stack(
             [self.rng.normal(0.0, gps.speed_noise_mps, (k, 2)), np.zeros(k)]
         )
         lat, lon = enu_to_latlon(east, north, *self.origin_deg)
@@ -302,21 +312,23 @@ class SensorSynth:
 
     def _battery(self, stamps: NDArray[np.int64], s: TruthSample) -> list[bytes]:
         n, k = self.noise, stamps.size
-        curr = s.pack_current_a + self.rng.normal(0.0, n.current_noise_a, k)
+        cal = self.calibration
+        curr = cal.current(s.pack_current_a) + self.rng.normal(0.0, n.current_noise_a, k)
         cells = (
             s.cell_voltage_v[:, None]
             + self.cell_offset_v[None, :]
             + self.rng.normal(0.0, n.cell_voltage_noise_v, (k, self.cell_offset_v.size))
         )
+        t_cell = s.t_cell_c + cal.temperature_offset_c
         therm = (
-            s.t_cell_c[:, None]
+            t_cell[:, None]
             + self.thermistor_offset_c[None, :]
             + self.rng.normal(0.0, n.temperature_noise_c, (k, self.thermistor_offset_c.size))
         )
         fields = {
-            'voltage': s.pack_voltage_v + self.rng.normal(0.0, n.voltage_noise_v, k),
+            'voltage': cal.voltage(s.pack_voltage_v) + self.rng.normal(0.0, n.voltage_noise_v, k),
             'current': -curr,
-            'temperature': s.t_cell_c + self.rng.normal(0.0, n.temperature_noise_c, k),
+            'temperature': t_cell + self.rng.normal(0.0, n.temperature_noise_c, k),
             'status': np.where(curr > 0.0, 2, np.where(curr < 0.0, 1, 0)),
             'cell_voltage': cells,
             'cell_temperature': therm,
@@ -326,10 +338,12 @@ class SensorSynth:
         )
 
     def _motor(self, stamps: NDArray[np.int64], s: TruthSample) -> list[bytes]:
-        n, k = self.noise, stamps.size
+        n, k, cal = self.noise, stamps.size, self.calibration
+        speed = cal.motor_speed_gain * s.motor_speed_radps
+        torque = cal.torque_gain * s.motor_torque_nm
         fields = {
-            'velocity': s.motor_speed_radps + self.rng.normal(0.0, n.motor_speed_noise_radps, k),
-            'effort': s.motor_torque_nm + self.rng.normal(0.0, n.motor_torque_noise_nm, k),
+            'velocity': speed + self.rng.normal(0.0, n.motor_speed_noise_radps, k),
+            'effort': torque + self.rng.normal(0.0, n.motor_torque_noise_nm, k),
         }
         return _joint_template().fill(stamps, fields)
 

@@ -301,6 +301,7 @@ def synth_session(
         capacity_ah=v.battery.cells_parallel * v.battery.cell_capacity_ah,
         origin_deg=(track.centre_lat_deg, track.centre_lon_deg),
         seed=sensor_seed,
+        calibration=bike.calibration,
     )
     counts: dict[str, int] = {}
     with BagWriter(out, overwrite=overwrite) as writer:

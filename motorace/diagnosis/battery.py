@@ -1,0 +1,258 @@
+"""The battery forward model of the diagnosis: pack voltage and cell temperature.
+
+Driven by the logged pack current with the current sensor's calibration undone
+(``true = (logged − offset) / gain``), as two chains, so that a cause moves only the
+channels it declares (:attr:`~motorace.diagnosis.causes.Cause.touches`):
+
+thermal
+    ``cell_temperature``: the RC-1 pack (5.22–5.29) with the cell resistance and the entropic
+    scale; hysteresis at its nominal M1 and the start SOC fixed at the one the nominal model
+    reads from the log (:attr:`Context.reference_soc
+    <motorace.diagnosis.channels.Context.reference_soc>`). A voltage-only cause (series
+    resistance, hysteresis, the voltage sensor) never moves it. The start temperature is
+    matched over the first 10 s; the air is at the start temperature (a thermistor offset
+    therefore moves nothing the log can see: there is no cause for it).
+voltage
+    ``pack_voltage``: the pack with the cell resistance, the hysteresis M1 and a series
+    resistance outside the cells (``R_DC``: voltage only), read through the voltage sensor's
+    gain. The start states a log leaves unknown — SOC, hysteresis state ``h₀ ∈ [−1, 1]`` and
+    the RC current — are fitted by linear least squares on the fit part of the log (their
+    voltage sensitivities: ``n_s OCV′(SOC(t))``, ``n_s M1 Π a_h``, ``−n_s R1 Π a_1``; one
+    Gauss–Newton step from the rested state the first voltage implies, then re-simulated).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from motorace.errors import DataError
+from motorace.model.battery import Pack, PackState, SimResult
+
+if TYPE_CHECKING:
+    from motorace.diagnosis.channels import Context, Prediction
+
+__all__ = [
+    'VOLTAGE_CAUSES',
+    'battery_predictions',
+    'fit_start_state',
+    'reference_soc',
+    'scaled_battery',
+    'start_temperature',
+]
+
+Array = NDArray[np.float64]
+Effects = Mapping[str, float]
+_T0_WINDOW_S = 10.0  # the initial temperature is a nuisance: matched over the first 10 s
+VOLTAGE_CAUSES = (
+    'battery_resistance',
+    'battery_hysteresis',
+    'series_resistance_ohm',
+    'voltage_gain',
+    'current_gain',
+    'current_offset_a',
+)
+"""The effects the voltage chain (and so the start SOC it reads) depends on."""
+_RIDGE = 1e-6  # relative ridge on the start-state fit: an invisible state stays at its prior
+
+
+def scaled_battery(
+    pack: Pack, resistance: float, hysteresis_m1_v: float, entropic: float, series_ohm: float = 0.0
+) -> Pack:
+    """The pack with R0, R1 (and the 0RC one) scaled, M1 set, dOCV/dT scaled, R_DC added."""
+
+    def scale(coeffs: tuple[float, ...]) -> tuple[float, ...]:
+        c = list(coeffs)  # (5.26) is linear in a1, a3, a4 together
+        for k in (0, 2, 3):
+            c[k] *= resistance
+        return tuple(c)
+
+    p = pack.params
+    params = dataclasses.replace(
+        p,
+        r0_coeffs=scale(p.r0_coeffs),
+        r1_coeffs=scale(p.r1_coeffs),
+        r_fixed_ohm=p.r_fixed_ohm * resistance,
+        hysteresis_m1_v=hysteresis_m1_v,
+        r_dc_ohm=p.r_dc_ohm + series_ohm,
+    )
+    table = dataclasses.replace(
+        pack.table, docv_dt_vpk=tuple(entropic * v for v in pack.table.docv_dt_vpk)
+    )
+    return dataclasses.replace(pack, params=params, table=table)
+
+
+def start_temperature(t_s: Array, temp: Array, span_s: float = 3.0) -> float:
+    """Temperature at the first sample: intercept of a line through the first seconds.
+
+    The pack may heat from the first instant (a flying start); a mean would lag.
+    """
+    ok = np.flatnonzero(np.isfinite(temp))
+    if ok.size == 0:
+        return 25.0
+    head = ok[t_s[ok] <= t_s[ok[0]] + span_s]
+    if head.size < 3:
+        return float(temp[ok[0]])
+    _, intercept = np.polyfit(t_s[head] - t_s[ok[0]], temp[head], 1)
+    return float(intercept)
+
+
+def _first_voltage_index(voltage: Array, current: Array) -> int:
+    """First voltage sample after the precharge ramp (voltage rising with no current)."""
+    ok = np.flatnonzero(np.isfinite(voltage))
+    k = 0
+    while (
+        k + 1 < ok.size
+        and abs(current[ok[k]]) < 1.0
+        and voltage[ok[k + 1]] > 1.01 * voltage[ok[k]]
+    ):
+        k += 1
+    return int(ok[k])
+
+
+def _true_current(ctx: Context, eff: Effects) -> tuple[Array, Array | None]:
+    """The true pack current and its step mean square, the current sensor's calibration undone."""
+    log = ctx.log
+    gain, offset = eff['current_gain'], eff['current_offset_a']
+    logged = ctx.current
+    current = (logged - offset) / gain
+    if not log.has('current_sq_a2'):
+        return current, None
+    ripple = np.maximum(ctx.current_sq - logged * logged, 0.0) / (gain * gain)
+    return current, current * current + ripple
+
+
+def _simulate(ctx: Context, pack: Pack, state0: PackState, current, current_ms, guess=None):
+    log = ctx.log
+    return pack.simulate(
+        state0,
+        current,
+        t_s=log.t_s,
+        t_air_c=state0.t_cell_c,
+        speed_mps=ctx.speed_for_cooling,
+        current_ms_a2=current_ms,
+        t_cell_guess_c=guess,
+    )
+
+
+def fit_start_state(
+    pack: Pack, sim: SimResult, state0: PackState, residual: Array, use: NDArray[np.bool_]
+) -> PackState:
+    """Start state that best removes ``residual`` (measured − simulated voltage) on ``use``.
+
+    Linear least squares in (ΔSOC, h₀, i_RC1,0) on their voltage sensitivities along ``sim``
+    (see the module doc); h₀ is kept in [−1, 1] (refitted without it when it hits a bound),
+    SOC in [0, 1].
+    """
+    p = pack.params
+    dt = np.append(np.diff(sim.t_s), 0.0)
+    d = 1e-3
+    slope = (pack.ocv(np.minimum(sim.soc + d, 1.0)) - pack.ocv(np.maximum(sim.soc - d, 0.0))) / (
+        2 * d
+    )
+    q_as = p.cell_capacity_ah * 3600.0  # h[k+1] = a h[k] + u (5.23), η = 1
+    a_h = np.exp(-np.abs(sim.current_a / p.cells_parallel * p.hysteresis_gamma * dt / q_as))
+    carry_h = np.concatenate(([1.0], np.cumprod(a_h)[:-1]))
+    _, r1, tau1, _, _ = pack.parameters(sim.t_cell_c, sim.ocv_v)
+    carry_rc = np.concatenate(([1.0], np.cumprod(np.exp(-dt / tau1))[:-1]))
+    n_s = p.cells_series
+    columns = np.column_stack(
+        (n_s * slope, n_s * p.hysteresis_m1_v * carry_h, -n_s * r1 * carry_rc)
+    )
+    ok = use & np.isfinite(residual)
+    if ok.sum() < 10:
+        return state0
+    a, b = columns[ok], residual[ok]
+    x = _ridge_solve(a, b)
+    h0 = state0.h + x[1]
+    if abs(h0) > 1.0:
+        h0 = float(np.clip(h0, -1.0, 1.0))
+        b = b - a[:, 1] * (h0 - state0.h)
+        keep = _ridge_solve(a[:, [0, 2]], b)
+        x = np.array([keep[0], h0 - state0.h, keep[1]])
+    return PackState(
+        soc=float(np.clip(state0.soc + x[0], 0.0, 1.0)),
+        i_rc=(state0.i_rc[0] + float(x[2]), state0.i_rc[1]),
+        h=float(state0.h + x[1]),
+        t_cell_c=state0.t_cell_c,
+    )
+
+
+def _ridge_solve(a: Array, b: Array) -> Array:
+    """Least squares with a small ridge (columns of no weight stay at zero)."""
+    gram = a.T @ a
+    scale = float(np.trace(gram)) / max(gram.shape[0], 1)
+    return np.linalg.solve(gram + _RIDGE * max(scale, 1e-12) * np.eye(gram.shape[0]), a.T @ b)
+
+
+def _voltage(ctx: Context, eff: Effects, current, current_ms, t0: float, guess) -> SimResult:
+    """Voltage chain: start states fitted on the fit part, then simulated."""
+    log = ctx.log
+    pack = scaled_battery(
+        ctx.pack,
+        eff['battery_resistance'],
+        eff['battery_hysteresis'],
+        1.0,
+        eff['series_resistance_ohm'],
+    )
+    gain = eff['voltage_gain']
+    voltage = log['voltage_v'] / gain  # the true voltage the sensor read
+    k = _first_voltage_index(voltage, current)
+    state0 = pack.rested_state_for(float(voltage[k]), float(current[k]), t0)
+    sim = _simulate(ctx, pack, state0, current, current_ms, guess)
+    state0 = fit_start_state(pack, sim, state0, voltage - sim.voltage_v, ctx.fit)
+    return _simulate(ctx, pack, state0, current, current_ms, sim.t_cell_c)
+
+
+def _thermal(ctx: Context, eff: Effects, current, current_ms, t0: float) -> SimResult:
+    """Thermal chain: cell resistance and entropic heat only, start SOC of the nominal model."""
+    pack = scaled_battery(
+        ctx.pack,
+        eff['battery_resistance'],
+        ctx.pack.params.hysteresis_m1_v,
+        eff['battery_entropic_heat'],
+    )
+    state0 = pack.initial_state(soc=ctx.reference_soc(), t_cell_c=t0)
+    return _simulate(ctx, pack, state0, current, current_ms)
+
+
+def reference_soc(ctx: Context, committed: Effects) -> float:
+    """Start SOC of the voltage chain of the ``committed`` effects (nominal where absent)."""
+    nominal = {
+        'battery_resistance': 1.0,
+        'battery_hysteresis': ctx.pack.params.hysteresis_m1_v,
+        'series_resistance_ohm': 0.0,
+        'voltage_gain': 1.0,
+        'current_gain': 1.0,
+        'current_offset_a': 0.0,
+    }
+    nominal |= {k: v for k, v in committed.items() if k in nominal}
+    current, current_ms = _true_current(ctx, nominal)
+    t0 = start_temperature(ctx.log.t_s, ctx.temperature)
+    return float(_voltage(ctx, nominal, current, current_ms, t0, None).soc[0])
+
+
+def battery_predictions(ctx: Context, eff: Effects) -> dict[str, Prediction]:
+    """``pack_voltage`` and ``cell_temperature`` (see the module doc)."""
+    from motorace.diagnosis.channels import Prediction
+
+    log = ctx.log
+    if not log.has('voltage_v'):
+        raise DataError(f'{log.source}: voltage_v has no finite sample')
+    current, current_ms = _true_current(ctx, eff)
+    temp = ctx.temperature
+    t0 = start_temperature(log.t_s, temp)
+    thermal = _thermal(ctx, eff, current, current_ms, t0)
+    sim = _voltage(ctx, eff, current, current_ms, t0, thermal.t_cell_c)
+    early = np.isfinite(temp) & (log.t_s <= log.t_s[0] + _T0_WINDOW_S)
+    offset = float(np.mean(temp[early] - thermal.t_cell_c[early])) if early.sum() > 2 else 0.0
+    return {
+        'pack_voltage': Prediction(
+            measured=log['voltage_v'], predicted=eff['voltage_gain'] * sim.voltage_v
+        ),
+        'cell_temperature': Prediction(measured=temp, predicted=thermal.t_cell_c + offset),
+    }

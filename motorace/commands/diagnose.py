@@ -232,4 +232,30 @@ def render(result: dict[str, Any]) -> str:
         )
     else:
         lines.append('diagnosis: no significant cause')
+    for d in result.get('dropped', []):
+        lines.append(f'dropped {d["cause"]} {d["parameters"]}: {d["reason"]}')
+    lines.extend(_unexplained_lines(result.get('unexplained', [])))
     return '\n'.join(lines)
+
+
+def _unexplained_lines(entries: list[dict[str, Any]]) -> list[str]:
+    """The channels left well above their noise floor, what they correlate with, what fits."""
+    lines = []
+    for u in entries:
+        where = u['where']
+        lap = where.get('worst_lap_span_m')
+        lines.append(
+            f'unexplained {u["channel"]}: held-out rmse {u["heldout_rmse"]:.4g} {u["unit"]} '
+            f'= {u["ratio_to_noise"]:.1f} x noise; worst span {where.get("worst_span_s")} s'
+            + (f', lap {lap} m' if lap else '')
+        )
+        corr = list(u['correlations'].items())[:3]
+        if corr:
+            lines.append('  correlates with ' + ', '.join(f'{k} {v:+.2f}' for k, v in corr))
+        if u.get('best_cause'):
+            lines.append(f'  {u["best_cause"]["text"]}')
+        ext = u.get('extension')
+        if ext:
+            flag = 'significant' if ext['significant'] else 'not significant'
+            lines.append(f'  {ext["name"]}: held-out gain {ext["gain_pct"]:+.1f} % ({flag})')
+    return lines

@@ -13,7 +13,8 @@ cells (``series_resistance_ohm``: voltage only).
 
 Sensor causes that no log can see are left out: a thermistor offset (the air is at the
 start temperature, so the whole thermal chain moves with it), a pack-voltage offset (the
-fitted start SOC takes it up).
+fitted start SOC takes it up), the IMU's lateral accelerometer scale (a leaning bike's
+body-frame lateral force is near zero in a steady turn: a scale on it moves almost nothing).
 
 Adding one: subclass :class:`Cause`, give its fields, override ``extend`` if it maps to
 vehicle parameters, read ``effects[name]`` in the forward model, and add its gain channel,
@@ -181,7 +182,7 @@ _CHANNEL_OF: dict[str, tuple[str, tuple[str, ...], tuple[str, ...], type[Cause]]
     'current_gain': (_V, ('battery',), (_V, _T), Cause),
     'voltage_gain': (_V, ('battery',), (_V,), Cause),
     'torque_gain': (
-        'motor_torque',
+        'acceleration',
         ('longitudinal', 'torque'),
         ('acceleration', 'motor_torque'),
         Cause,
@@ -193,9 +194,8 @@ _CHANNEL_OF: dict[str, tuple[str, tuple[str, ...], tuple[str, ...], type[Cause]]
         Cause,
     ),
     'gps_speed_gain': ('motor_speed', ('speed',), ('motor_speed',), Cause),
-    'imu_ay_gain': ('lateral_acceleration', ('imu',), ('lateral_acceleration',), Cause),
 }
-_INVISIBLE = ('temperature_offset_c', 'voltage_offset_v')  # see the module doc
+_INVISIBLE = ('temperature_offset_c', 'voltage_offset_v', 'imu_ay_gain')  # see the module doc
 
 
 def _catalogue() -> tuple[Cause, ...]:

@@ -516,7 +516,7 @@ def _imu(ctx: Context, eff: Effects) -> dict[str, Prediction]:
     alpha = log['imu_alpha_x_radps2']
     lever = eff['imu_lever_arm_m'] * (log['imu_wy_radps'] * log['imu_wz_radps'] - alpha)
     measured = np.where(v > 5.0, log['imu_ay_mps2'], np.nan)
-    predicted = eff['imu_ay_gain'] * (f_cog + lever)
+    predicted = f_cog + lever
     both = np.isfinite(measured) & np.isfinite(predicted)
     bias = float(np.mean(measured[both] - predicted[both])) if both.any() else 0.0
     return {'lateral_acceleration': Prediction(measured=measured, predicted=predicted + bias)}

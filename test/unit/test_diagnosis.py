@@ -14,10 +14,16 @@ import sys
 import numpy as np
 import pytest
 
-from motorace.diagnosis.causes import CATALOGUE, by_name
+from motorace.diagnosis.causes import CATALOGUE, by_name, invisible_effects
 from motorace.diagnosis.channels import Prediction
 from motorace.diagnosis.log import on_grid
-from motorace.diagnosis.select import channel_stats, correlation_length, diagnose, fit_mask
+from motorace.diagnosis.select import (
+    DiagnoseOptions,
+    channel_stats,
+    correlation_length,
+    diagnose,
+    fit_mask,
+)
 from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
 from motorace.model.effects import EFFECTS
@@ -44,7 +50,7 @@ def assen():
 
 def _diagnose(vehicle, track, effects, seed, *, laps=2, imu_hz=20.0, **kw):
     log = synth_log(vehicle, track, effects, laps=laps, seed=seed, imu_rate_hz=imu_hz)
-    return diagnose(vehicle, log, track=track, **kw)
+    return diagnose(vehicle, log, track=track, options=DiagnoseOptions(**kw))
 
 
 def test_on_grid_interpolates_sparse_and_never_bridges_a_gap():
@@ -100,7 +106,7 @@ def test_channel_stats_place_the_residual_in_time_and_along_the_lap():
 
 
 def test_catalogue_is_the_synth_effect_catalogue(tt):
-    assert [c.name for c in CATALOGUE] == list(EFFECTS)
+    assert [c.name for c in CATALOGUE] == [n for n in EFFECTS if n not in invisible_effects()]
     for c in CATALOGUE:
         e = EFFECTS[c.name]
         assert (c.unit, c.low, c.high) == (e.unit, e.low, e.high)
@@ -192,16 +198,18 @@ def _diagnose_on(ride: Ride, effects, seed: int):
     log = synth_log(
         vehicle, track, effects, laps=ride.laps, seed=seed, imu_rate_hz=ride.imu_rate_hz
     )
-    return diagnose(vehicle, log, track=track, split=ride.split)
+    return diagnose(vehicle, log, track=track, options=DiagnoseOptions(split=ride.split))
 
 
 _SEEDS = 5
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize('name', list(EFFECTS))
+@pytest.mark.parametrize('name', [n for n in EFFECTS if n not in invisible_effects()])
 def test_hidden_effect_named_recovered_gain(tt, name):
     """Named first, recovered within 20 %, held-out gain >= 50 %, in >= 90 % of 5 seeds.
+
+    A sensor effect is never blamed on a physical cause (none selected) in >= 90 %.
 
     Magnitudes are uniform over the documented range minus the band the diagnosis itself
     reports as unresolvable on a null log of the same ride (its share: ``_MIN_SHARE``).
@@ -210,7 +218,7 @@ def test_hidden_effect_named_recovered_gain(tt, name):
     width = EFFECTS[name].high - EFFECTS[name].low
     assert resolvable_share(name, ride, _DRAW_GAIN_PCT) >= _MIN_SHARE.get(name, 0.8)
     rng = np.random.default_rng(list(EFFECTS).index(name))
-    named = recovered = gained = 0
+    named = recovered = gained = clean = 0
     for seed in range(_SEEDS):
         value = _draw(name, rng, ride)
         result = _diagnose_on(ride, {name: value}, seed)
@@ -219,7 +227,11 @@ def test_hidden_effect_named_recovered_gain(tt, name):
         named += first.cause == name and first.significant
         recovered += own.parameters[name] == pytest.approx(value, rel=0.2, abs=0.05 * width)
         gained += own.gain_pct >= 50.0
+        clean += EFFECTS[name].kind == 'physical' or all(
+            c.kind == 'sensor' for c in result.selected
+        )
     assert named >= 0.9 * _SEEDS
+    assert clean >= 0.9 * _SEEDS
     assert recovered >= 0.9 * _SEEDS
     assert gained >= 0.9 * _SEEDS
 

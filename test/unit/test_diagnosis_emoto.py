@@ -48,7 +48,7 @@ def test_gear_over_radius_is_the_median_ratio_above_5_mps():
 def test_kiro_4_vehicle_is_reproducible_and_diagnosed(tmp_path):
     """Fitted on the first 20 % of kiro_4; the held-out diagnosis names the GPS latency."""
     from motorace.diagnosis.log import load_log
-    from motorace.diagnosis.select import diagnose
+    from motorace.diagnosis.select import DiagnoseOptions, diagnose
     from motorace.io.emoto import import_emoto
     from motorace.io.params import load_vehicle
 
@@ -60,7 +60,7 @@ def test_kiro_4_vehicle_is_reproducible_and_diagnosed(tmp_path):
     assert fitted.motor == shipped.motor
     assert out['summary']['gear_over_radius_1pm'] == pytest.approx(18.6, abs=0.1)
     assert fitted.battery.cells_series == 29
-    result = diagnose(shipped, load_log(bag, dt_s=0.2), fit_fraction=0.2)
+    result = diagnose(shipped, load_log(bag, dt_s=0.2), options=DiagnoseOptions(fit_fraction=0.2))
     assert result.baseline['pack_voltage']['rmse'] < 1.5  # V, on a ~118 V pack
     assert [c.cause for c in result.selected] == ['gps_latency_s']
     assert result.selected[0].parameters['gps_latency_s'] == pytest.approx(0.57, abs=0.1)

@@ -5,9 +5,10 @@ The log is split in time: the first ``fit_fraction`` fits, the rest scores (or, 
 parameter is fitted (bounded by its prior range: a grid, then Brent's method around the best
 node) to minimise the normalised squared residual of the channels it changes on the fit part,
 each channel weighted by its sensor-noise variance (estimated from the baseline residual).
-On the held-out part the cause is **significant** when both
+On the held-out part the cause is **significant** when
 
-- its gain channel's RMSE falls by at least ``min_gain_pct``, and
+- its gain channel's RMSE falls by at least ``min_gain_pct``,
+- no other channel it touches gets more than 10 % worse (the log contradicts it), and
 - the Bayesian information criterion improves by more than ``bic_margin`` (6: "strong"
   evidence on Kass and Raftery's scale):
   ``ΔBIC = n_eff ln(SSE_after / SSE_before) + k ln n_eff`` with ``k = 1`` parameter and
@@ -18,7 +19,12 @@ Selection is greedy: the best significant cause joins the model, all joined para
 refitted together (bounded Powell), the rest are refitted on top. When no single cause is
 significant, pairs of the causes that improve the fit part most are refitted jointly
 (effects on one channel can mask each other on part of the log); it stops when neither
-finds anything ("no significant cause" when nothing is found at the first round).
+finds anything ("no significant cause" when nothing is found at the first round). A cause
+is scored on the channels it touches (:attr:`~motorace.diagnosis.causes.Cause.touches`)
+only. After each joint refit every joined cause is tested for removal (:func:`_prune`): the
+others refitted without it, it must still be significant on top of them, or it is dropped
+(a second cause that only repaired a side effect of the first). What the final model leaves
+well above the noise is reported by :mod:`motorace.diagnosis.unexplained`.
 
 Every candidate also reports the band of its prior range this log cannot resolve
 (:func:`unresolved_band`): values there would shift its channel by too little against the
@@ -58,6 +64,7 @@ __all__ = [
 Array = NDArray[np.float64]
 _GRID = 13
 _PAIR_POOL = 4  # causes refitted in pairs when no single one is significant
+_CONTRADICTION = 0.10  # a touched channel this much worse on the held-out part: contradicted
 
 
 def correlation_length(residual: Array) -> float:
@@ -456,6 +463,15 @@ def _rmse(preds: Mapping[str, Prediction], problem: _Problem, channel: str) -> f
     return float(np.sqrt(s[0] / s[1])) if s else float('nan')
 
 
+def _contradicted(channels: Mapping[str, tuple[float, float]]) -> bool:
+    """Whether a touched channel's held-out RMSE gets worse by more than a tenth.
+
+    A real cause moves every channel it touches towards the log; one that buys its gain
+    channel by making another channel it touches worse is contradicted by the log.
+    """
+    return any(a > (1.0 + _CONTRADICTION) * b for b, a in channels.values() if b > 0.0)
+
+
 def _score(
     problem: _Problem,
     base: Mapping[str, float],
@@ -508,6 +524,7 @@ def _score(
             gain >= min_gain_pct
             and delta < -bic_margin
             and abs(trial[cause.name] - base[cause.name]) >= cause.resolution
+            and not _contradicted(channels)
         ),
         unresolved=band,
     )

@@ -42,12 +42,15 @@ __all__ = ['FLOOR_RATIO', 'MAX_TERMS', 'Explainer', 'regressors']
 Array = NDArray[np.float64]
 MAX_TERMS = 3
 FLOOR_RATIO: dict[str, float] = {
-    'pack_voltage': 3.0,
-    'cell_temperature': 3.0,
-    'acceleration': 3.0,
+    # null virtual-bike logs (Assen, Mugello, Sachsenring, 4 seeds): at most 1.1 on the
+    # battery, IMU and apex channels, 1.5 on the motor speed (GPS latency jitter) and 4.4
+    # on the road acceleration (its 1.5 s filter hides the white noise the σ is read from)
+    'pack_voltage': 2.5,
+    'cell_temperature': 2.5,
+    'acceleration': 8.0,
     'motor_speed': 3.0,
-    'lateral_acceleration': 3.0,
-    'apex_lateral': 3.0,
+    'lateral_acceleration': 2.5,
+    'apex_lateral': 2.5,
     'motor_torque': 3.0,
     'motor_ud': 3.0,
     'motor_uq': 3.0,

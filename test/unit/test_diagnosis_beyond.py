@@ -71,7 +71,8 @@ def test_a_voltage_only_cause_never_moves_the_temperature(tt, assen, assen_log, 
         after['cell_temperature'].predicted, before['cell_temperature'].predicted
     )
     change = after['pack_voltage'].predicted - before['pack_voltage'].predicted
-    assert np.sqrt(np.nanmean(change**2)) > 0.5  # V: it does move the voltage
+    assert np.sqrt(np.nanmean(change**2)) > 0.2  # V: it does move the voltage (the start
+    # SOC, fitted, takes up most of a voltage gain)
 
 
 def test_sensor_synth_reads_through_the_calibration(tt, assen):

@@ -11,9 +11,10 @@ On the held-out part the cause is **significant** when
 - no other channel it touches gets more than 10 % worse (the log contradicts it), and
 - the Bayesian information criterion improves by more than ``bic_margin`` (6: "strong"
   evidence on Kass and Raftery's scale):
-  ``ΔBIC = n_eff ln(SSE_after / SSE_before) + k ln n_eff`` with ``k = 1`` parameter and
-  ``n_eff`` the held-out samples divided by the residual's correlation length (a residual
-  sampled at 10 Hz is not 10 independent samples a second).
+  ``ΔBIC = Σ_c n_c ln(SSE_c,after / SSE_c,before) + k ln Σ n_c`` over the channels ``c``
+  the cause touches (each its own noise variance), with ``k = 1`` parameter and ``n_c`` the
+  held-out samples divided by the residual's correlation length (a residual sampled at
+  10 Hz is not 10 independent samples a second).
 
 Selection is greedy: the best significant cause joins the model, all joined parameters are
 refitted together (bounded Powell), the rest are refitted on top. When no single cause is
@@ -494,14 +495,14 @@ def _score(
     after = _only(problem.predictions(trial, groups), touched)
     sse_b = problem.sse(before, problem.held)
     sse_a = problem.sse(after, problem.held)
-    keys = sorted(set(sse_b) & set(sse_a))
-    num = sum(problem.weights[k] * sse_a[k][0] for k in keys)
-    den = sum(problem.weights[k] * sse_b[k][0] for k in keys)
-    n_eff = sum(sse_a[k][1] / correlation_length(after[k].residual[problem.held]) for k in keys)
-    if den <= 0.0 or n_eff < 2:
+    keys = sorted(k for k in set(sse_b) & set(sse_a) if sse_b[k][0] > 0.0)
+    n_k = {k: sse_a[k][1] / correlation_length(after[k].residual[problem.held]) for k in keys}
+    n_eff = sum(n_k.values())
+    if n_eff < 2:
         delta = 0.0
-    else:
-        delta = n_eff * float(np.log(max(num, 1e-300) / den)) + np.log(n_eff)
+    else:  # each channel its own noise variance: the log-likelihoods add
+        delta = sum(n_k[k] * float(np.log(max(sse_a[k][0], 1e-300) / sse_b[k][0])) for k in keys)
+        delta += float(np.log(n_eff))
     rb, ra = _rmse(before, problem, cause.channel), _rmse(after, problem, cause.channel)
     gain = 100.0 * (1.0 - ra / rb) if rb > 0 and np.isfinite(ra) else 0.0
     band = None

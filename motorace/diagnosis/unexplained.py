@@ -11,7 +11,8 @@ channel shows on null virtual-bike logs, with margin):
 ``correlations``
     Pearson correlation of the held-out residual with each regressor of :func:`regressors`
     (current, current², speed², temperature, charge drawn, lateral acceleration, the rates
-    of current and speed).
+    of current and speed; a channel's own measurement is left out: the cell temperature for
+    the cell temperature, the speed's rate for the road acceleration).
 ``best_cause``
     the catalogue cause touching the channel that, fitted on this channel on top of the
     selected model, explains most of its held-out residual, with the channels it
@@ -58,6 +59,8 @@ FLOOR_RATIO: dict[str, float] = {
 """Held-out RMSE over the white-noise σ above which a channel is reported unexplained."""
 _CONTRADICTS_PCT = 5.0  # a cause contradicts a channel whose held-out RMSE it worsens this much
 _TERM_GAIN = 0.05
+_OWN = {'cell_temperature': ('temperature_c',), 'acceleration': ('speed_rate_mps2',)}
+"""Regressors that are the channel's own measurement (circular) and never explain it."""
 
 
 def regressors(ctx: Any) -> dict[str, Array]:
@@ -163,7 +166,7 @@ class Explainer:
             'noise_sigma': round(sigma, 6),
             'ratio_to_noise': round(ratio, 2),
             'where': self._where(res, pred.mask),
-            'correlations': self._correlations(res, held),
+            'correlations': self._correlations(res, held, _OWN.get(k, ())),
         }
         entry['best_cause'] = self._best_cause(k, current)
         entry['extension'] = self._extension(k, res, pred.mask)
@@ -192,9 +195,13 @@ class Explainer:
                     out[label] = region
         return out
 
-    def _correlations(self, res: Array, held: NDArray[np.bool_]) -> dict[str, float]:
+    def _correlations(
+        self, res: Array, held: NDArray[np.bool_], own: tuple[str, ...]
+    ) -> dict[str, float]:
         out = {}
         for name, x in self.regs.items():
+            if name in own:
+                continue
             m = held & np.isfinite(x)
             if m.sum() < 10 or np.std(x[m]) == 0.0 or np.std(res[m]) == 0.0:
                 continue
@@ -267,7 +274,8 @@ class Explainer:
         from motorace.diagnosis.select import correlation_length
 
         p = self.problem
-        names = [n for n, x in self.regs.items() if np.isfinite(x[mask]).all()]
+        own = _OWN.get(k, ())
+        names = [n for n, x in self.regs.items() if n not in own and np.isfinite(x[mask]).all()]
         if not names:
             return None
         x_all = np.column_stack([self.regs[n] for n in names] + [np.ones(res.size)])

@@ -226,7 +226,12 @@ def render(result: dict[str, Any]) -> str:
         lines.append(
             'diagnosis: '
             + '; '.join(
-                f'{d["cause"]} {d["parameters"]} ({d["gain_pct"]:+.1f} %)'
+                f'{d["cause"]} {d["parameters"]} ({d["gain_pct"]:+.1f} %'
+                + (
+                    ', at the bound of its range: the effect is probably outside it)'
+                    if d.get('at_bound')
+                    else ')'
+                )
                 for d in result['diagnosis']
             )
         )

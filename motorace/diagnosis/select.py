@@ -44,7 +44,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import minimize, minimize_scalar
 
-from motorace.diagnosis.causes import CATALOGUE, Cause, nominal_effects
+from motorace.diagnosis.causes import CATALOGUE, Cause, by_name, nominal_effects
 from motorace.diagnosis.channels import Context, Prediction, available_groups, predict
 from motorace.diagnosis.log import DiagLog
 from motorace.errors import DataError
@@ -238,6 +238,7 @@ class Diagnosis:
                     'kind': c.kind,
                     'parameters': c.parameters,
                     'gain_pct': c.gain_pct,
+                    'at_bound': _at_bound(c),
                 }
                 for c in self.selected
             ],
@@ -245,6 +246,12 @@ class Diagnosis:
             'extended_heldout': self.heldout_after,
             'unexplained': self.unexplained,
         }
+
+
+def _at_bound(fit: CandidateFit) -> bool:
+    """Whether the fitted value sits at an end of its prior range (effect likely outside)."""
+    c, value = by_name(fit.cause), fit.parameters[fit.cause]
+    return bool(min(value - c.low, c.high - value) <= 1e-3 * (c.high - c.low))
 
 
 def fit_mask(t_s: Array, fit_fraction: float, split: str, block_s: float) -> NDArray[np.bool_]:
@@ -590,9 +597,11 @@ def _prune(
     dropped: list[dict[str, Any]] = []
     while len(chosen) >= 2:
         weakest = None
-        for c in chosen:
-            rest = [o for o in chosen if o is not c]
-            without = _fit_joint(problem, {**current, c.name: nominal[c.name]}, rest)
+        for c in chosen:  # only causes sharing a channel with c can take over from it
+            rest = [o for o in chosen if o is not c and set(o.touches) & set(c.touches)]
+            without = {**current, c.name: nominal[c.name]}
+            if rest:
+                without = _fit_joint(problem, without, rest)
             fit = _score(
                 problem, without, current, c, parameters={c.name: current[c.name]}, others=rest,
                 **opts,
@@ -613,6 +622,8 @@ def _prune(
         )
         chosen = [o for o in chosen if o is not c]
         current = without
+        if chosen:
+            current = _fit_joint(problem, current, chosen)
     return current, chosen, dropped
 
 

@@ -25,16 +25,14 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from motorace.diagnosis.prediction import Prediction
 from motorace.errors import DataError
 from motorace.model.battery import Pack, PackState, SimResult
-
-if TYPE_CHECKING:
-    from motorace.diagnosis.channels import Context, Prediction
 
 __all__ = [
     'VOLTAGE_CAUSES',
@@ -47,6 +45,7 @@ __all__ = [
 
 Array = NDArray[np.float64]
 Effects = Mapping[str, float]
+Context = Any  # motorace.diagnosis.channels.Context (which imports this module)
 _T0_WINDOW_S = 10.0  # the initial temperature is a nuisance: matched over the first 10 s
 VOLTAGE_CAUSES = (
     'battery_resistance',
@@ -238,8 +237,6 @@ def reference_soc(ctx: Context, committed: Effects) -> float:
 
 def battery_predictions(ctx: Context, eff: Effects) -> dict[str, Prediction]:
     """``pack_voltage`` and ``cell_temperature`` (see the module doc)."""
-    from motorace.diagnosis.channels import Prediction
-
     log = ctx.log
     if not log.has('voltage_v'):
         raise DataError(f'{log.source}: voltage_v has no finite sample')

@@ -57,6 +57,7 @@ from scipy.signal import savgol_filter
 
 from motorace.diagnosis.battery import battery_predictions, scaled_battery
 from motorace.diagnosis.log import DiagLog
+from motorace.diagnosis.prediction import Prediction
 from motorace.model.battery import Pack
 from motorace.model.chassis import effective_mass, normal_loads
 from motorace.model.effects import EFFECTS, MotorThermal
@@ -164,24 +165,6 @@ CHANNELS: dict[str, Channel] = {
         ),
     )
 }
-
-
-@dataclass(frozen=True, kw_only=True)
-class Prediction:
-    """Measured and predicted values of one channel on the log grid (NaN = not compared)."""
-
-    measured: Array
-    predicted: Array
-
-    @property
-    def mask(self) -> NDArray[np.bool_]:
-        """Samples where both are finite."""
-        return np.isfinite(self.measured) & np.isfinite(self.predicted)
-
-    @property
-    def residual(self) -> Array:
-        """``measured − predicted`` (NaN where not compared)."""
-        return self.measured - self.predicted
 
 
 def _filled(x: Array, value: float = 0.0) -> Array:

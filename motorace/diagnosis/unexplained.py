@@ -26,7 +26,7 @@ channel shows on null virtual-bike logs, with margin):
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 
 from motorace.diagnosis.causes import Cause
 from motorace.diagnosis.channels import CHANNELS, Prediction, _bridged, _smooth_derivative
+from motorace.diagnosis.stats import channel_stats, correlation_length
 
 if TYPE_CHECKING:
     from motorace.diagnosis.select import CandidateFit, _Problem, _ScoreOptions
@@ -120,12 +121,25 @@ class Explainer:
         Every cause the log supports (the best-cause search looks at all of them).
     opts
         The significance settings of the diagnosis.
+    fit, score
+        The diagnosis' own fit of one cause on one channel on top of given effects (its
+        value), and its held-out scoring of a trial against a base.
     """
 
-    def __init__(self, problem: _Problem, causes: Sequence[Cause], opts: _ScoreOptions) -> None:
+    def __init__(
+        self,
+        problem: _Problem,
+        causes: Sequence[Cause],
+        opts: _ScoreOptions,
+        *,
+        fit: Callable[[Mapping[str, float], Cause, str], float],
+        score: Callable[[Mapping[str, float], Mapping[str, float], Cause], CandidateFit],
+    ) -> None:
         self.problem = problem
         self.causes = causes
         self.opts = opts
+        self.fit = fit
+        self.score = score
         self.regs = regressors(problem.ctx)
 
     def report(
@@ -173,8 +187,6 @@ class Explainer:
         return entry
 
     def _where(self, res: Array, mask: NDArray[np.bool_]) -> dict[str, Any]:
-        from motorace.diagnosis.select import channel_stats
-
         ctx = self.problem.ctx
         lap_m = ctx.lap_position
         length = 0.0 if ctx.track is None or lap_m is None else float(ctx.track.length_m)
@@ -209,23 +221,19 @@ class Explainer:
         return dict(sorted(out.items(), key=lambda kv: -abs(kv[1])))
 
     def _best_cause(self, k: str, current: Mapping[str, float]) -> dict[str, Any] | None:
-        from motorace.diagnosis.select import _fit_one, _score
-
         best = None
         for c in self.causes:
             if k not in c.touches:
                 continue
-            fit = _fit_one(self.problem, current, c, channel=k)
-            trial = {**current, c.name: fit.value}
-            scored = _score(
-                self.problem, current, trial, c, parameters={c.name: fit.value}, **self.opts
-            )
+            value = self.fit(current, c, k)
+            trial = {**current, c.name: value}
+            scored = self.score(current, trial, c)
             before, after = scored.channels.get(k, (np.nan, np.nan))
             if not (np.isfinite(before) and np.isfinite(after)) or before <= 0.0:
                 continue
             explains = 100.0 * (1.0 - after / before)
             if best is None or explains > best[0]:
-                best = (explains, c, fit.value, scored, trial)
+                best = (explains, c, value, scored, trial)
         if best is None or best[0] <= 0.0:
             return None
         explains, c, value, scored, trial = best
@@ -271,8 +279,6 @@ class Explainer:
 
     def _extension(self, k: str, res: Array, mask: NDArray[np.bool_]) -> dict[str, Any] | None:
         """Sparse regression of the residual on the regressors, held-out tested."""
-        from motorace.diagnosis.select import correlation_length
-
         p = self.problem
         own = _OWN.get(k, ())
         names = [n for n, x in self.regs.items() if n not in own and np.isfinite(x[mask]).all()]

@@ -29,6 +29,7 @@ ISSUE_NAMES = (
     'aero_drag',
     'headwind_mps',
     'battery_resistance',
+    'series_resistance_ohm',
     'battery_hysteresis',
     'battery_entropic_heat',
     'motor_derate_c',
@@ -50,7 +51,9 @@ def assen():
 
 
 def test_catalogue_has_every_issue_effect_with_unit_and_range():
-    assert tuple(EFFECTS) == ISSUE_NAMES
+    from motorace.model.calibration import SENSOR_RANGES
+
+    assert tuple(EFFECTS) == ISSUE_NAMES + tuple(SENSOR_RANGES)
     for row in describe_effects():
         assert row['unit']
         assert row['doc']

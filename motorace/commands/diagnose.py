@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         return fit_emoto_vehicle(args.log, args.fit_vehicle, fit_fraction=args.fit_fraction)
 
     from motorace.diagnosis.causes import CATALOGUE
-    from motorace.diagnosis.select import diagnose
+    from motorace.diagnosis.select import DiagnoseOptions, diagnose
     from motorace.io.params import load_vehicle
 
     vehicle = load_vehicle(args.vehicle)
@@ -84,17 +84,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         bad = [n for n in names if n not in known]
         if bad:
             raise UsageError(f'--causes: unknown {", ".join(bad)} (known: {", ".join(known)})')
-        causes = [known[n] for n in names]
+        causes = tuple(known[n] for n in names)
     log = load_log(args.log, dt_s=args.dt)
     track = None
     if args.track:
         from motorace.io.tracks import load_track
 
         track = load_track(args.track)
-    result = diagnose(
-        vehicle,
-        log,
-        track=track,
+    options = DiagnoseOptions(
         fit_fraction=args.fit_fraction,
         split=args.split,
         block_s=args.block,
@@ -102,6 +99,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         min_gain_pct=args.min_gain,
         resolve_gain_pct=args.resolve_gain,
     )
+    result = diagnose(vehicle, log, track=track, options=options)
     out = {'log': str(args.log), 'vehicle': vehicle.name, 'damage': log.damage}
     out |= result.as_dict()
     if args.track:
@@ -228,10 +226,41 @@ def render(result: dict[str, Any]) -> str:
         lines.append(
             'diagnosis: '
             + '; '.join(
-                f'{d["cause"]} {d["parameters"]} ({d["gain_pct"]:+.1f} %)'
+                f'{d["cause"]} {d["parameters"]} ({d["gain_pct"]:+.1f} %'
+                + (
+                    ', at the bound of its range: the effect is probably outside it)'
+                    if d.get('at_bound')
+                    else ')'
+                )
                 for d in result['diagnosis']
             )
         )
     else:
         lines.append('diagnosis: no significant cause')
+    for d in result.get('dropped', []):
+        lines.append(f'dropped {d["cause"]} {d["parameters"]}: {d["reason"]}')
+    lines.extend(_unexplained_lines(result.get('unexplained', [])))
     return '\n'.join(lines)
+
+
+def _unexplained_lines(entries: list[dict[str, Any]]) -> list[str]:
+    """The channels left well above their noise floor, what they correlate with, what fits."""
+    lines = []
+    for u in entries:
+        where = u['where']
+        lap = where.get('worst_lap_span_m')
+        lines.append(
+            f'unexplained {u["channel"]}: held-out rmse {u["heldout_rmse"]:.4g} {u["unit"]} '
+            f'= {u["ratio_to_noise"]:.1f} x noise; worst span {where.get("worst_span_s")} s'
+            + (f', lap {lap} m' if lap else '')
+        )
+        corr = list(u['correlations'].items())[:3]
+        if corr:
+            lines.append('  correlates with ' + ', '.join(f'{k} {v:+.2f}' for k, v in corr))
+        if u.get('best_cause'):
+            lines.append(f'  {u["best_cause"]["text"]}')
+        ext = u.get('extension')
+        if ext:
+            flag = 'significant' if ext['significant'] else 'not significant'
+            lines.append(f'  {ext["name"]}: held-out gain {ext["gain_pct"]:+.1f} % ({flag})')
+    return lines

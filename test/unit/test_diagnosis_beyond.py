@@ -24,7 +24,7 @@ from motorace.io.tracks import load_track
 from motorace.model.calibration import SENSOR_RANGES, SensorCalibration
 from motorace.model.effects import EFFECTS, apply_effects
 from motorace.synth.hidden import synth_log
-from motorace.synth.session import synth_session
+from motorace.synth.session import RideSpec, synth_session
 
 
 @pytest.fixture(scope='module')
@@ -93,7 +93,8 @@ def _written_log(tt, track, tmp_path, case: str, *, laps: int, seed: int):
     sensors = apply_effects(tt, {}).sensors
     sensors = dataclasses.replace(sensors, imu=dataclasses.replace(sensors.imu, rate_hz=20.0))
     clean, bag = tmp_path / 'clean.mcap', tmp_path / f'{case}.mcap'
-    synth_session(apply_effects(tt, {}, sensors=sensors), track, clean, laps=laps, seed=seed)
+    bike = apply_effects(tt, {}, sensors=sensors)
+    synth_session(bike, track, clean, RideSpec(laps=laps, seed=seed))
     rewrite_battery(clean, bag, CASES[case][0])
     return load_log(bag)
 

@@ -39,7 +39,6 @@ def _tt_figures(tmp: Path) -> list[Figure]:
     from motorace.io.params import load_vehicle
     from motorace.io.tracks import load_track
     from motorace.model.effects import apply_effects
-    from motorace.replay_stages import ReplaySetup
     from motorace.synth.session import synth_session
 
     log = tmp / 'tt_lap.mcap'
@@ -47,7 +46,7 @@ def _tt_figures(tmp: Path) -> list[Figure]:
         apply_effects(load_vehicle('tt2018'), {}), load_track('isle_of_man_tt'), log, seed=1
     )
     duration = ride['duration_s']
-    setup = ReplaySetup.load('tt2018', 'isle_of_man_tt', plan_cache=tmp / 'plans')
+    setup = replay.ReplaySetup.load('tt2018', 'isle_of_man_tt', plan_cache=tmp / 'plans')
 
     def run(name: str, parallel: bool = True):
         return replay.replay(

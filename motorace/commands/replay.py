@@ -65,8 +65,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
     from motorace.config import resolve
     from motorace.errors import UsageError
-    from motorace.replay import make_stages, replay, replay_live
-    from motorace.replay_stages import ReplaySetup
+    from motorace.replay import ReplaySetup, make_stages, replay, replay_live
 
     if not Path(args.log).exists():
         raise UsageError(f'{args.log}: no such file or directory')

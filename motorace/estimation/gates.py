@@ -21,7 +21,7 @@ margins, so no real sample of the bike is ever rejected:
 :meth:`Gate.check` returns the value or raises :class:`RejectedError` with ``reason``
 ``'nan'`` (non-finite) or ``'range'`` and a message naming the field, the value and the
 limits. The nodes count these per topic on ``/diagnostics`` and the offline replay
-(:mod:`motorace.replay_stages`) counts them per stage: both run the same cores
+(:mod:`motorace.replay.stages`) counts them per stage: both run the same cores
 (:mod:`motorace.estimation.live`), which call these gates.
 """
 

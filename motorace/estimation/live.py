@@ -9,7 +9,7 @@ as wheel speed; fixes map-matched into ``/lap/progress``). :class:`BatteryCore` 
 (previous current held over the interval, a longer gap than ``dropout_after_s`` is a current
 dropout, start SOC from the first voltage read through the R0 drop at its current). Both take
 plain values (int ns, SI, REP-103 ``base_link``, ENU track plane) and return plain dicts; the
-nodes run them in their callbacks and the offline replay (:mod:`motorace.replay_stages`)
+nodes run them in their callbacks and the offline replay (:mod:`motorace.replay.stages`)
 over a bag, so both publish the same fields from the same code.
 
 Robustness (the same in the nodes and the replay): every input passes its range gate

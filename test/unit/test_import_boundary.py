@@ -2,7 +2,7 @@
 
 Every import counts, including those inside functions (the lazy ones) and under
 ``TYPE_CHECKING``; only the module cycle test leaves the ``TYPE_CHECKING`` ones out (they
-never run). A *unit* is a top-level package (``model/``) or module (``replay.py``) of
+never run). A *unit* is a top-level package (``model/``) or module (``cli.py``) of
 motorace.
 
 (a) No import cycle between units, nor between modules.
@@ -13,6 +13,8 @@ motorace.
 (d) ROS (rclpy and the message packages) only in nodes/ and commands/ (the live parts of
     ``run`` and ``rehearse``): every other unit, the replay engine included, neither imports
     it nor reaches it through the imports it runs when it is imported.
+(e) Some edges of the matrix only named modules of the unit may take (:data:`ONLY_IN`): of
+    replay/, only ``replay/live.py`` (the live replay) imports nodes/.
 """
 
 from __future__ import annotations
@@ -66,15 +68,23 @@ MAY_IMPORT: dict[str, str] = {
     'diagnosis': 'base, model, io, estimation',
     'synth': 'base, model, io, estimation, strategy, diagnosis',
     'sweep': 'base, model, io, estimation, strategy',
-    'replay_stages': 'base, model, io, estimation, strategy',
     'dashboard': 'base, model, io',
     'nodes': 'base, model, analysis, dashboard',
-    'replay': 'base, model, io, estimation, strategy, replay_stages, nodes',
-    'commands': 'base, model, analysis, replay_stages, dashboard, nodes, replay',
+    'replay': 'base, model, io, estimation, strategy, nodes',
+    'commands': 'base, model, analysis, dashboard, nodes, replay',
     'cli': 'base, commands',
     '__main__': 'cli',
 }
 """Which unit may import which (``base``: :data:`BASE`, ``analysis``: :data:`ANALYSIS`)."""
+
+ONLY_IN: dict[tuple[str, str], frozenset[str]] = {
+    ('replay', 'nodes'): frozenset({'motorace.replay.live'}),
+}
+"""Edges ``(unit, imported unit)`` of the matrix that only these modules of the unit may take.
+
+The replay engine (windows, run loop, stages, fork worker, report) is a no-ROS layer; the live
+replay, which starts the node executables and records with the nodes' recorder, is the one
+module of it that imports nodes/ (inside the function that runs it)."""
 
 ROS_UNITS = frozenset({'nodes', 'commands'})
 ROS_MODULES = frozenset(
@@ -323,6 +333,18 @@ def matrix_violations(imports: list[Import], matrix: Mapping[str, set[str]]) -> 
     )
 
 
+def only_in_violations(
+    imports: list[Import], only_in: Mapping[tuple[str, str], frozenset[str]] = ONLY_IN
+) -> list[str]:
+    """Imports along an :data:`ONLY_IN` edge from a module not named for it."""
+    return _lines(
+        (i.source, i.line, f'imports {i.target} ({a} -> {b}: only {", ".join(sorted(names))})')
+        for i in imports
+        if (names := only_in.get((a := unit(i.source), b := unit(i.target)))) is not None
+        and i.source not in names
+    )
+
+
 def private_violations(found: Scan) -> list[str]:
     out = []
     for imp in [*found.ours, *found.private_attrs]:
@@ -405,6 +427,11 @@ def test_model_imports_only_the_standard_library_numpy_and_scipy(found):
     assert other <= {'numpy', 'scipy'}, sorted(other)
 
 
+def test_only_the_live_replay_imports_the_nodes(found):
+    assert only_in_violations(found.ours) == []
+    assert all(set(m) <= set(modules(ROOT)) for m in ONLY_IN.values())
+
+
 def test_no_private_names_across_packages(found):
     assert private_violations(found) == []
 
@@ -427,8 +454,25 @@ def readme_layers() -> str:
         f'  {group:<{width}}= {", ".join(stem[n] for n in members)}'
         for group, members in (('base', BASE), ('analysis', ANALYSIS))
     ]
-    rows += [f'  {_label(name):<{width}}{deps or "-"}' for name, deps in MAY_IMPORT.items()]
+    rows += [
+        f'  {_label(name):<{width}}{deps or "-"}{_only_in(name)}'
+        for name, deps in MAY_IMPORT.items()
+    ]
     return '\n'.join(rows)
+
+
+def _only_in(name: str) -> str:
+    """`` (nodes: only replay/live.py)`` for the :data:`ONLY_IN` edges of unit ``name``."""
+
+    def path(module: str) -> str:
+        return module.removeprefix('motorace.').replace('.', '/') + '.py'
+
+    notes = [
+        f'{b}: only {", ".join(sorted(map(path, mods)))}'
+        for (a, b), mods in ONLY_IN.items()
+        if a == name
+    ]
+    return f' ({"; ".join(notes)})' if notes else ''
 
 
 def _label(name: str) -> str:
@@ -501,6 +545,22 @@ def test_type_checking_imports_close_no_module_cycle(tmp_path):
     assert module_cycles(found.ours) == ''
     assert unit_cycles(found.ours) == ''
     assert [i.type_only for i in found.ours if i.source == 'motorace.model.b'] == [True]
+
+
+def test_only_in_edges_are_checked(tmp_path):
+    root = _tree(
+        tmp_path,
+        {
+            'replay/live.py': 'def live():\n    from motorace.nodes import n\n',
+            'replay/engine.py': 'from motorace.nodes import n\n',
+            'nodes/n.py': '',
+        },
+    )
+    found = scan(root)
+    assert only_in_violations(found.ours) == [
+        'motorace.replay.engine:1 imports motorace.nodes.n (replay -> nodes: only '
+        'motorace.replay.live)'
+    ]
 
 
 def test_a_lazy_import_is_not_run_on_import(tmp_path):

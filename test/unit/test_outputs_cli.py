@@ -162,9 +162,9 @@ def test_oserrors_on_named_files_are_one_line_internal_ones_are_not(monkeypatch,
 
 
 def test_an_interrupted_replay_leaves_no_output(log, tmp_path, monkeypatch, capsys):
-    from motorace import replay
+    from motorace.replay import engine
 
-    windows = replay._windows
+    windows = engine.iter_windows
 
     def interrupted(reader, window_ns):
         for k, window in enumerate(windows(reader, window_ns)):
@@ -172,7 +172,7 @@ def test_an_interrupted_replay_leaves_no_output(log, tmp_path, monkeypatch, caps
                 raise KeyboardInterrupt
             yield window
 
-    monkeypatch.setattr(replay, '_windows', interrupted)
+    monkeypatch.setattr(engine, 'iter_windows', interrupted)
     out, report = tmp_path / 'r.mcap', tmp_path / 'report'
     argv = ['replay', str(log), '--out', str(out), '--report', str(report), '--no-progress']
     assert main(argv) == 130

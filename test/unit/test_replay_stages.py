@@ -9,11 +9,14 @@ from report_html import PNG_MAGIC, image_sources
 
 from motorace import replay
 from motorace.cli import main
+from motorace.estimation.live import PROGRESS_FIELDS
 from motorace.io import bags
 from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
 from motorace.model.effects import apply_effects
-from motorace.replay_stages import PROGRESS_FIELDS, ReplaySetup, _CogChunks, _Decimator
+from motorace.replay import ReplaySetup
+from motorace.replay.stages.lap import Decimator
+from motorace.replay.stages.telemetry import _CogChunks
 from motorace.synth.session import synth_session
 
 NS = 1_000_000_000
@@ -193,7 +196,8 @@ def test_a_failing_estimator_in_the_worker_is_raised(assen, tmp_path, monkeypatc
     import os
 
     from motorace.errors import ModelError
-    from motorace.replay_stages import TelemetryStage
+    from motorace.replay import TelemetryStage
+    from motorace.replay.worker import can_fork
 
     def broken(self, window, emit):
         raise ModelError(f'lean filter exploded in process {os.getpid()}')
@@ -203,7 +207,7 @@ def test_a_failing_estimator_in_the_worker_is_raised(assen, tmp_path, monkeypatc
     with pytest.raises(ModelError, match='lean filter exploded') as err:
         replay.replay(assen['log'], out=tmp_path / 'o.mcap', stages=stages, progress=False)
     # raised in the worker, unless this test process cannot fork (ROS loaded by other tests)
-    assert (str(os.getpid()) in str(err.value)) != replay._can_fork()
+    assert (str(os.getpid()) in str(err.value)) != can_fork()
 
 
 @pytest.mark.slow
@@ -223,8 +227,8 @@ def test_decimator_means_carry_over_between_pushes():
     rng = np.random.default_rng(0)
     t = np.arange(0, 2 * NS, NS // 400, dtype=np.int64)
     x = rng.normal(size=(len(t), 3))
-    whole = _Decimator(20.0).push(t, x, final=True)
-    dec = _Decimator(20.0)
+    whole = Decimator(20.0).push(t, x, final=True)
+    dec = Decimator(20.0)
     parts = [dec.push(t[a:b], x[a:b]) for a, b in ((0, 37), (37, 401), (401, 402))]
     parts.append(dec.push(t[402:], x[402:], final=True))
     t_parts = np.concatenate([p[0] for p in parts])
@@ -266,7 +270,7 @@ def test_cog_chunks_equal_the_live_step():
 def test_derived_serialisers_match_the_message_builders():
     """The template encoders of /imu/cog, /vehicle/odom, /battery/state: rosbags' bytes."""
     from motorace.frames import quaternion_rpy
-    from motorace.replay_stages import _cog_cdr, _odometry_cdr, _state_cdr
+    from motorace.replay.stages.messages import cog_cdr, odometry_cdr, state_cdr
 
     store = bags.typestore()
     rng = np.random.default_rng(5)
@@ -289,7 +293,7 @@ def test_derived_serialisers_match_the_message_builders():
             angular_velocity_covariance=(np.eye(3) * 0.01**2).ravel(),
             linear_acceleration_covariance=np.diag(c['accel_std_mps2'] ** 2).ravel(),
         )  # fmt: skip
-        assert _cog_cdr(c).data == bytes(store.serialize_cdr(imu, bags.IMU))
+        assert cog_cdr(c).data == bytes(store.serialize_cdr(imu, bags.IMU))
         est = {'soc': rng.uniform(-0.1, 1.1), 'cell_temp_c': rng.uniform(20, 60)}
         v, i = rng.uniform(90, 130), rng.normal(0, 200)
         soc = min(max(est['soc'], 0.0), 1.0)
@@ -297,15 +301,13 @@ def test_derived_serialisers_match_the_message_builders():
             t, voltage_v=v, current_a=i, temperature_c=est['cell_temp_c'], percentage=soc,
             charge_ah=soc * 10.0, capacity_ah=10.0,
         )  # fmt: skip
-        assert _state_cdr(t, v, i, est, 10.0).data == bytes(
-            store.serialize_cdr(want, bags.BATTERY)
-        )
+        assert state_cdr(t, v, i, est, 10.0).data == bytes(store.serialize_cdr(want, bags.BATTERY))
         o = {
             't_ns': t, 'east_m': rng.normal(), 'north_m': rng.normal(), 'roll_rad': 0.3,
             'pitch_rad': 0.01, 'yaw_rad': 2.0, 'speed_mps': 50.0, 'speed_std_mps': 0.2,
             'yaw_rate_radps': 0.1, 'position_std_m': 1.5,
         }  # fmt: skip
-        odom = bags.RawMessage(ODOM, 'nav_msgs/msg/Odometry', t, _odometry_cdr(o).data).decode()
+        odom = bags.RawMessage(ODOM, 'nav_msgs/msg/Odometry', t, odometry_cdr(o).data).decode()
         assert (odom.header.stamp.sec, odom.header.stamp.nanosec) == (t // NS, t % NS)
         assert (odom.header.frame_id, odom.child_frame_id) == ('map', 'base_link')
         pos = odom.pose.pose.position

@@ -13,7 +13,6 @@ from motorace.io.tracks import load_track
 from motorace.model.effects import apply_effects
 from motorace.model.lapsim import LapOptions, LapSimulator
 from motorace.model.powertrain import peak_torque_nm
-from motorace.replay_stages import ReplaySetup
 from motorace.strategy import STRATEGIES
 from motorace.strategy.limits import read_limits, write_limits
 from motorace.strategy.strategies import PlanSettings, make_plan
@@ -161,7 +160,7 @@ def one_lap(tmp_path_factory):
 
 
 def _replay(log, track='assen'):
-    setup = ReplaySetup.load('tt2018', track)
+    setup = replay.ReplaySetup.load('tt2018', track)
     stages = replay.make_stages(['inputs', 'telemetry', 'battery_state'], setup)
     return replay.replay(log, stages=stages, progress=False, context={'track': track})
 

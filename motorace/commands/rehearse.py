@@ -240,9 +240,36 @@ def _ros_args(args: argparse.Namespace, energy: float, work: Path) -> tuple[list
     return node_args, bike_args
 
 
+def _report(args: argparse.Namespace, vehicle: Any, track: Any) -> dict[str, Any] | None:
+    """Write the replay report of the recording; its limit checks (crossings of the limits).
+
+    The stages report the recorded derived topics (nothing is recomputed) on this bike and
+    course: the temperature plot draws its cell limit, the SOC plot the reserve.
+    """
+    from motorace.replay import ReplaySetup, make_stages, replay
+
+    setup = ReplaySetup(
+        vehicle=vehicle,
+        track=track,
+        vehicle_key=args.vehicle,
+        track_key=args.track,
+        derived='recorded',
+        initial_soc=args.soc,
+        initial_cell_temp_c=args.cell_temp,
+        reserve_soc=args.soc * args.reserve,
+    )
+    summary = replay(
+        args.bag,
+        report=args.report,
+        stages=make_stages(setup=setup),
+        progress=False,
+        context={'vehicle': args.vehicle, 'track': args.track, 'rehearsal': True},
+    )
+    return summary.get('battery_state', {}).get('limits')
+
+
 def _result(args, vehicle, track, summary_path, procs, recorded, timed_out) -> dict[str, Any]:
     from motorace.errors import DataError
-    from motorace.replay import STAGES, replay
 
     codes = {name: p.returncode for name, p in procs.items()}
     if not summary_path.is_file():
@@ -255,14 +282,7 @@ def _result(args, vehicle, track, summary_path, procs, recorded, timed_out) -> d
     t_max = vehicle.battery.max_cell_temperature_c
     final_soc = laps[-1]['end_soc'] if laps else math.nan
     peak = max((row['peak_cell_temp_c'] for row in laps), default=math.nan)
-    if args.report is not None:
-        replay(
-            args.bag,
-            report=args.report,
-            stages=[make() for make in STAGES.values()],
-            progress=False,
-            context={'vehicle': args.vehicle, 'track': args.track, 'rehearsal': True},
-        )
+    crossings = _report(args, vehicle, track) if args.report is not None else None
     return {
         'vehicle': vehicle.name,
         'track': track.name,
@@ -276,6 +296,7 @@ def _result(args, vehicle, track, summary_path, procs, recorded, timed_out) -> d
         'peak_cell_temp_c': peak,
         'max_cell_temp_c': t_max,
         'within_limits': {'energy': final_soc >= 0.0, 'temperature': peak <= t_max},
+        'limit_crossings': crossings,
         'limits_received': bike['limits_received'],
         'replans': bike['replans'],
         'messages_recorded': recorded,

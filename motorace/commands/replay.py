@@ -45,6 +45,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument('--cell-temp', type=CELL_TEMP_C, default=25.0, help='cell °C then')
     parser.add_argument(
+        '--reserve',
+        type=number(ge=0.0, lt=0.5),
+        default=0.05,
+        help="energy kept back, fraction of the start (--soc): the SOC plot's reserve line",
+    )
+    parser.add_argument(
         '--derived',
         choices=('auto', 'compute', 'recorded'),
         default='auto',
@@ -78,6 +84,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         energy_kwh=args.energy,
         initial_soc=args.soc,
         initial_cell_temp_c=args.cell_temp,
+        reserve_soc=args.soc * args.reserve,
         plan_cache=Path(args.plan_cache).expanduser() if args.plan_cache else None,
     )
     stages = make_stages(names, setup)

@@ -21,6 +21,7 @@ from motorace.replay.stages.lap import (
     plot,
     record_columns,
 )
+from motorace.replay.stages.limits import LimitCheck, LimitLine, check_limit
 from motorace.replay.stages.messages import state_cdr
 from motorace.topics import BATTERY_MEASURED, BATTERY_STATE
 
@@ -152,6 +153,23 @@ class BatteryStateStage(LapStage):
         sel = sel[np.isfinite(sel)]
         return float(sel.max()) if len(sel) else None
 
+    def limit_checks(self) -> dict[str, LimitCheck]:
+        """The cell temperature estimate against the vehicle's limit, the SOC against the reserve.
+
+        ``{'cell_temp_c': ..., 'soc': ...}`` (empty before the first estimate); the points are
+        placed on the course by the telemetry's progress records.
+        """
+        rows = self.bus.all('battery')
+        if not rows:
+            return {}
+        t, soc, temp = record_columns(rows, 'soc', 'cell_temp_c')
+        progress = self.bus.all('progress')
+        t_max = self.setup.vehicle.battery.max_cell_temperature_c
+        return {
+            'cell_temp_c': check_limit(t, temp, t_max, maximum=True, progress=progress),
+            'soc': check_limit(t, soc, self.setup.reserve_soc, maximum=False, progress=progress),
+        }
+
     def summary(self) -> dict[str, Any]:
         """Section of summary.json."""
         rows = self.bus.all('battery')
@@ -172,11 +190,16 @@ class BatteryStateStage(LapStage):
                 'peak_cell_temp_c': float(np.nanmax(temp)),
                 'energy_remaining_wh': last.get('energy_remaining_wh'),
                 'voltage_updates': dict(self.core.voltage_status),
+                'limits': {k: c.summary() for k, c in self.limit_checks().items()},
             }
         return out
 
     def figures(self, directory: Path) -> list[str]:
-        """``soc_temperature.png``: SOC and cell temperature ± 2σ, measured temperature."""
+        """``soc_temperature.png``: SOC and cell temperature ± 2σ, measured temperature.
+
+        The SOC panel draws the reserve, the temperature panel the cell temperature limit,
+        each with its first crossing and worst sample marked (:meth:`limit_checks`).
+        """
         rows = self.bus.all('battery')
         if not rows:
             return []
@@ -191,13 +214,22 @@ class BatteryStateStage(LapStage):
         if self._measured_temp:  # under the estimate
             m = np.concatenate(self._measured_temp)
             temp_lines.insert(0, (m[:, 0], m[:, 1], 'pack sensor', None))
+        checks = self.limit_checks()
         plot(
             directory / 'soc_temperature.png',
             'Battery state estimate',
             'log time [s]',
             [
-                ('SOC [%]', [(t, 100 * soc, 'SOC (estimate ± 2σ)', soc_band)]),
-                ('temperature [°C]', temp_lines),
+                (
+                    'SOC [%]',
+                    [(t, 100 * soc, 'SOC (estimate ± 2σ)', soc_band)],
+                    [LimitLine(check=checks['soc'], name='reserve', unit='%', scale=100.0)],
+                ),
+                (
+                    'temperature [°C]',
+                    temp_lines,
+                    [LimitLine(check=checks['cell_temp_c'], name='cell limit', unit='°C')],
+                ),
             ],
         )
         return ['soc_temperature.png']

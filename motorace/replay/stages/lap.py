@@ -14,6 +14,7 @@ from motorace.errors import UsageError
 from motorace.io import bags
 from motorace.model.track import Track
 from motorace.model.vehicle import Vehicle
+from motorace.replay.stages.limits import draw_limit
 
 __all__ = [
     'GAP_MIN_S',
@@ -56,6 +57,9 @@ class ReplaySetup:
         motor name.
     plan_cache
         Directory of pickled start-up plans (``None``: plan every run).
+    reserve_soc
+        SOC the race keeps back (the report's reserve line; the cell temperature line is the
+        vehicle's ``battery.max_cell_temperature_c``).
     """
 
     vehicle: Vehicle
@@ -78,6 +82,7 @@ class ReplaySetup:
     air_temp_c: float = 25.0
     motor_joint: str = 'motor'
     plan_cache: Path | None = None
+    reserve_soc: float = 0.0
 
     def __post_init__(self) -> None:
         if self.derived not in ('auto', 'compute', 'recorded'):
@@ -85,6 +90,8 @@ class ReplaySetup:
         for name in ('roll_rate_hz', 'battery_rate_hz', 'prediction_every_m'):
             if not getattr(self, name) > 0:
                 raise UsageError(f'{name} must be > 0, got {getattr(self, name)}')
+        if not 0.0 <= self.reserve_soc < 1.0:
+            raise UsageError(f'reserve_soc must be in [0, 1), got {self.reserve_soc}')
 
     @classmethod
     def load(
@@ -176,21 +183,29 @@ def labelled(raw: bags.RawMessage) -> dict[str, float] | None:
 
 
 def plot(path: Path, title: str, xlabel: str, panels: Sequence[tuple]) -> None:
-    """Stacked panels ``(ylabel, [(x, y, label, band or None), ...])``; band = (lo, hi)."""
+    """Stacked panels ``(ylabel, [(x, y, label, band or None), ...][, [LimitLine, ...]])``.
+
+    band = (lo, hi); a :class:`~motorace.replay.stages.limits.LimitLine` draws its limit and
+    marks its first crossing and worst sample.
+    """
     import matplotlib
 
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(len(panels), 1, sharex=True, figsize=(10, 2.6 * len(panels)))
-    for ax, (ylabel, lines) in zip(np.atleast_1d(axes), panels, strict=True):
+    for ax, (ylabel, lines, *limits) in zip(np.atleast_1d(axes), panels, strict=True):
         for x, y, label, band in lines:
             (line,) = ax.plot(x, y, lw=0.8, label=label)
             if band is not None:
                 ax.fill_between(x, band[0], band[1], color=line.get_color(), alpha=0.25, lw=0)
+        for limit in limits[0] if limits else ():
+            draw_limit(ax, limit)
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
-        if any(label for _, _, label, _ in lines):
+        if limits and limits[0]:  # the side the series starts away from its limit
+            ax.legend(loc='upper left' if limits[0][0].check.maximum else 'lower left', fontsize=8)
+        elif any(label for _, _, label, _ in lines):
             ax.legend(loc='upper right', fontsize=8)
     np.atleast_1d(axes)[-1].set_xlabel(xlabel)
     fig.suptitle(title)

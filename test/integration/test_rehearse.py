@@ -54,4 +54,12 @@ def test_rehearsal_with_the_planner_finishes_within_limits(tmp_path, capsys):
     assert {'/lap/progress', '/battery/state'} <= present
     assert topics is None or present <= topics
     assert (report / 'index.html').is_file()
-    assert (report / 'summary.json').is_file()
+    saved = json.loads((report / 'summary.json').read_text())
+    # the report on this bike's limits: under the 73 °C cell limit and above the reserve
+    limits = saved['battery_state']['limits']
+    assert result['limit_crossings'] == limits
+    assert (limits['cell_temp_c']['limit'], limits['cell_temp_c']['crossed']) == (73.0, False)
+    assert limits['soc']['limit'] == pytest.approx(SOC * 0.05)  # the default --reserve
+    soc = limits['soc']
+    assert soc['crossed'] == (soc['worst']['value'] < soc['limit'])
+    assert soc['worst']['value'] <= saved['battery_state']['final_soc']

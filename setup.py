@@ -22,8 +22,9 @@ def _data_files():
         (f'share/{PACKAGE}', ['package.xml']),
         (f'share/{PACKAGE}/launch', sorted(glob('launch/*.launch.py'))),
     ]
-    for sub in sorted({p.rsplit('/', 1)[0] for p in glob('params/**/*.yaml', recursive=True)}):
-        files.append((f'share/{PACKAGE}/{sub}', sorted(glob(f'{sub}/*.yaml'))))
+    shipped = [*glob('params/**/*.yaml', recursive=True), *glob('params/**/*.dbc', recursive=True)]
+    for sub in sorted({p.rsplit('/', 1)[0] for p in shipped}):
+        files.append((f'share/{PACKAGE}/{sub}', sorted(p for p in shipped if p.rsplit('/', 1)[0] == sub)))
     return files
 
 

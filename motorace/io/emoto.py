@@ -1,5 +1,12 @@
 """Import the eMoto race-bike logger text format (CAN frames, suspension, truncated NMEA).
 
+This module is a *frame reader*: each CAN record line becomes the CAN frame it logged
+(four little-endian words or eight bytes) and goes through the one decoding path of
+:mod:`motorace.io.candecode` with the eMoto DBC and mapping (``params/can/emoto.dbc``,
+``params/can/emoto.yaml``: scalings, plausible ranges, the BMS repairs of the ``emoto``
+check set, the 100 ms pairing of torque with speed), as a candump log or the live
+``can_bridge`` would. Suspension and GPS lines are not CAN and are decoded here.
+
 The format and its faults are documented in ``motorace/data/emoto/README.md`` (logs from
 github.com/AugustoPerboni/eMoto-data-insight-lab, MIT, "Copyright (c) 2023 Augusto
 Perboni"). One record a line, first field the record type, last field the logger clock in
@@ -12,7 +19,7 @@ Every valid sample is kept and every rejected one counted by reason
 since logger start; the date is not recorded):
 
 - ``/motor/state`` JointState ``motor``: velocity [rad/s] from id 15, effort [N·m] from
-  the id 14 frame of the same controller cycle (NaN if none within 100 ms).
+  the id 14 frame of the same controller cycle (the nearest within 100 ms, NaN if none).
 - ``/battery/measured`` BatteryState per id 14: DC-bus voltage, current (BatteryState
   sign: negative while discharging), temperature = hottest BMS pack sensor (id 123),
   29 cell voltages (ids 51–55, NaN where unknown or rejected) held from the last BMS frame.
@@ -26,24 +33,17 @@ from __future__ import annotations
 
 import math
 import re
+import struct
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from motorace.errors import DataError
 from motorace.io import bags
-from motorace.topics import (
-    BATTERY_MEASURED,
-    EMOTO_BMS,
-    EMOTO_CONTROLLER,
-    EMOTO_SUSPENSION,
-    GPS_FIX,
-    GPS_VEL,
-    MOTOR_STATE,
-)
+from motorace.io.candecode import CanDecoder, Frame
+from motorace.io.canmap import load_mapping
+from motorace.topics import EMOTO_SUSPENSION, GPS_FIX, GPS_VEL
 
 __all__ = ['BMS_LABELS', 'CONTROLLER_LABELS', 'EmotoImport', 'import_emoto', 'read_emoto']
 
@@ -51,9 +51,12 @@ _MS = 1_000_000
 _GPS_RE = re.compile(r'^\$GPGGA,[0-9.]+,\d{4}\.\d+,[NS],\d{5}\.\d+,[EW],\$GPVTG,')
 _CAN_WORD_IDS = {'11', '12', '13', '14', '15', '128'}
 _CAN_BYTE_IDS = {'50', '51', '52', '53', '54', '55', '123'}
-_CELL_MIN_V, _CELL_MAX_V, _CELL_SPREAD_V = 2.5, 4.25, 0.4
-_PAIR_NS = 100 * _MS
-_TEMP_MIN_C, _TEMP_MAX_C = 1, 100
+# the decoder's reasons under the names this importer has always counted them by
+_REASONS = {
+    ('out_of_range', 'CTRL_DC'): 'controller_14_implausible',
+    ('out_of_range', 'CTRL_SPEED'): 'controller_15_implausible',
+    ('unknown_id', '0x080'): 'undecoded_id_128',
+}
 
 CONTROLLER_LABELS = (
     'target_id_a', 'target_iq_a', 'id_a', 'iq_a', 'ud_v', 'uq_v', 'modulation_pct',
@@ -97,126 +100,28 @@ class EmotoImport:
     duration_s: float
 
 
-def _s16(x: int) -> int:
-    return x - 65536 if x >= 32768 else x
-
-
-def _int8(x: int) -> int:
-    return x - 256 if x >= 128 else x
-
-
 class _State:
-    """Sample-and-hold decoder state and the output being built."""
+    """The output being built and the counts of the text-level faults."""
 
     def __init__(self) -> None:
-        self.ctrl = dict.fromkeys(CONTROLLER_LABELS, math.nan)
-        self.bms = dict.fromkeys(BMS_LABELS, math.nan)
-        self.cells = np.full(29, np.nan)
+        self.decoder = CanDecoder(load_mapping('emoto'))
         self.out: list[tuple[str, Any, int]] = []
         self.kept: Counter[str] = Counter()
         self.rejected: Counter[str] = Counter()
-        self.rejected_values: Counter[str] = Counter()
-        self.torque: list[tuple[int, float]] = []  # (t_ns, torque) of id 14 frames
-        self.speed: list[tuple[int, float]] = []  # (t_ns, rad/s) of id 15 frames
 
-    def bad_value(self, reason: str, count: int) -> None:
-        """Count values set to NaN inside an otherwise kept record."""
-        if count:
-            self.rejected_values[reason] += count
+    def frame(self, rid: str, values: list[int], t: int) -> None:
+        """A CAN record as the frame it logged: 4 little-endian words or 8 bytes."""
+        packed = struct.pack('<4H', *values) if rid in _CAN_WORD_IDS else bytes(values)
+        self.out.extend(self.decoder.feed(Frame(t, int(rid), packed)))
 
-
-def _controller(state: _State, rid: str, w: list[int], t: int) -> None:
-    c = state.ctrl
-    if rid == '11':
-        for key, x in zip(CONTROLLER_LABELS[:4], w, strict=True):
-            c[key] = _s16(x) * 0.0625
-    elif rid == '12':
-        c['ud_v'], c['uq_v'] = _s16(w[0]) * 0.0625, _s16(w[1]) * 0.0625
-        c['modulation_pct'], c['ac_voltage_v'] = _s16(w[2]) * 0.3922, _s16(w[3]) * 0.0625
-    elif rid == '13':
-        c['ac_current_raw'], c['max_iq_raw'] = float(w[0]), float(w[1])
-        c['motor_temperature_c'], c['battery_voltage_v'] = float(w[2]), w[3] * 0.0625
-    elif rid == '14':
-        bus = w[0] * 0.0625
-        heatsink = _int8(w[1] & 0xFF)
-        current = _s16((w[1] >> 8) | (w[2] & 0xFF) << 8) * 0.0625
-        torque = _s16((w[2] >> 8) | (w[3] & 0xFF) << 8) * 0.0625
-        if not (abs(current) <= 1000 and abs(torque) <= 300 and -40 <= heatsink <= 150):
-            state.rejected['controller_14_implausible'] += 1
-            return
-        c['bus_voltage_v'], c['heatsink_temperature_c'] = bus, float(heatsink)
-        c['battery_current_a'], c['torque_nm'] = current, torque
-        state.torque.append((t, torque))
-        temps = [state.bms[f'pack_temperature{i}_c'] for i in (1, 2, 3)]
-        finite = [x for x in temps if math.isfinite(x)]
-        state.out.append(
-            (
-                BATTERY_MEASURED.path,
-                bags.battery_msg(
-                    t,
-                    voltage_v=bus,
-                    current_a=-current,
-                    temperature_c=max(finite) if finite else math.nan,
-                    cell_voltage_v=state.cells,
-                ),
-                t,
-            )
-        )
-    elif rid == '15':
-        rpm = w[0] + w[1] * 65536
-        rpm = rpm - 2**32 if rpm >= 2**31 else rpm
-        if abs(rpm) > 20000:
-            state.rejected['controller_15_implausible'] += 1
-            return
-        c['motor_speed_rpm'], c['throttle_v'], c['throttle'] = rpm, w[2] * 0.0039, w[3] / 32767
-        state.speed.append((t, rpm * 2 * math.pi / 60))
-        values = [c[k] for k in CONTROLLER_LABELS]
-        state.out.append(
-            (EMOTO_CONTROLLER.path, bags.labelled_array_msg(CONTROLLER_LABELS, values), t)
-        )
-    state.kept[rid] += 1
-
-
-def _bms(state: _State, rid: str, b: list[int], t: int) -> None:
-    if not any(b):
-        state.rejected['bms_all_zero'] += 1
-        return
-    if rid == '50':
-        packs = np.array(b[:5]) / 10
-        cells = np.array((5, 6, 6, 6, 6))
-        bad = (packs < cells * _CELL_MIN_V) | (packs > cells * _CELL_MAX_V)
-        state.bad_value('bms_pack_voltage_implausible', int(bad.sum()))
-        packs[bad] = np.nan
-        for i, v in enumerate(packs, start=1):
-            state.bms[f'pack{i}_v'] = float(v)
-        total = float(b[5])
-        if bad.any() or abs(total - packs.sum()) > 0.1 * packs.sum():
-            state.bad_value('bms_total_implausible', 1)
-            total = math.nan
-        state.bms['total_v'] = total
-    elif rid == '123':
-        if not all(_TEMP_MIN_C <= x <= _TEMP_MAX_C for x in b[:3]):
-            state.rejected['bms_temperature_misassembled'] += 1
-            return
-        for i, x in enumerate(b[:3], start=1):
-            state.bms[f'pack_temperature{i}_c'] = float(x)
-    else:
-        pack = int(rid) - 51
-        raw = b[1:6] if pack == 0 else b[:6]
-        if not all(raw) or b[6] or b[7]:
-            state.rejected['bms_cells_misassembled'] += 1
-            return
-        first = 0 if pack == 0 else 5 + 6 * (pack - 1)
-        volts = np.array(raw) / 100 + 2.0
-        bad = (volts < _CELL_MIN_V) | (volts > _CELL_MAX_V)
-        bad |= np.abs(volts - np.median(volts)) > _CELL_SPREAD_V
-        state.bad_value('bms_cell_glitch', int(bad.sum()))
-        volts[bad] = np.nan
-        state.cells = state.cells.copy()
-        state.cells[first : first + len(raw)] = volts
-    state.kept[rid] += 1
-    values = [state.bms[k] for k in BMS_LABELS]
-    state.out.append((EMOTO_BMS.path, bags.labelled_array_msg(BMS_LABELS, values), t))
+    def finish(self) -> None:
+        """Complete the waiting samples; merge the decoder's counts (as record types)."""
+        decoder = self.decoder
+        self.out.extend(decoder.flush())
+        for name, n in decoder.kept.items():
+            self.kept[str(decoder.mapping.by_name(name).frame_id)] += n
+        for (reason, where), n in decoder.rejected.items():
+            self.rejected[_REASONS.get((reason, where), reason)] += n
 
 
 def _gps(state: _State, fields: list[str], line: str, t: int) -> None:
@@ -238,29 +143,6 @@ def _gps(state: _State, fields: list[str], line: str, t: int) -> None:
     state.out.append((GPS_FIX.path, bags.navsatfix_msg(t, latitude_deg=lat, longitude_deg=lon), t))
     state.out.append((GPS_VEL.path, bags.twist_msg(t, linear_m_s=v), t))
     state.kept['gps'] += 1
-
-
-def _motor_states(state: _State) -> None:
-    """One JointState per id 15 frame, paired with the id 14 torque of the same cycle."""
-    if not state.speed:
-        return
-    t_torque = np.array([t for t, _ in state.torque], dtype=np.int64)
-    torque = np.array([x for _, x in state.torque])
-    for t, omega in state.speed:
-        effort = math.nan
-        if len(t_torque):
-            i = int(np.clip(np.searchsorted(t_torque, t), 1, len(t_torque)) - 1)
-            j = min(i + 1, len(t_torque) - 1)
-            k = i if abs(t_torque[i] - t) <= abs(t_torque[j] - t) else j
-            if abs(t_torque[k] - t) <= _PAIR_NS:
-                effort = float(torque[k])
-        state.out.append(
-            (
-                MOTOR_STATE.path,
-                bags.joint_state_msg(t, velocity=[omega], effort=[effort]),
-                t,
-            )
-        )
 
 
 def read_emoto(path: str | Path) -> EmotoImport:
@@ -320,18 +202,14 @@ def read_emoto(path: str | Path) -> EmotoImport:
         limit = 65535 if rid in _CAN_WORD_IDS or rid == 'susp' else 255
         if len(fields) != expect or not all(0 <= x <= limit for x in values):
             state.rejected['malformed'] += 1
-        elif rid == '128':
-            state.rejected['undecoded_id_128'] += 1
         elif rid == 'susp':
             labels = ('front_counts', 'rear_counts')
             msg = bags.labelled_array_msg(labels, values)
             state.out.append((EMOTO_SUSPENSION.path, msg, t))
             state.kept['susp'] += 1
-        elif rid in _CAN_WORD_IDS:
-            _controller(state, rid, values, t)
         else:
-            _bms(state, rid, values, t)
-    _motor_states(state)
+            state.frame(rid, values, t)
+    state.finish()
     if not state.out:
         raise DataError(
             f'{path}: no eMoto record decoded (rejected: {_counts(state.rejected)}); '
@@ -343,7 +221,7 @@ def read_emoto(path: str | Path) -> EmotoImport:
         messages=tuple(state.out),
         kept=dict(sorted(state.kept.items())),
         rejected=dict(sorted(state.rejected.items())),
-        rejected_values=dict(sorted(state.rejected_values.items())),
+        rejected_values=dict(sorted(state.decoder.rejected_values.items())),
         reordered=reordered,
         duration_s=(records[-1][0] - records[0][0]) / 1e3,
     )

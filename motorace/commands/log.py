@@ -15,9 +15,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Register ``log import`` and ``log info``."""
     sub = parser.add_subparsers(title='actions', metavar='<action>', required=True)
     imp = sub.add_parser('import', help='convert a logger file to a rosbag2 of the input topics')
-    imp.add_argument('file', help='logger file (eMoto .txt or CSV export)')
-    imp.add_argument('--format', required=True, choices=('emoto', 'csv'), help='input format')
-    imp.add_argument('--map', help='column-mapping YAML for --format csv (racechrono, aim, path)')
+    imp.add_argument('file', help='logger file (eMoto .txt, CSV export, CAN .log/.asc/.blf)')
+    imp.add_argument(
+        '--format', required=True, choices=('emoto', 'csv', 'can'), help='input format'
+    )
+    imp.add_argument(
+        '--map',
+        help='--format csv: column mapping (racechrono, aim or a YAML path); '
+        '--format can: CAN mapping (emoto or a YAML path, see README "Bring your own bike")',
+    )
+    imp.add_argument('--dbc', help="--format can: the DBC file (default: the mapping's dbc:)")
     imp.add_argument('--out', required=True, help='target: X.mcap, X.db3 or a bag directory')
     imp.add_argument('--force', action='store_true', help='overwrite an existing target')
     imp.set_defaults(_run=_import, _render=_render_import)
@@ -29,13 +36,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _import(args: argparse.Namespace) -> dict[str, Any]:
     from motorace.errors import UsageError
 
+    if args.dbc and args.format != 'can':
+        raise UsageError('--dbc is only for --format can')
     if args.format == 'emoto':
         if args.map:
-            raise UsageError('--map is only for --format csv')
+            raise UsageError('--map is only for --format csv and can')
         from motorace.io.emoto import import_emoto
 
         result, counts = import_emoto(args.file, args.out, overwrite=args.force)
         extra = {'rejected_values': result.rejected_values, 'reordered_lines': result.reordered}
+    elif args.format == 'can':
+        if not args.map:
+            raise UsageError('--format can needs --map (emoto or a mapping YAML path)')
+        from motorace.io.canlog import import_can
+
+        result, counts = import_can(
+            args.file, args.map, args.out, dbc=args.dbc, overwrite=args.force
+        )
+        extra = {
+            'frames': result.frames,
+            'rejected_frames': result.rejected_frames,
+            'rejected_values': result.rejected_values,
+            'reordered_frames': result.reordered,
+        }
     else:
         if not args.map:
             raise UsageError('--format csv needs --map (racechrono, aim or a YAML path)')

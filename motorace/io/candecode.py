@@ -4,7 +4,8 @@
 arrive) and gives ``(topic, msg, t_ns)`` samples built with the message builders of
 :mod:`motorace.io.bags`, through a :class:`~motorace.io.canmap.CanMapping`. Per frame:
 
-1. an error frame is counted ``bus_error``; an id the DBC lacks ``unknown_id``; a payload
+1. an error frame is counted ``bus_error``, a remote frame ``remote_frame``; an id the
+   DBC lacks ``unknown_id``; a payload
    whose length is not the DBC's ``wrong_dlc``; one cantools cannot decode ``malformed``;
 2. every signal must lie in its DBC ``[min|max]`` (``out_of_range``, the frame is dropped);
 3. the mapping's check set may reject the frame or set glitch values to NaN
@@ -40,13 +41,14 @@ Sample = tuple[str, Any, int]
 
 
 class Frame(NamedTuple):
-    """One CAN frame: receive time [ns], identifier, payload; ``error``: an error frame."""
+    """One CAN frame: receive time [ns], identifier, payload; an error or remote frame."""
 
     t_ns: int
     can_id: int
     data: bytes
     extended: bool = False
     error: bool = False
+    remote: bool = False
 
 
 def _temperature_msg(t_ns: int, temperature_c: float) -> Any:
@@ -194,6 +196,9 @@ class CanDecoder:
             self._reject('bus_error', 'bus', 'error frame')
             return out
         spec = self.mapping.messages.get((frame.can_id, frame.extended))
+        if frame.remote:
+            self._reject('remote_frame', spec.name if spec else f'0x{frame.can_id:03X}', 'no data')
+            return out
         if spec is None:
             self._reject('unknown_id', f'0x{frame.can_id:03X}', 'id not in the DBC')
             return out

@@ -13,6 +13,7 @@ NODES = [
     'bag_player',
     'virtual_bike',
     'dashboard',
+    'can_bridge',
 ]
 
 

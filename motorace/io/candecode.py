@@ -20,7 +20,7 @@ controller cycle; a tie goes to the earlier frame; NaN if none). A sample with a
 ``nearest`` field waits until a frame later than its time + window has arrived (or
 :meth:`CanDecoder.flush`), so a log and a live bus give the same samples in the same
 per-topic order. Nothing is ever raised for a bad frame: it is counted (:attr:`rejected`
-by ``(reason, message or id)``) and :attr:`last_error` says why.
+by ``(reason, message or id)``); :attr:`last_reason` and :attr:`last_error` say why.
 """
 
 from __future__ import annotations
@@ -138,6 +138,7 @@ class CanDecoder:
         self.rejected: Counter[tuple[str, str]] = Counter()
         self.rejected_values: Counter[str] = Counter()
         self.last_error = ''
+        self.last_reason = ''
         self._held: dict[str, Mapping[str, Any]] = {}
         self._triggers: dict[str, list[TopicMap]] = {}
         for topic in mapping.topics:
@@ -154,6 +155,7 @@ class CanDecoder:
 
     def _reject(self, reason: str, where: str, detail: str) -> None:
         self.rejected[(reason, where)] += 1
+        self.last_reason = reason
         self.last_error = f'{where}: {detail}'
 
     def _values(self, spec: MessageSpec, frame: Frame) -> Mapping[str, Any] | None:

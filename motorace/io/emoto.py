@@ -45,7 +45,14 @@ from motorace.io.candecode import CanDecoder, Frame
 from motorace.io.canmap import load_mapping
 from motorace.topics import EMOTO_SUSPENSION, GPS_FIX, GPS_VEL
 
-__all__ = ['BMS_LABELS', 'CONTROLLER_LABELS', 'EmotoImport', 'import_emoto', 'read_emoto']
+__all__ = [
+    'BMS_LABELS',
+    'CONTROLLER_LABELS',
+    'EmotoImport',
+    'import_emoto',
+    'read_emoto',
+    'read_frames',
+]
 
 _MS = 1_000_000
 _GPS_RE = re.compile(r'^\$GPGGA,[0-9.]+,\d{4}\.\d+,[NS],\d{5}\.\d+,[EW],\$GPVTG,')
@@ -57,6 +64,8 @@ _REASONS = {
     ('out_of_range', 'CTRL_SPEED'): 'controller_15_implausible',
     ('unknown_id', '0x080'): 'undecoded_id_128',
 }
+
+_Record = tuple[int, str, list[str], str]  # t_ms, record type, fields, line
 
 CONTROLLER_LABELS = (
     'target_id_a', 'target_iq_a', 'id_a', 'iq_a', 'ud_v', 'uq_v', 'modulation_pct',
@@ -109,11 +118,6 @@ class _State:
         self.kept: Counter[str] = Counter()
         self.rejected: Counter[str] = Counter()
 
-    def frame(self, rid: str, values: list[int], t: int) -> None:
-        """A CAN record as the frame it logged: 4 little-endian words or 8 bytes."""
-        packed = struct.pack('<4H', *values) if rid in _CAN_WORD_IDS else bytes(values)
-        self.out.extend(self.decoder.feed(Frame(t, int(rid), packed)))
-
     def finish(self) -> None:
         """Complete the waiting samples; merge the decoder's counts (as record types)."""
         decoder = self.decoder
@@ -145,21 +149,13 @@ def _gps(state: _State, fields: list[str], line: str, t: int) -> None:
     state.kept['gps'] += 1
 
 
-def read_emoto(path: str | Path) -> EmotoImport:
-    """Parse an eMoto log into input-topic messages with counts of kept and rejected records.
-
-    Raises
-    ------
-    DataError
-        If the file cannot be read or holds no record of the format.
-    """
-    path = Path(path)
+def _records(path: Path, rejected: Counter[str]) -> tuple[list[_Record], int]:
+    """The records with a clock, duplicates dropped, stably sorted; lines out of order."""
     try:
         text = path.read_text(encoding='ascii', errors='replace')
     except OSError as exc:
         raise DataError(f'{path}: cannot read ({exc.strerror or exc})') from exc
-    state = _State()
-    records: list[tuple[int, str, list[str], str]] = []
+    records: list[_Record] = []
     seen: set[str] = set()
     previous = -1
     reordered = 0
@@ -173,34 +169,73 @@ def read_emoto(path: str | Path) -> EmotoImport:
         try:
             t_ms = int(fields[-1])
         except ValueError:
-            state.rejected['no_timestamp'] += 1
+            rejected['no_timestamp'] += 1
             continue
         if t_ms < previous:
             reordered += 1
         previous = t_ms
         if line in seen:
-            state.rejected['duplicate_line'] += 1
+            rejected['duplicate_line'] += 1
             continue
         seen.add(line)
         records.append((t_ms, fields[0], fields, line))
     if not records:
         raise DataError(f'{path}: no eMoto records (expected CAN id, susp or $GPGGA lines)')
     records.sort(key=lambda r: r[0])
+    return records, reordered
+
+
+def _values(rid: str, fields: list[str]) -> list[int] | None:
+    """The integer values of a CAN or susp record, None if malformed."""
+    expect = 4 if rid == 'susp' else (6 if rid in _CAN_WORD_IDS else 10)
+    try:
+        values = [int(x) for x in fields[1:-1]]
+    except ValueError:
+        return None
+    limit = 65535 if rid in _CAN_WORD_IDS or rid == 'susp' else 255
+    if len(fields) != expect or not all(0 <= x <= limit for x in values):
+        return None
+    return values
+
+
+def _frame(rid: str, values: list[int], t_ns: int) -> Frame:
+    """A CAN record as the frame it logged: 4 little-endian words or 8 bytes."""
+    packed = struct.pack('<4H', *values) if rid in _CAN_WORD_IDS else bytes(values)
+    return Frame(t_ns, int(rid), packed)
+
+
+def read_frames(path: str | Path) -> list[Frame]:
+    """The CAN frames of an eMoto log in time order (what ``can_bridge`` would have read)."""
+    records, _ = _records(Path(path), Counter())
+    out = []
+    for t_ms, rid, fields, _line in records:
+        values = _values(rid, fields) if rid in _CAN_WORD_IDS | _CAN_BYTE_IDS else None
+        if values is not None:
+            out.append(_frame(rid, values, t_ms * _MS))
+    return out
+
+
+def read_emoto(path: str | Path) -> EmotoImport:
+    """Parse an eMoto log into input-topic messages with counts of kept and rejected records.
+
+    Raises
+    ------
+    DataError
+        If the file cannot be read or holds no record of the format.
+    """
+    path = Path(path)
+    state = _State()
+    records, reordered = _records(path, state.rejected)
     for t_ms, rid, fields, line in records:
         t = t_ms * _MS
         if rid == '$GPGGA':
             _gps(state, fields, line, t)
             continue
-        expect = 4 if rid == 'susp' else (6 if rid in _CAN_WORD_IDS else 10)
         if rid not in _CAN_WORD_IDS | _CAN_BYTE_IDS | {'susp'}:
             state.rejected['unknown_record'] += 1
             continue
-        try:
-            values = [int(x) for x in fields[1:-1]]
-        except ValueError:
-            values = []
-        limit = 65535 if rid in _CAN_WORD_IDS or rid == 'susp' else 255
-        if len(fields) != expect or not all(0 <= x <= limit for x in values):
+        values = _values(rid, fields)
+        if values is None:
             state.rejected['malformed'] += 1
         elif rid == 'susp':
             labels = ('front_counts', 'rear_counts')
@@ -208,7 +243,7 @@ def read_emoto(path: str | Path) -> EmotoImport:
             state.out.append((EMOTO_SUSPENSION.path, msg, t))
             state.kept['susp'] += 1
         else:
-            state.frame(rid, values, t)
+            state.out.extend(state.decoder.feed(_frame(rid, values, t)))
     state.finish()
     if not state.out:
         raise DataError(

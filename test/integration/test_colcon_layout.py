@@ -18,6 +18,7 @@ NODES = [
     'bag_player',
     'virtual_bike',
     'dashboard',
+    'can_bridge',
 ]
 COPY = ['package.xml', 'setup.py', 'setup.cfg', 'resource', 'motorace', 'params', 'launch']
 

@@ -74,6 +74,9 @@ class _Run:
         self.executor.add_node(self.node)
 
     def spin_while(self, thread: threading.Thread, settle_s: float = 1.0) -> None:
+        end = time.monotonic() + 10.0
+        while not self.bridge.bus.up and time.monotonic() < end:  # else frames are lost
+            self.executor.spin_once(timeout_sec=0.01)
         thread.start()
         while thread.is_alive():
             self.executor.spin_once(timeout_sec=0.01)

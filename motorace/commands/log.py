@@ -1,4 +1,4 @@
-"""``motorace log``: import logger files into rosbag2, and describe a bag."""
+"""``motorace log``: import logger files into rosbag2, export a bag as tables, describe one."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ HELP = 'import data-logger files into rosbag2 (MCAP/sqlite3) and describe bags'
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Register ``log import`` and ``log info``."""
+    """Register ``log import``, ``log export`` and ``log info``."""
     sub = parser.add_subparsers(title='actions', metavar='<action>', required=True)
     imp = sub.add_parser('import', help='convert a logger file to a rosbag2 of the input topics')
     imp.add_argument('file', help='logger file (eMoto .txt, CSV export, CAN .log/.asc/.blf)')
@@ -28,6 +28,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     imp.add_argument('--out', required=True, help='target: X.mcap, X.db3 or a bag directory')
     imp.add_argument('--force', action='store_true', help='overwrite an existing target')
     imp.set_defaults(_run=_import, _render=_render_import)
+    exp = sub.add_parser('export', help='one table per topic of a bag: Parquet or CSV files')
+    exp.add_argument('log', help='rosbag2 directory, .mcap or .db3')
+    exp.add_argument('--to', required=True, choices=('parquet', 'csv'), help='table format')
+    exp.add_argument('dir', help='output directory (one file per topic and tables.json)')
+    exp.add_argument('--force', action='store_true', help='replace an earlier export')
+    exp.set_defaults(_run=_export, _render=render_default)
     info = sub.add_parser('info', help='topics, types, counts, rates, duration and gaps of a bag')
     info.add_argument('log', help='rosbag2 directory, .mcap or .db3')
     info.set_defaults(_run=_info, _render=_render_info)
@@ -80,6 +86,16 @@ def _import(args: argparse.Namespace) -> dict[str, Any]:
 
 def _render_import(result: dict[str, Any]) -> str:
     return render_default(result)
+
+
+def _export(args: argparse.Namespace) -> dict[str, Any]:
+    from motorace.atomic import check_outputs
+    from motorace.io.tables import export_tables
+
+    check_outputs({'dir': args.dir}, [args.log])
+    index = export_tables(args.log, args.dir, args.to, overwrite=args.force)
+    tables = {t: {'file': v['file'], 'rows': v['rows']} for t, v in index['tables'].items()}
+    return {'bag': args.log, 'out': args.dir, 'format': args.to, 'tables': tables}
 
 
 def _info(args: argparse.Namespace) -> dict[str, Any]:

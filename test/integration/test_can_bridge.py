@@ -167,8 +167,14 @@ def test_bad_frames_and_a_bus_off_are_counted_and_survived(tmp_path):
     _FlakyBus.window = []
 
     def bus_off() -> None:
+        """2 s of bus-off, then wait until the bridge has reopened its bus (a loaded machine)."""
         now = time.monotonic()
         _FlakyBus.window[:] = [now, now + 2.0]
+        end = now + 20.0
+        while time.monotonic() < end and not (
+            time.monotonic() > now + 2.0 and run.bridge.bus.up and run.bridge.bus.reconnects
+        ):
+            time.sleep(0.05)
 
     run = _Run(channel, open_bus=lambda: _FlakyBus(channel))
     try:

@@ -237,6 +237,7 @@ def _player_args(args: argparse.Namespace) -> list[str]:
 
 
 def _run_processes(args: argparse.Namespace, setup: Setup) -> dict[str, Any]:
+    from motorace.nodes.dds import clean_shared_memory
     from motorace.nodes.watch import DiagnosticsWatch
     from motorace.processes import Child, Supervisor, stop_requests
 
@@ -251,6 +252,7 @@ def _run_processes(args: argparse.Namespace, setup: Setup) -> dict[str, Any]:
         player = [str(bindir / 'bag_player'), *_ros_args(args, setup, ''), *_player_args(args)]
         children.append(Child('bag_player', player, respawn=False))
     sup = Supervisor(children, max_restarts=args.max_restarts)
+    clean_shared_memory()  # a killed earlier run's zombie ports would hang the nodes' start
     watch = DiagnosticsWatch()
     try:
         with stop_requests() as stop:

@@ -4,13 +4,12 @@
 rehearse`` and the live replay start (importing this package imports no ROS module).
 
 Importing it also sets the DDS transport of this process and of the processes it starts
-(:data:`DDS_TRANSPORT_ENV`), unless the environment already chooses one: UDP on the
-loopback, not Fast DDS's default shared memory. A process killed outright (``kill -9``,
-a crash, the OOM killer) leaves its shared-memory port locked, and the next participant
-that opens that port blocks for ever in its creation (eProsima/Fast-DDS#1144, #6117):
-on this machine 6 of 20 ``rehearse`` runs interrupted after others were killed hung in
-``Node.__init__`` under load, and a node ``motorace run`` restarts after a crash could too.
-Set ``FASTDDS_BUILTIN_TRANSPORTS=DEFAULT`` to have shared memory back.
+(:data:`DDS_TRANSPORT_ENV`), unless the environment already chooses one: UDP, not Fast
+DDS's default shared memory, whose ports a process killed outright leaves locked (see
+:mod:`motorace.nodes.dds`). ``rmw_fastrtps`` still adds shared memory when discovery is
+localhost-only (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, the tests); the commands that
+start a pipeline clean its zombies first. ``FASTDDS_BUILTIN_TRANSPORTS=DEFAULT`` restores
+Fast DDS's default.
 """
 
 import os

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from motorace import interrupts
+from motorace.nodes.dds import clean_shared_memory
 
 __all__ = ['recording']
 
@@ -80,6 +81,7 @@ def recording(
 
     # no rclpy signal handlers: Ctrl-C is a KeyboardInterrupt here, the context stays valid
     # for the spinning thread until the block below shuts it down in order
+    clean_shared_memory()  # a killed earlier run's zombie ports would hang this start
     writer = recorder = executor = None
     try:
         with interrupts.held():  # Ctrl-C once DDS is up (its threads never see it)

@@ -19,7 +19,7 @@ from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
 from motorace.model.effects import apply_effects
 from motorace.replay.stages.limits import check_limit, place
-from motorace.synth.session import synth_session
+from motorace.synth.session import RideSpec, synth_session
 
 NS = 1_000_000_000
 T_LIMIT_C, RESERVE_SOC = 27.0, 0.97  # inside what one seeded Assen lap reaches (25 -> 28.6 °C)
@@ -71,7 +71,7 @@ def lap(tmp_path_factory):
     tmp = tmp_path_factory.mktemp('limits')
     log = tmp / 'assen.mcap'
     vehicle = load_vehicle('tt2018')
-    synth_session(apply_effects(vehicle, {}), load_track('assen'), log, laps=1, seed=3)
+    synth_session(apply_effects(vehicle, {}), load_track('assen'), log, RideSpec(laps=1, seed=3))
     battery = dataclasses.replace(vehicle.battery, max_cell_temperature_c=T_LIMIT_C)
     setup = replay.ReplaySetup(
         vehicle=dataclasses.replace(vehicle, battery=battery),

@@ -410,7 +410,8 @@ def to_rclpy_cdr(msg):
 def test_virtual_bike_rides_an_infeasible_plan_file_and_says_so(tmp_path):
     from motorace.nodes.virtual_bike import VirtualBike
 
-    plan = make_plan(load_vehicle('tt2018'), load_track('jerez'), 'energy', PlanSettings(**PLAN_ARGS))
+    vehicle, jerez = load_vehicle('tt2018'), load_track('jerez')
+    plan = make_plan(vehicle, jerez, 'energy', PlanSettings(**PLAN_ARGS))
     path = tmp_path / 'plan.yaml'
     broken = ('peak cell 75.2 °C > 73.0 °C',)
     write_limits(dataclasses.replace(plan.limits, feasible=False, violations=broken), path)

@@ -15,14 +15,14 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from motorace import interrupts
 from motorace.nodes.dds import clean_shared_memory
+from motorace.nodes.dds import starting as dds_starting
 
 __all__ = ['recording']
 
 
-def _recorder(writer: Any, topics: Mapping[str, str], name: str) -> Any:
-    """An rclpy node on sim time writing every message of ``topics`` (CDR) to ``writer``."""
+def _recorder(topics: Mapping[str, str], name: str) -> Any:
+    """An rclpy node on sim time writing every message of ``topics`` (CDR) to its ``writer``."""
     from rclpy.node import Node
     from rclpy.parameter import Parameter
 
@@ -37,6 +37,7 @@ def _recorder(writer: Any, topics: Mapping[str, str], name: str) -> Any:
                 parameter_overrides=[Parameter('use_sim_time', value=True)],
             )
             self.lock = threading.Lock()
+            self.writer: Any = None  # set before the node spins
             self.count = 0
             for topic, kind in topics.items():
                 known = by_path(topic)
@@ -52,7 +53,7 @@ def _recorder(writer: Any, topics: Mapping[str, str], name: str) -> Any:
             def on(data: bytes) -> None:
                 t = self.get_clock().now().nanoseconds
                 with self.lock:
-                    writer.write_raw(RawMessage(topic, kind, t, bytes(data)))
+                    self.writer.write_raw(RawMessage(topic, kind, t, bytes(data)))
                     self.count += 1
 
             return on
@@ -84,19 +85,19 @@ def recording(
     clean_shared_memory()  # a killed earlier run's zombie ports would hang this start
     writer = recorder = executor = None
     try:
-        with interrupts.held():  # Ctrl-C once DDS is up (its threads never see it)
+        with dds_starting(f'the {name} recorder'):  # no output exists yet: Ctrl-C exits here
             rclpy.init(args=[f'motorace-{name}'], signal_handler_options=SignalHandlerOptions.NO)
-            writer = BagWriter(path, overwrite=overwrite)
-            recorder = _recorder(writer, topics, name)
-            executor = SingleThreadedExecutor()
-            executor.add_node(recorder)
-            threading.Thread(target=executor.spin, daemon=True).start()
+            recorder = _recorder(topics, name)
+        writer = recorder.writer = BagWriter(path, overwrite=overwrite)
+        executor = SingleThreadedExecutor()
+        executor.add_node(recorder)
+        threading.Thread(target=executor.spin, daemon=True).start()
         yield recorder
     except BaseException:  # interrupted or failed: no bag under the name (atomic)
         if executor is not None:
             _stop(executor, recorder)
         if writer is not None:
-            with recorder.lock if recorder is not None else contextlib.nullcontext():
+            with recorder.lock:
                 writer.abort()
         raise
     else:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import fcntl
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -37,3 +39,36 @@ def test_a_killed_participants_port_goes_a_live_ones_stays():
     finally:
         for f in zombie + live:
             f.unlink(missing_ok=True)
+
+
+def _stuck(timeout_s: float, interrupt_after_s: float | None) -> subprocess.CompletedProcess:
+    """A process whose main thread is stuck inside :func:`starting` (as in a zombie port)."""
+    code = (
+        'import os, signal, threading, time\n'
+        'from motorace.nodes.dds import starting\n'
+        f'if {interrupt_after_s!r} is not None:\n'
+        f'    kill = (os.getpid(), signal.SIGINT)\n'
+        f'    threading.Timer({interrupt_after_s!r}, os.kill, kill).start()\n'
+        f'with starting("the probe", timeout_s={timeout_s!r}):\n'
+        '    for _ in range(50):\n'
+        '        try:\n'
+        '            time.sleep(0.1)\n'
+        '        except KeyboardInterrupt:  # stuck in C, a handler would not run: stay\n'
+        '            pass\n'
+        'print("left the block")\n'
+    )
+    return subprocess.run([sys.executable, '-c', code], capture_output=True, text=True)
+
+
+def test_ctrl_c_while_dds_starts_exits_130_at_once():
+    done = _stuck(timeout_s=30.0, interrupt_after_s=0.5)
+    assert done.returncode == 130
+    assert done.stderr.strip().splitlines()[-1] == 'motorace: interrupted'
+    assert 'left the block' not in done.stdout
+
+
+def test_a_dds_start_that_never_ends_is_one_line_and_exit_1():
+    done = _stuck(timeout_s=1.0, interrupt_after_s=None)
+    assert done.returncode == 1
+    assert 'the probe: no DDS after 1 s' in done.stderr
+    assert 'fastdds shm clean' in done.stderr

@@ -99,26 +99,17 @@ def _written_log(tt, track, tmp_path, case: str, *, laps: int, seed: int):
     return load_log(bag)
 
 
-def test_written_current_offset_is_a_sensor_offset(tt, assen, tmp_path):
-    """A +4 A mis-zeroed current sensor written into a real bag: named as such, alone."""
-    log = _written_log(tt, assen, tmp_path, 'current_offset', laps=2, seed=52)
-    result = diagnose(tt, log, track=assen)
-    assert [c.cause for c in result.selected] == ['current_offset_a']
-    assert result.selected[0].parameters['current_offset_a'] == pytest.approx(4.0, rel=0.2)
-    assert result.selected[0].kind == 'sensor'
-
-
-@pytest.mark.slow
 @pytest.mark.parametrize('case', list(CASES))
-def test_written_cases_on_mugello(tt, tmp_path, case):
-    """The issue's three cases on 5 laps of Mugello, two seeds: the cause alone, ±20 %."""
-    mugello = load_track('mugello')
+def test_written_cases_are_named_alone(tt, assen, tmp_path, case):
+    """The issue's three cases written into a real bag by independent code: the right cause
+    (kind included), alone, within ±20 % (5 Mugello laps, more seeds: bench_diagnosis_written)."""
     _, cause, value = CASES[case]
-    for seed in (61, 62):
-        log = _written_log(tt, mugello, tmp_path, case, laps=5, seed=seed)
-        result = diagnose(tt, log, track=mugello)
-        assert [c.cause for c in result.selected] == [cause], (seed, result.selected)
-        assert result.selected[0].parameters[cause] == pytest.approx(value, rel=0.2)
+    log = _written_log(tt, assen, tmp_path, case, laps=2, seed=52)
+    result = diagnose(tt, log, track=assen)
+    assert [c.cause for c in result.selected] == [cause], result.selected
+    assert result.selected[0].parameters[cause] == pytest.approx(value, rel=0.2)
+    expected_kind = 'sensor' if case == 'current_offset' else 'physical'
+    assert result.selected[0].kind == expected_kind
 
 
 def _unmapped_hill(track, peak: float = 0.03):

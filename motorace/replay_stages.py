@@ -39,6 +39,7 @@ import numpy as np
 from motorace import atomic
 from motorace.errors import MotoraceError, UsageError
 from motorace.estimation.live import PREDICTION_FIELDS, PROGRESS_FIELDS, BatteryCore, TelemetryCore
+from motorace.estimation.live import CogChunks as _CogChunks
 from motorace.frames import quaternion_rpy
 from motorace.io import bags
 from motorace.model.powertrain import peak_torque_nm
@@ -183,39 +184,6 @@ class Bus:
     def all(self, topic: str) -> list[tuple[int, Any]]:
         """Every record of ``topic``."""
         return self.records.get(topic, [])
-
-
-class _CogChunks:
-    """Whole-array ``ImuToCog.transform`` over consecutive chunks, continuous across them.
-
-    The last ``window − 1`` samples are held as context, so every sample is output once with
-    a full derivative window on both sides (the live :meth:`ImuToCog.step` result).
-    """
-
-    def __init__(self, core: TelemetryCore) -> None:
-        self.cog = core.cog
-        self.half = core.cog.window // 2
-        self._t = np.empty(0)
-        self._g = np.empty((0, 3))
-        self._a = np.empty((0, 3))
-        self._done = -np.inf
-
-    def push(self, t_s: np.ndarray, gyro: np.ndarray, accel: np.ndarray, final: bool) -> Any:
-        """CoG samples ready after these IMU samples: ``(t_s, gyro, accel, accel_std)``."""
-        t = np.concatenate([self._t, t_s])
-        g = np.concatenate([self._g, gyro])
-        a = np.concatenate([self._a, accel])
-        if not len(t):
-            return t, g, a, g
-        out = self.cog.transform(t, g, a)
-        last = len(t) if final else max(len(t) - self.half, 0)
-        sel = np.flatnonzero(t[:last] > self._done)
-        sel = sel[np.isfinite(out.angular_accel_radps2[sel]).all(axis=1)]
-        if len(sel):
-            self._done = t[sel[-1]]
-        keep = max(len(t) - (self.cog.window - 1) - self.half, 0)
-        self._t, self._g, self._a = t[keep:], g[keep:], a[keep:]
-        return t[sel], out.gyro_radps[sel], out.accel_mps2[sel], out.accel_std_mps2[sel]
 
 
 class _Decimator:

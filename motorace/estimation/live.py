@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -39,7 +39,7 @@ from motorace.estimation.imu import ImuToCog
 from motorace.estimation.kalman import StateBox
 from motorace.estimation.roll import PITCH, ROLL, RollEstimator, RollState
 from motorace.estimation.trackpos import CoursePath, TrackPosition, TrackPosState
-from motorace.model.battery import Pack
+from motorace.model.battery import Pack, PackState
 from motorace.model.sensors import SensorParams
 from motorace.model.track import Track
 from motorace.model.vehicle import Vehicle
@@ -51,7 +51,9 @@ __all__ = [
     'PROGRESS_FIELDS',
     'TRACK_GAP_S',
     'BatteryCore',
+    'CogChunks',
     'FaultLog',
+    'PredictorCore',
     'TelemetryCore',
     'finite_values',
 ]
@@ -146,6 +148,39 @@ def _track_box(v_max: float) -> StateBox:
         upper=(1e9, 1.2 * v_max, 200.0, 5.0),
         max_var=(1e10, 1e4, 1e6, 10.0),
     )
+
+
+class CogChunks:
+    """Whole-array ``ImuToCog.transform`` over consecutive chunks, continuous across them.
+
+    The last ``window − 1`` samples are held as context, so every sample is output once with
+    a full derivative window on both sides (the live :meth:`ImuToCog.step` result).
+    """
+
+    def __init__(self, core: TelemetryCore) -> None:
+        self.cog = core.cog
+        self.half = core.cog.window // 2
+        self._t = np.empty(0)
+        self._g = np.empty((0, 3))
+        self._a = np.empty((0, 3))
+        self._done = -np.inf
+
+    def push(self, t_s: np.ndarray, gyro: np.ndarray, accel: np.ndarray, final: bool) -> Any:
+        """CoG samples ready after these IMU samples: ``(t_s, gyro, accel, accel_std)``."""
+        t = np.concatenate([self._t, t_s])
+        g = np.concatenate([self._g, gyro])
+        a = np.concatenate([self._a, accel])
+        if not len(t):
+            return t, g, a, g
+        out = self.cog.transform(t, g, a)
+        last = len(t) if final else max(len(t) - self.half, 0)
+        sel = np.flatnonzero(t[:last] > self._done)
+        sel = sel[np.isfinite(out.angular_accel_radps2[sel]).all(axis=1)]
+        if len(sel):
+            self._done = t[sel[-1]]
+        keep = max(len(t) - (self.cog.window - 1) - self.half, 0)
+        self._t, self._g, self._a = t[keep:], g[keep:], a[keep:]
+        return t[sel], out.gyro_radps[sel], out.accel_mps2[sel], out.accel_std_mps2[sel]
 
 
 class TelemetryCore:
@@ -483,3 +518,109 @@ class BatteryCore:
         """Drop the estimate: the next measurement starts it again from its voltage."""
         self.est = None
         self.faults.record('battery_ekf', why)
+
+
+class PredictorCore:
+    """The ``lap_predictor`` node's core: the active plan, the lap's start, one prediction.
+
+    :meth:`set_plan` takes the plan's per-straight torque limits (``/strategy/torque_limits``;
+    the planned lap is simulated once); :meth:`battery` tracks the SOC at the start of the
+    lap in progress and its hottest cell since; :meth:`predict` runs
+    :class:`~motorace.estimation.lap_predictor.LapPredictor` from the latest
+    ``/lap/progress`` fields and pack state and returns the ``/lap/prediction`` fields
+    (:data:`PREDICTION_FIELDS`). Before the first lap-line crossing the elapsed time is the
+    plan's time to here.
+
+    Parameters
+    ----------
+    vehicle
+        The bike the predictor simulates (the planner's global power cap applied).
+    track
+        The course.
+    initial_soc, initial_cell_temp_c
+        Start of the planned lap.
+    """
+
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        track: Track,
+        *,
+        initial_soc: float = 1.0,
+        initial_cell_temp_c: float = 25.0,
+    ) -> None:
+        from motorace.model.lapsim import LapOptions, LapSimulator
+
+        self.track = track
+        self.sim = LapSimulator(vehicle)
+        self.plan_options = LapOptions(
+            initial_soc=initial_soc, initial_cell_temp_c=initial_cell_temp_c
+        )
+        self.no_limit_nm = float(max(vehicle.motor.demand_torque_nm))
+        self.capacity_kwh = self.sim.pack.capacity_wh / 1e3
+        self.has_plan = False
+        self.lap_start: tuple[float, float, float] | None = None  # lap, SOC, peak temp
+        self.predictor = self._predictor(None)
+        self.gates = self.predictor.gates
+
+    def _predictor(self, straights: Sequence[tuple[float, float, float]] | None) -> Any:
+        from motorace.estimation.lap_predictor import LapPredictor
+
+        torque = None
+        if straights is not None:
+            s = self.track.s_m
+            torque = np.full(s.shape, self.no_limit_nm)
+            for start, end, limit in straights:
+                torque[(s >= start) & (s < end)] = min(limit, self.no_limit_nm)
+        return LapPredictor(
+            self.sim.vehicle,
+            self.track,
+            torque_limit_nm=torque,
+            plan_options=self.plan_options,
+            simulator=self.sim,
+        )
+
+    def set_plan(self, straights: Sequence[tuple[float, float, float]]) -> None:
+        """A new plan: its per-point torque caps, its whole lap simulated once."""
+        self.predictor = self._predictor(straights)
+        self.has_plan = True
+
+    def battery(self, lap: float | None, soc: float, cell_temp_c: float) -> None:
+        """One more pack state: SOC at the start of this lap and the hottest cell since."""
+        if lap is None:
+            return
+        if self.lap_start is None or lap != self.lap_start[0]:
+            self.lap_start = (lap, soc, cell_temp_c)
+        else:
+            self.lap_start = (lap, self.lap_start[1], max(self.lap_start[2], cell_temp_c))
+
+    def predict(
+        self, progress: Mapping[str, float], soc: float, cell_temp_c: float
+    ) -> dict[str, float] | None:
+        """The ``/lap/prediction`` fields from the latest progress and pack state.
+
+        None before the lap's start is known (no pack state since a progress message).
+        Gated (:class:`~motorace.estimation.gates.RejectedError`); a non-finite prediction
+        raises :class:`~motorace.errors.DataError`.
+        """
+        if self.lap_start is None:
+            return None
+        plan = self.predictor.plan
+        distance = progress['distance_m']
+        elapsed = progress.get('lap_time_s', math.nan)
+        if not math.isfinite(elapsed):  # before the first crossing: the plan's time to here
+            elapsed = float(np.interp(distance, plan.s_m, plan.t_s))
+        p = self.predictor.predict(
+            s_m=distance,
+            elapsed_s=elapsed,
+            speed_mps=max(progress['speed_mps'], 0.0),
+            pack_state=PackState(soc=soc, t_cell_c=cell_temp_c),
+            energy_used_kwh=max(self.lap_start[1] - soc, 0.0) * self.capacity_kwh,
+            peak_cell_temp_c=self.lap_start[2],
+        )
+        values = (
+            p.finish_time_s, p.delta_time_s, p.energy_kwh, p.delta_energy_kwh, p.final_soc,
+            p.peak_cell_temp_c, p.delta_peak_temp_c, p.plan_finish_time_s, p.plan_elapsed_s,
+            p.elapsed_s, p.s_m, progress['stamp_s'],
+        )  # fmt: skip
+        return dict(zip(PREDICTION_FIELDS, (float(v) for v in values), strict=True))

@@ -31,17 +31,13 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
-from motorace.estimation.lap_predictor import LapPredictor as Predictor
-from motorace.estimation.live import PREDICTION_FIELDS
+from motorace.estimation.live import PredictorCore
 from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
-from motorace.model.battery import PackState
-from motorace.model.lapsim import LapOptions, LapSimulator
 from motorace.nodes._msgs import labelled_msg, straights_in
 from motorace.nodes._runtime import (
     Health,
@@ -66,108 +62,55 @@ class LapPredictor(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('lap_predictor', **kwargs)
         vehicle = load_vehicle(declare(self, 'vehicle', 'tt2018', 'vehicle name or YAML path'))
-        self.track = load_track(declare(self, 'track', 'isle_of_man_tt', 'track name or file'))
+        track = load_track(declare(self, 'track', 'isle_of_man_tt', 'track name or file'))
         power = declare(self, 'power_limit_w', 0.0, "planner's global power cap [W] (0: none)")
         soc0 = declare(self, 'initial_soc', 1.0, 'SOC at the line of the planned lap')
         temp0 = declare(self, 'initial_cell_temp_c', 25.0, 'cell temperature then [°C]')
         rate = declare_positive(self, 'rate_hz', 1.0, 'prediction rate (wall clock) [Hz]')
         diag = declare_positive(self, 'diagnostics_rate_hz', 1.0, 'heartbeat on /diagnostics')
         stale = declare_positive(self, 'stale_after_s', 3.0, 'input silence that is STALE [s]')
-        bike = power_capped(vehicle, power if power > 0.0 else None)
-        self.sim = LapSimulator(bike)
-        self.plan_options = LapOptions(initial_soc=soc0, initial_cell_temp_c=temp0)
-        self.no_limit_nm = float(max(bike.motor.demand_torque_nm))
-        self.capacity_kwh = self.sim.pack.capacity_wh / 1e3
-        self.predictor = self._predictor(None)
-        self.has_plan = False
-        self.lap_start: tuple[float, float, float] | None = None  # lap, SOC, peak temp
+        self.core = PredictorCore(
+            power_capped(vehicle, power if power > 0.0 else None),
+            track,
+            initial_soc=soc0,
+            initial_cell_temp_c=temp0,
+        )
         self.last: dict[str, float] = {}
         self.compute_s = math.nan
         self.pub = publisher(self, LAP_PREDICTION)
         required = (RaceInputs.PROGRESS, RaceInputs.BATTERY)
         self.health = Health(self, required, self._status, rate_hz=diag, stale_after_s=stale)
-        self.inputs = RaceInputs(self, self.health, self.predictor.gates)
+        self.inputs = RaceInputs(self, self.health, self.core.gates)
         self.inputs.on_battery = self._track_lap
         subscription(self, TORQUE_LIMITS, self.health.guard(_PLAN, self.on_plan))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0 / rate, self.health.guard('prediction', self.predict), clock=steady)
 
-    def _predictor(self, straights: Sequence[tuple[float, float, float]] | None) -> Predictor:
-        torque = None
-        if straights is not None:
-            s = self.track.s_m
-            torque = np.full(s.shape, self.no_limit_nm)
-            for start, end, limit in straights:
-                torque[(s >= start) & (s < end)] = min(limit, self.no_limit_nm)
-        return Predictor(
-            self.sim.vehicle,
-            self.track,
-            torque_limit_nm=torque,
-            plan_options=self.plan_options,
-            simulator=self.sim,
-        )
-
     def on_plan(self, msg: Float64MultiArray) -> None:
         """A new plan: its per-point torque caps, its whole lap simulated once."""
-        self.predictor = self._predictor(self.predictor.gates.straights(straights_in(msg)))
-        self.has_plan = True
+        self.core.set_plan(self.core.gates.straights(straights_in(msg)))
 
     def _track_lap(self) -> None:
         """SOC at the start of this lap and the hottest cell temperature since."""
         lap = self.inputs.progress.get('lap')
-        soc, temp = self.inputs.soc, self.inputs.cell_temp_c
-        if lap is None:
-            return
-        if self.lap_start is None or lap != self.lap_start[0]:
-            self.lap_start = (lap, soc, temp)
-        else:
-            self.lap_start = (lap, self.lap_start[1], max(self.lap_start[2], temp))
+        self.core.battery(lap, self.inputs.soc, self.inputs.cell_temp_c)
 
     def predict(self) -> None:
         """Predict the rest of the lap and publish ``/lap/prediction``."""
         state = self.inputs.state()
-        if state is None or self.lap_start is None:
+        if state is None:
             return
-        progress = self.inputs.progress
-        plan = self.predictor.plan
-        elapsed = progress.get('lap_time_s', math.nan)
-        if not math.isfinite(elapsed):  # before the first crossing: the plan's time to here
-            elapsed = float(np.interp(state['distance_m'], plan.s_m, plan.t_s))
         t0 = time.perf_counter()
-        p = self.predictor.predict(
-            s_m=state['distance_m'],
-            elapsed_s=elapsed,
-            speed_mps=state['speed_mps'],
-            pack_state=PackState(soc=state['soc'], t_cell_c=state['cell_temp_c']),
-            energy_used_kwh=max(self.lap_start[1] - state['soc'], 0.0) * self.capacity_kwh,
-            peak_cell_temp_c=self.lap_start[2],
-        )
+        fields = self.core.predict(self.inputs.progress, state['soc'], state['cell_temp_c'])
         self.compute_s = time.perf_counter() - t0
-        self.last = dict(
-            zip(
-                PREDICTION_FIELDS,
-                (
-                    p.finish_time_s,
-                    p.delta_time_s,
-                    p.energy_kwh,
-                    p.delta_energy_kwh,
-                    p.final_soc,
-                    p.peak_cell_temp_c,
-                    p.delta_peak_temp_c,
-                    p.plan_finish_time_s,
-                    p.plan_elapsed_s,
-                    p.elapsed_s,
-                    p.s_m,
-                    progress['stamp_s'],
-                ),
-                strict=True,
-            )
-        )
+        if fields is None:
+            return
+        self.last = fields
         self.health.publish(self.pub, LAP_PREDICTION.path, labelled_msg(self.last))
 
     def _status(self) -> NodeStatus:
         values: dict[str, object] = {
-            'plan': 'received' if self.has_plan else 'none (unlimited lap)',
+            'plan': 'received' if self.core.has_plan else 'none (unlimited lap)',
             'compute_s': self.compute_s,
             **{k: self.last[k] for k in ('lap_time_s', 'delta_to_plan_s') if k in self.last},
         }

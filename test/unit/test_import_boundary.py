@@ -67,10 +67,11 @@ MAY_IMPORT: dict[str, str] = {
     'synth': 'base, model, io, estimation, strategy, diagnosis',
     'sweep': 'base, model, io, estimation, strategy',
     'replay_stages': 'base, model, io, estimation, strategy',
+    'closedloop': 'base, model, io, estimation, strategy, synth',
     'dashboard': 'base, model, io',
     'nodes': 'base, model, analysis, dashboard',
     'replay': 'base, model, io, estimation, strategy, replay_stages, nodes',
-    'commands': 'base, model, analysis, replay_stages, dashboard, nodes, replay',
+    'commands': 'base, model, analysis, replay_stages, closedloop, dashboard, nodes, replay',
     'cli': 'base, commands',
     '__main__': 'cli',
 }

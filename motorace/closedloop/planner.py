@@ -1,0 +1,131 @@
+"""The ``deployment_planner`` node's decisions, in process and on sim time.
+
+:class:`LoopPlanner` holds the start-up plan and the re-plan policy
+(:class:`~motorace.strategy.live.ReplanPolicy`: back to the start-up plan on a new lap, a
+re-plan from the live state on a new lap or a drift of SOC or cell temperature, at most once
+per ``min_interval_s``) and, on every ``/lap/progress`` and ``/battery/state``, does what
+the node's ``on_state`` does: the torque limit where the bike is now
+(:meth:`~motorace.strategy.limits.Limits.controller_torque_nm`, republished when it moves by
+:data:`~motorace.strategy.live.REPUBLISH_NM`), then the re-plan check. A re-plan is
+synchronous (the node's runs in a worker thread while the bike rides on); a failed one keeps
+the last plan, as the node does.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from motorace.errors import MotoraceError
+from motorace.model.powertrain import peak_torque_nm
+from motorace.strategy.laps import MidLapState
+from motorace.strategy.live import REPUBLISH_NM, ReplanPolicy
+
+if TYPE_CHECKING:
+    from motorace.model.vehicle import Vehicle
+    from motorace.strategy.limits import Limits
+    from motorace.strategy.strategies import Plan
+
+__all__ = ['LoopPlanner', 'PlannerOutput']
+
+
+@dataclass(frozen=True)
+class PlannerOutput:
+    """What one input made the planner publish: a new plan and/or a new torque limit."""
+
+    limits: Limits | None = None
+    limit_nm: float | None = None
+
+
+class LoopPlanner:
+    """The planner node's state machine (module docstring), driven by plain values.
+
+    Parameters
+    ----------
+    vehicle
+        The planner's (nominal) vehicle.
+    base
+        The start-up plan of a whole lap.
+    soc_tolerance, temperature_tolerance_c, min_interval_s
+        The re-plan policy.
+    """
+
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        base: Plan,
+        *,
+        soc_tolerance: float = 0.01,
+        temperature_tolerance_c: float = 2.0,
+        min_interval_s: float = 2.0,
+    ) -> None:
+        self.vehicle = vehicle
+        self.policy = ReplanPolicy(
+            base=base,
+            soc_tolerance=soc_tolerance,
+            temperature_tolerance_c=temperature_tolerance_c,
+            min_interval_s=min_interval_s,
+        )
+        self.limits: Limits = base.limits
+        self.no_limit_nm = peak_torque_nm(vehicle)
+        self.current: float | None = None
+        self.progress: dict[str, float] = {}
+        self.soc = math.nan
+        self.cell_temp_c = math.nan
+        self.limits_sent = 0
+        self.plans_sent = 1
+        self.errors: dict[str, int] = {}
+
+    @property
+    def replans(self) -> int:
+        """Re-plans made so far."""
+        return self.policy.replans
+
+    def on_progress(self, t_s: float, fields: dict[str, float]) -> PlannerOutput:
+        """A ``/lap/progress`` message (at sim time ``t_s``)."""
+        self.progress = fields
+        return self._on_state(t_s)
+
+    def on_battery(self, t_s: float, soc: float, cell_temp_c: float) -> PlannerOutput:
+        """A ``/battery/state`` message."""
+        self.soc, self.cell_temp_c = soc, cell_temp_c
+        return self._on_state(t_s)
+
+    def _state(self) -> MidLapState | None:
+        if not self.progress or not math.isfinite(self.soc):
+            return None
+        return MidLapState(
+            distance_m=self.progress['distance_m'],
+            speed_mps=max(self.progress['speed_mps'], 0.0),
+            soc=self.soc,
+            cell_temp_c=self.cell_temp_c,
+        )
+
+    def _on_state(self, t_s: float) -> PlannerOutput:
+        limit = self._current_limit()
+        state = self._state()
+        if state is None or not self.policy.due(t_s, self.progress['lap'], state):
+            return PlannerOutput(limit_nm=limit)
+        try:
+            plan = self.policy.replan(t_s, state)
+        except MotoraceError as exc:  # the node keeps the last plan and reports the error
+            self.errors[type(exc).__name__] = self.errors.get(type(exc).__name__, 0) + 1
+            return PlannerOutput(limit_nm=limit)
+        self.limits, self.current = plan.limits, None
+        self.plans_sent += 1
+        return PlannerOutput(limits=plan.limits, limit_nm=self._current_limit())
+
+    def _current_limit(self) -> float | None:
+        """The torque limit where the bike is, if it moved by the republish step."""
+        if not self.progress:
+            return None
+        limit = self.limits.controller_torque_nm(
+            self.vehicle, self.progress['distance_m'], max(self.progress['speed_mps'], 0.0)
+        )
+        limit = min(limit, self.no_limit_nm)
+        if self.current is not None and abs(limit - self.current) < REPUBLISH_NM:
+            return None
+        self.current = limit
+        self.limits_sent += 1
+        return limit

@@ -17,6 +17,17 @@ written. Both are written atomically: Ctrl-C stops the nodes, discards the recor
 exits 130, leaving no bag or report (and no empty run directory). ``--unlimited`` leaves
 the planner out (a rider without limits), for comparison.
 
+Two engines give the same race (``--engine``): ``dds`` (default) runs the real node
+processes over DDS with sim time paced by the bike (lock-step: ``/clock`` waits while the
+pipeline's ``/lap/progress`` or ``/battery/state`` trails the bike's inputs by more than
+``--lockstep-lag``; ``--pacing free`` rides on the wall clock alone, as before); ``inprocess``
+runs the same cores in this process without DDS, as fast as the CPU allows, deterministic
+for a seed (:mod:`motorace.closedloop`). Both write the same bag topics, summary and report.
+Every rehearsal measures its pipeline lag (recorded sim time of each derived message minus
+the stamp of its input; p50/p99/max per topic, :mod:`motorace.closedloop.lag`) and is
+**invalid** (``valid: false``, a banner in the report, exit 3) when the p99 lag of a topic
+the planner acts on exceeds ``--max-lag`` (0.5 s): its re-plans acted on a stale state.
+
 The topics carry motor torque limits only, while the ``temperature`` and ``combined``
 strategies (thesis 7.1.2) also set per-straight speed limits and a global power cap. By
 default (``--obey plan``) the bike therefore rides by the planner's plan file (rewritten after
@@ -38,9 +49,11 @@ import time
 from pathlib import Path
 from typing import Any
 
+from motorace.closedloop.lag import DEFAULT_MAX_LAG_S
 from motorace.commands._args import CELL_TEMP_C, integer, number
 from motorace.nodes import PIPELINE
 from motorace.processes import spawn, stop_processes
+from motorace.topics import LAP_PROGRESS
 
 NAME = 'rehearse'
 HELP = 'closed-loop race rehearsal: virtual bike + node suite, bag and replay report'
@@ -91,6 +104,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument('--unlimited', action='store_true', help='no planner: ride flat out')
     parser.add_argument(
+        '--engine',
+        choices=('dds', 'inprocess'),
+        default='dds',
+        help='dds: the node processes over DDS; inprocess: the same cores in this process, '
+        'no DDS, as fast as the CPU allows (deterministic)',
+    )
+    parser.add_argument(
+        '--max-lag',
+        type=number(gt=0.0, le=60.0),
+        default=DEFAULT_MAX_LAG_S,
+        help='p99 pipeline lag [sim s] above which the run is invalid (exit 3)',
+    )
+    parser.add_argument(
+        '--pacing',
+        choices=('lockstep', 'free'),
+        default='lockstep',
+        help='dds: sim time waits for the pipeline (lockstep) or follows the wall clock (free)',
+    )
+    parser.add_argument(
+        '--lockstep-lag',
+        type=number(gt=0.0, le=5.0),
+        default=0.2,
+        help='dds lockstep: hold /clock while the pipeline trails the inputs by more [sim s]',
+    )
+    parser.add_argument(
         '--out', help='bag of every topic (default: in a new run directory, see --report)'
     )
     parser.add_argument(
@@ -112,29 +150,39 @@ def _check(args: argparse.Namespace) -> None:
     parse_effects(args.effect)
 
 
-def _energy_target(args: argparse.Namespace, vehicle: Any, track: Any) -> float:
-    """Terminal energy per lap that leaves ``reserve`` of the start energy in the pack.
+def _spec(args: argparse.Namespace, energy: float | None = None) -> Any:
+    """The :class:`~motorace.closedloop.spec.LoopSpec` of these options."""
+    from motorace.closedloop import LoopSpec
 
-    The pack loses part of its stored energy inside (R0, R1 heat): the terminal share is
-    taken from one flat-out lap at the start state (a lifted lap draws less current, so
-    loses less: conservative).
-    """
-    from motorace.model.battery import Pack
-    from motorace.model.lapsim import LapOptions, simulate_lap
-
-    pack = Pack.from_vehicle(vehicle)
-    lap = simulate_lap(
-        vehicle, track, LapOptions(initial_soc=args.soc, initial_cell_temp_c=args.cell_temp)
+    imu_hz, bms_hz = _rates(args)
+    return LoopSpec(
+        vehicle=args.vehicle,
+        track=args.track,
+        laps=args.laps,
+        seed=args.seed,
+        effects=tuple(args.effect),
+        strategy=None if args.unlimited else args.strategy,
+        initial_soc=args.soc,
+        initial_cell_temp_c=args.cell_temp,
+        reserve=args.reserve,
+        energy_kwh=energy,
+        obey=args.obey,
+        imu_rate_hz=imu_hz,
+        battery_rate_hz=bms_hz,
     )
-    stored_kwh = (args.soc - lap.final_soc) * pack.capacity_wh / 1e3
-    terminal_share = lap.energy_kwh / stored_kwh if stored_kwh > 0.0 else 1.0
-    usable = pack.capacity_wh / 1e3 * args.soc * (1.0 - args.reserve) * terminal_share
-    return usable / args.laps
+
+
+def _rates(args: argparse.Namespace) -> tuple[float, float]:
+    """IMU and BMS/motor rates [Hz]: the Python nodes take ~1000 messages per wall second."""
+    imu_hz = args.imu_rate or min(400.0, max(50.0, 800.0 / args.rate))
+    bms_hz = min(50.0, max(10.0, 400.0 / args.rate))  # BMS/motor: ≤ 400 messages per wall s
+    return float(imu_hz), float(bms_hz)
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Start the suite and the bike, record, wait for the race to end, report."""
     _check(args)
+    from motorace.closedloop import energy_target_kwh
     from motorace.io.params import load_vehicle
     from motorace.io.tracks import load_track
     from motorace.nodes.recorder import recording
@@ -142,7 +190,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
     vehicle = load_vehicle(args.vehicle)
     track = load_track(args.track)
-    energy = _energy_target(args, vehicle, track)
+    energy = energy_target_kwh(vehicle, track, _spec(args))
+    if args.engine == 'inprocess':
+        return _inprocess(args, vehicle, track, energy)
     nodes = [n for n in PIPELINE if not (args.unlimited and n == 'deployment_planner')]
     bindir = Path(sys.executable).parent
     race_wall = args.laps * track.length_m / 40.0 / args.rate
@@ -173,8 +223,35 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                     time.sleep(0.2)
             finally:  # Ctrl-C: the nodes stopped, the recording discarded, exit 130
                 stop_processes(procs)
-        summary_path = work / 'summary.json'
-        return _result(args, vehicle, track, summary_path, procs, recorder.count, timed_out)
+        bike = _bike_summary(work / 'summary.json', procs, timed_out)
+        codes = {name: p.returncode for name, p in procs.items()}
+        return _result(args, vehicle, track, bike, codes, recorder.count)
+
+
+def _inprocess(args: argparse.Namespace, vehicle: Any, track: Any, energy: float) -> dict:
+    """The same race through :func:`motorace.closedloop.run_closed_loop`; bag and report."""
+    from motorace.closedloop import run_closed_loop
+
+    with contextlib.ExitStack() as stack:
+        work = Path(tempfile.mkdtemp(prefix='rehearse-'))
+        stack.callback(shutil.rmtree, work, ignore_errors=True)
+        args = _outputs(args, work, stack)
+        loop = run_closed_loop(_spec(args, energy), bag=args.bag, overwrite=args.force)
+        result = _result(args, vehicle, track, loop.bike_summary(), {}, loop.messages)
+        return result | {'wall_s': round(loop.wall_s, 2), 'planner_replans': loop.planner_replans}
+
+
+def _bike_summary(path: Path, procs: dict, timed_out: bool) -> dict[str, Any]:
+    """The virtual bike's summary, or the one-line reason there is none."""
+    from motorace.errors import DataError
+
+    if not path.is_file():
+        codes = {name: p.returncode for name, p in procs.items()}
+        raise DataError(
+            f'rehearsal did not finish ({"timed out" if timed_out else "virtual_bike failed"}; '
+            f'exit codes {codes})'
+        )
+    return json.loads(path.read_text(encoding='utf-8'))
 
 
 def _outputs(
@@ -203,8 +280,8 @@ def _remove_if_empty(directory: Path) -> None:
 
 def _ros_args(args: argparse.Namespace, energy: float, work: Path) -> tuple[list, list]:
     """The ``--ros-args`` of the pipeline nodes and of the virtual bike."""
-    imu_hz = args.imu_rate or min(400.0, max(50.0, 800.0 / args.rate))
-    bms_hz = min(50.0, max(10.0, 400.0 / args.rate))  # BMS/motor: ≤ 400 messages per wall s
+    imu_hz, bms_hz = _rates(args)
+    lockstep = args.lockstep_lag if args.pacing == 'lockstep' else 0.0
     summary_path = work / 'summary.json'
     plan_file = work / 'plan.yaml'
     common = [
@@ -236,37 +313,29 @@ def _ros_args(args: argparse.Namespace, energy: float, work: Path) -> tuple[list
         '-p', f'obey:={args.obey}',
         '-p', f'plan_file:={plan_file if args.obey == "plan" else ""}',
         '-p', f'imu_rate_hz:={imu_hz}',
+        '-p', f'lockstep_lag_s:={float(lockstep)}',
+        '-p', f'max_step_s:={float(lockstep)}',
     ]  # fmt: skip
     return node_args, bike_args
 
 
-def _result(args, vehicle, track, summary_path, procs, recorded, timed_out) -> dict[str, Any]:
-    from motorace.errors import DataError
-    from motorace.replay import STAGES, replay
+def _result(args, vehicle, track, bike, codes, recorded) -> dict[str, Any]:
+    """The rehearsal's result from the bike's summary; pipeline lag and validity; report."""
+    from motorace.closedloop.lag import lag_verdict, pipeline_lag
 
-    codes = {name: p.returncode for name, p in procs.items()}
-    if not summary_path.is_file():
-        raise DataError(
-            f'rehearsal did not finish ({"timed out" if timed_out else "virtual_bike failed"}; '
-            f'exit codes {codes})'
-        )
-    bike = json.loads(summary_path.read_text(encoding='utf-8'))
     laps = bike['laps']
     t_max = vehicle.battery.max_cell_temperature_c
     final_soc = laps[-1]['end_soc'] if laps else math.nan
     peak = max((row['peak_cell_temp_c'] for row in laps), default=math.nan)
+    lag = pipeline_lag(args.bag)
+    violations = lag_verdict(lag, args.max_lag)
     if args.report is not None:
-        replay(
-            args.bag,
-            report=args.report,
-            stages=[make() for make in STAGES.values()],
-            progress=False,
-            context={'vehicle': args.vehicle, 'track': args.track, 'rehearsal': True},
-        )
+        _report(args, lag, violations)
     return {
         'vehicle': vehicle.name,
         'track': track.name,
         'laps': args.laps,
+        'engine': args.engine,
         'planner': not args.unlimited,
         'effects': bike['effects'],
         'lap_summary': laps,
@@ -278,11 +347,49 @@ def _result(args, vehicle, track, summary_path, procs, recorded, timed_out) -> d
         'within_limits': {'energy': final_soc >= 0.0, 'temperature': peak <= t_max},
         'limits_received': bike['limits_received'],
         'replans': bike['replans'],
+        'pipeline_lag': lag,
+        'max_lag_s': args.max_lag,
+        'lockstep': bike.get('lockstep'),
+        'valid': not violations,
+        'violations': violations,
         'messages_recorded': recorded,
         'exit_codes': codes,
         'out': None if args.out is None else str(args.out),
         'report': None if args.report is None else str(args.report),
     }
+
+
+def _report(args: argparse.Namespace, lag: dict, violations: list[str]) -> None:
+    """The replay report of the recording; an invalid run gets a banner on top."""
+    import html
+
+    from motorace import atomic
+    from motorace.replay import STAGES, replay
+
+    context = {
+        'vehicle': args.vehicle,
+        'track': args.track,
+        'rehearsal': True,
+        'engine': args.engine,
+        'pipeline_lag': lag,
+        'valid': not violations,
+        'violations': violations,
+    }
+    with atomic.replacing(args.report, directory=True, marker='index.html') as building:
+        replay(
+            args.bag,
+            report=building,
+            stages=[make() for make in STAGES.values()],
+            progress=False,
+            context=context,
+        )
+        if violations:
+            index = building / 'index.html'
+            banner = ''.join(f'<br>{html.escape(v)}' for v in violations)
+            page = index.read_text(encoding='utf-8').replace(
+                '<body>', f'<body><p class="damage"><b>INVALID RUN</b>{banner}</p>', 1
+            )
+            index.write_text(page, encoding='utf-8')
 
 
 def render(result: dict[str, Any]) -> str:
@@ -301,6 +408,15 @@ def render(result: dict[str, Any]) -> str:
         f'of {result["max_cell_temp_c"]:.0f} ({"ok" if ok["temperature"] else "OVERHEATED"})'
     )
     lines.append(f'limits received {result["limits_received"]}, re-plans {result["replans"]}')
+    lag = (result.get('pipeline_lag') or {}).get(LAP_PROGRESS.path) or {}
+    if lag.get('count'):
+        verdict = 'ok' if result['valid'] else f'INVALID: over {result["max_lag_s"]:g} s'
+        lines.append(
+            f'pipeline lag of {LAP_PROGRESS.path}: p50 {lag["p50_s"]:.3f} s, p99 '
+            f'{lag["p99_s"]:.3f} s, max {lag["max_s"]:.3f} s of sim time ({verdict})'
+        )
+    for line in result.get('violations') or []:
+        lines.append(f'  {line}')
     if result['out']:
         lines.append(f'bag: {result["out"]}')
     if result['report']:

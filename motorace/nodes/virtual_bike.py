@@ -15,6 +15,17 @@ limits of ``/strategy/torque_limits``, or, with ``plan_file`` (the planner's own
 after every plan), the whole limits file with speed limits and the power cap, which the
 topics do not carry.
 
+Pacing (``lockstep_lag_s`` > 0, what ``motorace rehearse`` uses): sim time advances at most
+``max_step_s`` per tick, and not at all while the pipeline is behind — while the newest
+``/lap/progress`` stamp trails the newest ``/gps/fix`` sent, the newest ``/battery/state``
+stamp the newest ``/battery/measured``, or the newest ``/imu/cog`` the newest
+``/imu/data_raw`` (its stamp is half a derivative window back), by more than
+``lockstep_lag_s`` of sim time (before
+a stream's first output: ``lockstep_grace_s`` after its first input). So ``rate`` is an upper
+bound and the pipeline never falls behind the bike; a pipeline that does not answer for
+``lockstep_timeout_s`` wall seconds (a node restarting) is ridden past (counted,
+``lockstep_timeouts``). ``lockstep_lag_s:=0`` rides on the wall clock alone.
+
 At the race distance it logs the laps, writes ``summary_path`` (per-lap time, energy, peak
 temperatures) and ``truth_path`` (true states at 10 Hz), and exits when ``exit_at_end``.
 
@@ -23,7 +34,8 @@ Parameters: ``vehicle``, ``track``, ``laps``, ``rate``, ``seed``, ``effects``
 rates for fast rehearsals: the Python nodes take about 1000 messages per wall second),
 ``initial_soc``, ``initial_cell_temp_c``, ``obey``, ``plan_file``, ``start_delay_s``,
 ``wait_for_plan_s`` (hold at the start line until the planner's first
-``/strategy/torque_limits``), ``tick_hz``, ``summary_path``, ``truth_path``, ``exit_at_end``.
+``/strategy/torque_limits``), ``tick_hz``, ``lockstep_lag_s``, ``lockstep_grace_s``,
+``lockstep_timeout_s``, ``max_step_s``, ``summary_path``, ``truth_path``, ``exit_at_end``.
 
 Robustness: a torque limit or plan outside the vehicle's gates (NaN, negative, above twice
 the motor's peak torque, an empty or out-of-course segment; ``inf`` is no limit) is ignored
@@ -48,15 +60,28 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import BatteryState, Imu
 from std_msgs.msg import Float64, Float64MultiArray
 
 from motorace.errors import ConfigError, DataError, MotoraceError
 from motorace.estimation.gates import InputGates
-from motorace.nodes._msgs import straights_in
+from motorace.nodes._msgs import labelled_in, stamp_ns, straights_in
 from motorace.nodes._runtime import declare, guarded, spin_node
 from motorace.nodes.qos import publisher, subscription
 from motorace.strategy.limits import read_limits
-from motorace.topics import CLOCK, DIAGNOSTICS, SYNTH, TORQUE_LIMIT, TORQUE_LIMITS
+from motorace.topics import (
+    BATTERY_MEASURED,
+    BATTERY_STATE,
+    CLOCK,
+    DIAGNOSTICS,
+    GPS_FIX,
+    IMU_COG,
+    IMU_RAW,
+    LAP_PROGRESS,
+    SYNTH,
+    TORQUE_LIMIT,
+    TORQUE_LIMITS,
+)
 
 __all__ = ['VirtualBike', 'create_node', 'main']
 
@@ -96,6 +121,13 @@ class VirtualBike(Node):
             self, 'wait_for_plan_s', 0.0, "wait up to this long for the planner's first plan"
         )
         tick_hz = declare(self, 'tick_hz', 50.0, 'wall-clock publishing ticks per second')
+        self._pacing = _Pacing(
+            lag_s=declare(self, 'lockstep_lag_s', 0.0, 'hold sim time while the pipeline '
+                          'trails the inputs by more [s] (0: wall clock only)'),
+            grace_s=declare(self, 'lockstep_grace_s', 3.0, 'sim time to the first output [s]'),
+            timeout_s=declare(self, 'lockstep_timeout_s', 5.0, 'wall s to ride past a hold'),
+        )  # fmt: skip
+        self._max_step_s = declare(self, 'max_step_s', 0.0, 'sim time per tick at most (0: any)')
         self._summary = declare(self, 'summary_path', '', 'write the lap summary JSON here')
         self._truth = declare(self, 'truth_path', '', 'write the true states JSON here')
         self._exit = declare(self, 'exit_at_end', True, 'shut down at the race distance')
@@ -145,6 +177,11 @@ class VirtualBike(Node):
         self.last_problem = ''
         subscription(self, TORQUE_LIMIT, self._guard('limit', self._on_limit))
         subscription(self, TORQUE_LIMITS, self._guard('plan', self._on_plan))
+        if self._pacing.lag_s > 0.0:
+            subscription(self, LAP_PROGRESS, self._guard('progress', self._on_progress))
+            subscription(self, BATTERY_STATE, self._guard('battery', self._on_battery))
+            subscription(self, IMU_COG, self._guard('cog', self._on_cog))
+        self._last_tick: float | None = None
         self._wall0: float | None = None
         self._created = time.monotonic()
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -177,6 +214,15 @@ class VirtualBike(Node):
         if self._obey != 'plan' or self._plan_file:
             return
         self.ride.set_torque_plan(self._gates.straights(straights_in(msg)))
+
+    def _on_progress(self, msg: Float64MultiArray) -> None:
+        self._pacing.got(_FIX, labelled_in(msg).get('stamp_s', math.nan))
+
+    def _on_battery(self, msg: BatteryState) -> None:
+        self._pacing.got(_BMS, stamp_ns(msg.header.stamp) / _NS)
+
+    def _on_cog(self, msg: Imu) -> None:
+        self._pacing.got(_IMU, stamp_ns(msg.header.stamp) / _NS)
 
     def _on_limit(self, msg: Float64) -> None:
         self.limits_received += 1
@@ -213,11 +259,19 @@ class VirtualBike(Node):
             if now - self._created < self._delay_s or waiting:
                 self._clock_pub.publish(ClockMsg(clock=_stamp(0.0)))
                 return
-            self._wall0 = now
-        msgs = self.ride.advance((now - self._wall0) * self._rate)
+            self._wall0 = self._last_tick = now
+        step = (now - (self._last_tick or now)) * self._rate
+        self._last_tick = now
+        if self._max_step_s > 0.0:
+            step = min(step, self._max_step_s)
+        if self._pacing.holding(now):  # the pipeline is behind: sim time waits for it
+            self._clock_pub.publish(ClockMsg(clock=_stamp(self.ride.t_s)))
+            return
+        msgs = self.ride.advance(self.ride.t_s + step)
         self._clock_pub.publish(ClockMsg(clock=_stamp(self.ride.t_s)))
         for m in msgs:
             self._pubs[m.topic].publish(m.data)
+            self._pacing.sent(m.topic, m.log_time_ns / _NS)
         self.published += len(msgs)
         if self.ride.finished:
             self._finish()
@@ -232,6 +286,8 @@ class VirtualBike(Node):
             'replans': str(r.replans),
             'messages_published': str(self.published),
             'finished': str(r.finished).lower(),
+            'lockstep_holds': str(self._pacing.holds),
+            'lockstep_timeouts': str(self._pacing.timeouts),
             **{f'rejected.{k}': str(n) for k, n in sorted(self.rejected.items())},
             **{f'exceptions.{k}': str(n) for k, n in sorted(self.failures.items())},
         }
@@ -273,6 +329,7 @@ class VirtualBike(Node):
             'replans': self.ride.replans,
             'limits_received': self.limits_received,
             'effects': dict(self.ride.bike.effects),
+            'lockstep': self._pacing.summary(),
         }
         outputs = [(self._summary, summary)]
         if self._truth:
@@ -287,6 +344,69 @@ class VirtualBike(Node):
         self._report()
         if self._exit:  # after a moment, so the last messages leave the process
             self.create_timer(0.5, self.context.try_shutdown, clock=self._steady)
+
+
+_FIX, _BMS, _IMU = GPS_FIX.path, BATTERY_MEASURED.path, IMU_RAW.path
+
+
+class _Pacing:
+    """Lock-step back-pressure: is the pipeline behind the inputs sent? (module docstring)."""
+
+    def __init__(self, *, lag_s: float, grace_s: float, timeout_s: float) -> None:
+        self.lag_s, self.grace_s, self.timeout_s = lag_s, grace_s, timeout_s
+        self.first: dict[str, float] = {}  # per input stream: first and last sim time sent
+        self.last: dict[str, float] = {}
+        self.output: dict[str, float] = {}  # newest output stamp per input stream
+        self.held_since: float | None = None
+        self.holds = 0
+        self.timeouts = 0
+        self.held_wall_s = 0.0
+
+    def sent(self, topic: str, t_s: float) -> None:
+        """An input message of ``topic`` went out at sim time ``t_s``."""
+        if topic in (_FIX, _BMS, _IMU):
+            self.first.setdefault(topic, t_s)
+            self.last[topic] = t_s
+
+    def got(self, stream: str, stamp_s: float) -> None:
+        """An output of the pipeline for ``stream`` (its input's stamp)."""
+        if math.isfinite(stamp_s):
+            self.output[stream] = max(stamp_s, self.output.get(stream, -math.inf))
+
+    def behind(self) -> bool:
+        """Whether some output trails its newest input by more than ``lag_s``."""
+        for stream, last in self.last.items():
+            done = self.output.get(stream, self.first[stream] + self.grace_s)
+            if last - done > self.lag_s:
+                return True
+        return False
+
+    def holding(self, now: float) -> bool:
+        """Hold sim time now? False when off, caught up, or held past the timeout."""
+        if self.lag_s <= 0.0 or not self.behind():
+            if self.held_since is not None:
+                self.held_wall_s += now - self.held_since
+            self.held_since = None
+            return False
+        if self.held_since is None:
+            self.held_since = now
+            self.holds += 1
+        if now - self.held_since > self.timeout_s:  # a silent pipeline: ride past it
+            self.timeouts += 1
+            self.held_wall_s += now - self.held_since
+            self.held_since = None
+            self.output = dict(self.last)
+            return False
+        return True
+
+    def summary(self) -> dict[str, Any]:
+        """Holds, timeouts and wall seconds held."""
+        return {
+            'lag_s': self.lag_s,
+            'holds': self.holds,
+            'timeouts': self.timeouts,
+            'held_wall_s': round(self.held_wall_s, 3),
+        }
 
 
 def create_node() -> Node:

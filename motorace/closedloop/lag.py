@@ -2,10 +2,14 @@
 
 For every message the pipeline derives (``/lap/progress``, ``/battery/state``,
 ``/vehicle/odom``, ``/imu/cog``; ``/lap/prediction``), the lag is its recorded (receive) sim
-time minus the stamp of the input it was computed from: the header stamp, or the
-``stamp_s`` field of a labelled array (the GPS fix of the progress used). A pipeline that
-keeps up records these within the sensors' own latency; one that falls behind records them
-seconds late, and its re-plans act on a bike that is no longer there. :func:`lag_verdict`
+time minus that of the input it was computed from, found by the input's stamp (the header
+stamp, or the ``stamp_s`` field of a labelled array: the GPS fix of the progress used) on
+its input topic (``/gps/fix``, ``/battery/measured``, ``/imu/data_raw``). Both go through
+the same recorder, so its own delays and the bike's batching (a tick's messages all go out at
+the tick's end) cancel; an input that was not recorded is taken at its stamp. A pipeline
+that keeps up records its outputs at once (``/imu/cog``: half a derivative window later, the
+sample that completes it); one that falls behind records them seconds late, and its re-plans
+act on a bike that is no longer there. :func:`lag_verdict`
 turns the figures into the rehearsal's validity: invalid when the p99 lag of a topic the
 planner acts on exceeds the bound. ``/lap/prediction`` is reported but not bounded (the node
 predicts once per wall second by design).
@@ -22,9 +26,26 @@ from typing import Any
 import numpy as np
 
 from motorace.io import bags
-from motorace.topics import BATTERY_STATE, IMU_COG, LAP_PREDICTION, LAP_PROGRESS, VEHICLE_ODOM
+from motorace.topics import (
+    BATTERY_MEASURED,
+    BATTERY_STATE,
+    GPS_FIX,
+    IMU_COG,
+    IMU_RAW,
+    LAP_PREDICTION,
+    LAP_PROGRESS,
+    VEHICLE_ODOM,
+)
 
-__all__ = ['BOUNDED', 'DEFAULT_MAX_LAG_S', 'LAGGED', 'LagMeter', 'lag_verdict', 'pipeline_lag']
+__all__ = [
+    'BOUNDED',
+    'DEFAULT_MAX_LAG_S',
+    'INPUT_OF',
+    'LAGGED',
+    'LagMeter',
+    'lag_verdict',
+    'pipeline_lag',
+]
 
 DEFAULT_MAX_LAG_S = 0.5
 """Default bound on the p99 pipeline lag [sim s] of a valid rehearsal."""
@@ -32,6 +53,14 @@ BOUNDED = (LAP_PROGRESS.path, BATTERY_STATE.path, VEHICLE_ODOM.path, IMU_COG.pat
 """The topics whose lag decides validity (what the planner and the bike act on)."""
 LAGGED = (*BOUNDED, LAP_PREDICTION.path)
 """Every topic whose lag is measured."""
+INPUT_OF = {
+    LAP_PROGRESS.path: GPS_FIX.path,
+    VEHICLE_ODOM.path: GPS_FIX.path,
+    LAP_PREDICTION.path: GPS_FIX.path,
+    BATTERY_STATE.path: BATTERY_MEASURED.path,
+    IMU_COG.path: IMU_RAW.path,
+}
+"""The input topic each derived topic's stamp refers to."""
 
 _LABELLED = (LAP_PROGRESS.path, LAP_PREDICTION.path)
 _HEADER = struct.Struct('<iI')  # builtin_interfaces/Time right after the CDR header
@@ -43,10 +72,17 @@ class LagMeter:
 
     def __init__(self) -> None:
         self.lags_s: dict[str, list[float]] = {t: [] for t in LAGGED}
+        self.received: dict[str, dict[int, int]] = {t: {} for t in set(INPUT_OF.values())}
         self.undecodable = 0
 
     def add(self, raw: bags.RawMessage) -> None:
-        """One recorded message (other topics are ignored)."""
+        """One recorded message, in receive order (topics of neither kind are ignored)."""
+        inputs = self.received.get(raw.topic)
+        if inputs is not None:
+            stamp = self._header_ns(raw)
+            if stamp is not None:
+                inputs.setdefault(stamp, raw.log_time_ns)
+            return
         lags = self.lags_s.get(raw.topic)
         if lags is None:
             return
@@ -54,7 +90,9 @@ class LagMeter:
         if stamp_s is None or not math.isfinite(stamp_s):
             self.undecodable += 1
             return
-        lags.append(raw.log_time_ns / _NS - stamp_s)
+        stamp = round(stamp_s * _NS)
+        sent = self.received[INPUT_OF[raw.topic]].get(stamp, stamp)
+        lags.append((raw.log_time_ns - sent) / _NS)
 
     def add_all(self, raws: Iterable[bags.RawMessage]) -> None:
         """Several recorded messages."""
@@ -70,10 +108,15 @@ class LagMeter:
                 return float(msg.data[labels.index('stamp_s')])
             except Exception:  # a corrupt or unlabelled message: counted, not measured
                 return None
+        stamp = LagMeter._header_ns(raw)
+        return None if stamp is None else stamp / _NS
+
+    @staticmethod
+    def _header_ns(raw: bags.RawMessage) -> int | None:
         if len(raw.data) < 4 + _HEADER.size:
             return None
         sec, nanosec = _HEADER.unpack_from(raw.data, 4)
-        return sec + nanosec / _NS
+        return sec * _NS + nanosec
 
     def summary(self) -> dict[str, Any]:
         """Per topic ``{count, p50_s, p99_s, max_s}``, and the same over :data:`BOUNDED`."""
@@ -100,7 +143,8 @@ def pipeline_lag(bag: str | Path) -> dict[str, Any]:
     """:meth:`LagMeter.summary` of a recorded rehearsal bag."""
     meter = LagMeter()
     with bags.BagReader(bag) as reader:
-        meter.add_all(reader.raw_messages([t for t in LAGGED if t in reader.topics]))
+        wanted = (*LAGGED, *set(INPUT_OF.values()))
+        meter.add_all(reader.raw_messages([t for t in wanted if t in reader.topics]))
     return meter.summary()
 
 
@@ -120,6 +164,6 @@ def lag_verdict(lag: Mapping[str, Any], max_lag_s: float) -> list[str]:
                 f'after its input, over the {max_lag_s:g} s bound: the loop acted on a stale '
                 'state (run invalid)'
             )
-    if not (lag.get('pipeline') or {}).get('count'):
+    if not sum((lag.get(topic) or {}).get('count', 0) for topic in BOUNDED):
         out.append('pipeline lag: the pipeline recorded no derived message (run invalid)')
     return out

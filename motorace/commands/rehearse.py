@@ -327,7 +327,10 @@ def _result(args, vehicle, track, bike, codes, recorded) -> dict[str, Any]:
     t_max = vehicle.battery.max_cell_temperature_c
     final_soc = laps[-1]['end_soc'] if laps else math.nan
     peak = max((row['peak_cell_temp_c'] for row in laps), default=math.nan)
-    lag = pipeline_lag(args.bag)
+    recorded = pipeline_lag(args.bag)
+    # dds: as the bike saw it (the recorder's own delays under load are not the loop's)
+    seen = (bike.get('lockstep') or {}).get('lag')
+    lag = {'source': 'recorded', **recorded} if seen is None else {'source': 'bike', **seen}
     violations = lag_verdict(lag, args.max_lag)
     if args.report is not None:
         _report(args, lag, violations)
@@ -348,6 +351,7 @@ def _result(args, vehicle, track, bike, codes, recorded) -> dict[str, Any]:
         'limits_received': bike['limits_received'],
         'replans': bike['replans'],
         'pipeline_lag': lag,
+        'recorded_lag': recorded,
         'max_lag_s': args.max_lag,
         'lockstep': bike.get('lockstep'),
         'valid': not violations,

@@ -45,6 +45,7 @@ counted (ERROR), never stops the ride.
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import json
 import math
@@ -55,6 +56,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
@@ -177,10 +179,10 @@ class VirtualBike(Node):
         self.last_problem = ''
         subscription(self, TORQUE_LIMIT, self._guard('limit', self._on_limit))
         subscription(self, TORQUE_LIMITS, self._guard('plan', self._on_plan))
-        if self._pacing.lag_s > 0.0:
-            subscription(self, LAP_PROGRESS, self._guard('progress', self._on_progress))
-            subscription(self, BATTERY_STATE, self._guard('battery', self._on_battery))
-            subscription(self, IMU_COG, self._guard('cog', self._on_cog))
+        # the pipeline's outputs: the lag as the bike sees it, and the lock-step
+        subscription(self, LAP_PROGRESS, self._guard('progress', self._on_progress))
+        subscription(self, BATTERY_STATE, self._guard('battery', self._on_battery))
+        subscription(self, IMU_COG, self._guard('cog', self._on_cog))
         self._last_tick: float | None = None
         self._wall0: float | None = None
         self._created = time.monotonic()
@@ -216,13 +218,13 @@ class VirtualBike(Node):
         self.ride.set_torque_plan(self._gates.straights(straights_in(msg)))
 
     def _on_progress(self, msg: Float64MultiArray) -> None:
-        self._pacing.got(_FIX, labelled_in(msg).get('stamp_s', math.nan))
+        self._pacing.got(_FIX, labelled_in(msg).get('stamp_s', math.nan), self.ride.t_s)
 
     def _on_battery(self, msg: BatteryState) -> None:
-        self._pacing.got(_BMS, stamp_ns(msg.header.stamp) / _NS)
+        self._pacing.got(_BMS, stamp_ns(msg.header.stamp) / _NS, self.ride.t_s)
 
     def _on_cog(self, msg: Imu) -> None:
-        self._pacing.got(_IMU, stamp_ns(msg.header.stamp) / _NS)
+        self._pacing.got(_IMU, stamp_ns(msg.header.stamp) / _NS, self.ride.t_s)
 
     def _on_limit(self, msg: Float64) -> None:
         self.limits_received += 1
@@ -269,6 +271,7 @@ class VirtualBike(Node):
             return
         msgs = self.ride.advance(self.ride.t_s + step)
         self._clock_pub.publish(ClockMsg(clock=_stamp(self.ride.t_s)))
+        self._pacing.advanced(self.ride.t_s)
         for m in msgs:
             self._pubs[m.topic].publish(m.data)
             self._pacing.sent(m.topic, m.log_time_ns / _NS)
@@ -347,31 +350,48 @@ class VirtualBike(Node):
 
 
 _FIX, _BMS, _IMU = GPS_FIX.path, BATTERY_MEASURED.path, IMU_RAW.path
+_OUTPUT = {_FIX: LAP_PROGRESS.path, _BMS: BATTERY_STATE.path, _IMU: IMU_COG.path}
+"""Input stream -> the pipeline output the bike watches for it."""
 
 
 class _Pacing:
-    """Lock-step back-pressure: is the pipeline behind the inputs sent? (module docstring)."""
+    """Lock-step back-pressure and the pipeline lag as the bike sees it (module docstring).
+
+    The lag of an output is the bike's sim time when it arrives minus the sim time its input
+    went out (the end of the tick that published it): what the loop acts on, whatever the
+    recorder's own delays.
+    """
 
     def __init__(self, *, lag_s: float, grace_s: float, timeout_s: float) -> None:
         self.lag_s, self.grace_s, self.timeout_s = lag_s, grace_s, timeout_s
         self.first: dict[str, float] = {}  # per input stream: first and last sim time sent
         self.last: dict[str, float] = {}
         self.output: dict[str, float] = {}  # newest output stamp per input stream
+        self.ticks: list[float] = []  # sim time at the end of each tick that advanced
+        self.lags: dict[str, list[float]] = {_OUTPUT[k]: [] for k in _OUTPUT}
         self.held_since: float | None = None
         self.holds = 0
         self.timeouts = 0
         self.held_wall_s = 0.0
 
+    def advanced(self, t_s: float) -> None:
+        """A tick advanced sim time to ``t_s`` (its messages go out now)."""
+        self.ticks.append(t_s)
+
     def sent(self, topic: str, t_s: float) -> None:
-        """An input message of ``topic`` went out at sim time ``t_s``."""
-        if topic in (_FIX, _BMS, _IMU):
+        """An input message of ``topic`` went out, stamped (received) at sim time ``t_s``."""
+        if topic in _OUTPUT:
             self.first.setdefault(topic, t_s)
             self.last[topic] = t_s
 
-    def got(self, stream: str, stamp_s: float) -> None:
-        """An output of the pipeline for ``stream`` (its input's stamp)."""
-        if math.isfinite(stamp_s):
-            self.output[stream] = max(stamp_s, self.output.get(stream, -math.inf))
+    def got(self, stream: str, stamp_s: float, now_s: float) -> None:
+        """An output for input ``stream`` (its input's stamp) arrived at sim time ``now_s``."""
+        if not math.isfinite(stamp_s):
+            return
+        self.output[stream] = max(stamp_s, self.output.get(stream, -math.inf))
+        k = bisect.bisect_right(self.ticks, stamp_s)
+        out_at = self.ticks[k] if k < len(self.ticks) else stamp_s
+        self.lags[_OUTPUT[stream]].append(max(now_s - out_at, 0.0))
 
     def behind(self) -> bool:
         """Whether some output trails its newest input by more than ``lag_s``."""
@@ -400,12 +420,23 @@ class _Pacing:
         return True
 
     def summary(self) -> dict[str, Any]:
-        """Holds, timeouts and wall seconds held."""
+        """Holds, timeouts, wall seconds held; per output topic the lag p50/p99/max [s]."""
+        lag = {}
+        for topic, values in self.lags.items():
+            a = np.asarray(values)
+            lag[topic] = {
+                'count': int(a.size),
+                **{
+                    name: round(float(np.percentile(a, q)), 4) if a.size else None
+                    for name, q in (('p50_s', 50), ('p99_s', 99), ('max_s', 100))
+                },
+            }
         return {
             'lag_s': self.lag_s,
             'holds': self.holds,
             'timeouts': self.timeouts,
             'held_wall_s': round(self.held_wall_s, 3),
+            'lag': lag,
         }
 
 

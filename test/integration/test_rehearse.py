@@ -55,3 +55,22 @@ def test_rehearsal_with_the_planner_finishes_within_limits(tmp_path, capsys):
     assert topics is None or present <= topics
     assert (report / 'index.html').is_file()
     assert (report / 'summary.json').is_file()
+
+
+def test_inprocess_and_dds_rehearsals_agree_at_real_time(tmp_path, capsys):
+    """Assen, one lap, combined strategy: the in-process loop is the DDS loop at --rate 1."""
+    figures = {}
+    for engine in ('inprocess', 'dds'):
+        report = tmp_path / f'{engine}-report'
+        args = ['--track', 'assen', '--rate', '1', '--engine', engine, '--report', str(report)]
+        code = main(['--json', 'rehearse', *args, '--out', str(tmp_path / f'{engine}.mcap')])
+        result = json.loads(capsys.readouterr().out)
+        assert code == 0, result['violations']
+        assert result['valid']
+        assert (report / 'index.html').is_file()
+        figures[engine] = result
+    a, b = figures['inprocess'], figures['dds']
+    assert a['race_time_s'] == pytest.approx(b['race_time_s'], rel=0.005)
+    assert a['energy_kwh'] == pytest.approx(b['energy_kwh'], rel=0.01)
+    assert a['peak_cell_temp_c'] == pytest.approx(b['peak_cell_temp_c'], abs=0.5)
+    assert b['pipeline_lag']['/lap/progress']['p99_s'] < 0.5

@@ -106,3 +106,33 @@ def test_obeys_the_torque_limit(tmp_path):
     assert unlimited.result.motor_torque_nm.max() > 200.0
     assert summary['laps'][0]['lap_time_s'] > unlimited.result.lap_time_s + 2.0
     assert summary['laps'][0]['energy_kwh'] < unlimited.result.energy_kwh
+
+
+def test_lockstep_pacing_holds_while_the_pipeline_trails_and_rides_past_a_silent_one():
+    from motorace.nodes.virtual_bike import _Pacing
+
+    p = _Pacing(lag_s=0.2, grace_s=1.0, timeout_s=5.0)
+    assert not p.holding(0.0)  # nothing sent yet
+    p.advanced(1.0)
+    for k in range(10):  # fixes sent up to 0.9 s (at the tick ending at 1.0 s), no output
+        p.sent('/gps/fix', 0.1 * k)
+    assert not p.holding(0.0)  # within the grace
+    p.advanced(1.6)
+    p.sent('/gps/fix', 1.5)  # 0.5 s past the grace without an output: behind
+    assert p.holding(1.0)
+    assert p.holds == 1
+    p.got('/gps/fix', 1.2, 1.6)  # the progress of the fix at 1.2 s: 0.3 s behind still
+    assert p.holding(2.0)
+    p.got('/gps/fix', 1.4, 1.9)  # caught up to within 0.2 s, 0.3 s after it went out
+    assert not p.holding(3.0)
+    s = p.summary()
+    assert s['held_wall_s'] == pytest.approx(2.0)
+    assert s['lag']['/lap/progress']['max_s'] == pytest.approx(0.3)
+    assert s['lag']['/lap/progress']['count'] == 2
+    p.sent('/battery/measured', 10.0)
+    p.got('/battery/measured', 8.0, 10.0)
+    assert p.holding(10.0)
+    assert not p.holding(16.0)  # silent for over 5 wall s: ridden past, counted
+    assert p.timeouts == 1
+    assert not p.holding(16.1)
+    assert not _Pacing(lag_s=0.0, grace_s=1.0, timeout_s=5.0).holding(0.0)  # off

@@ -31,24 +31,28 @@ def test_spec_refuses_impossible_races():
 
 def test_flat_out_lap_is_the_live_ride(flat_out):
     result, _ = flat_out
-    assert result.finished and len(result.laps) == 1 and result.laps[0]['complete']
+    assert result.finished
+    assert len(result.laps) == 1
+    assert result.laps[0]['complete']
     # a flat-out Assen lap of the tt2018 (README: 109.8 s, 1.72 kWh with the planner idle)
     assert 105.0 < result.race_time_s < 115.0
     assert 1.5 < result.energy_kwh < 1.9
-    assert result.planner_replans == 0 and result.limits_received == 0
+    assert result.planner_replans == 0
+    assert result.limits_received == 0
 
 
 @pytest.mark.slow
 def test_a_seed_gives_one_race_bit_for_bit(flat_out):
     result, _ = flat_out
     again = run_closed_loop(LoopSpec(**FAST, seed=3))
-    assert again.laps == result.laps and again.race_time_s == result.race_time_s
+    assert again.laps == result.laps
+    assert again.race_time_s == result.race_time_s
     other = run_closed_loop(LoopSpec(**FAST, seed=4))
     assert other.laps != result.laps  # another rider and other sensor noise
 
 
 def test_bag_holds_the_rehearsal_topics_with_zero_pipeline_lag(flat_out):
-    result, bag = flat_out
+    _result, bag = flat_out
     with bags.BagReader(bag) as reader:
         counts = reader.counts
         stamps = [m.log_time_ns for m in reader.raw_messages()]
@@ -88,6 +92,7 @@ def test_lag_meter_reads_stamps_of_both_layouts_and_bounds_the_p99():
     assert s[LAP_PROGRESS.path]['max_s'] == pytest.approx(0.99, abs=1e-3)
     assert s[BATTERY_STATE.path]['p99_s'] == pytest.approx(0.2, abs=1e-6)
     violations = lag_verdict(s, 0.5)
-    assert len(violations) == 1 and LAP_PROGRESS.path in violations[0]
+    assert len(violations) == 1
+    assert LAP_PROGRESS.path in violations[0]
     assert lag_verdict(s, 1.0) == []
     assert lag_verdict(LagMeter().summary(), 1.0)  # nothing derived at all: invalid

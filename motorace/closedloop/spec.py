@@ -92,8 +92,9 @@ class LoopSpec:
             raise UsageError(f'initial_soc must be in (0, 1], got {self.initial_soc}')
         if not 0.0 <= self.reserve < 0.5:
             raise UsageError(f'reserve must be in [0, 0.5), got {self.reserve}')
-        if isinstance(self.effects, str):  # a lone 'NAME=VALUE' would iterate by character
-            raise UsageError(f'effects must be a tuple of NAME=VALUE, got {self.effects!r}')
+        effects: Any = self.effects  # from a caller without type checking
+        if isinstance(effects, str):  # a lone 'NAME=VALUE' would iterate by character
+            raise UsageError(f'effects must be a tuple of NAME=VALUE, got {effects!r}')
 
 
 @dataclass(frozen=True, kw_only=True)

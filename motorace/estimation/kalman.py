@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from typing import Literal
 
 import numpy as np
@@ -141,20 +141,25 @@ class StateBox:
     upper: tuple[float, ...]
     max_var: tuple[float, ...]
 
+    @cached_property
+    def _arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Bounds and variance limits as arrays (built once: ``fault`` runs every step)."""
+        return np.asarray(self.lower), np.asarray(self.upper), np.asarray(self.max_var)
+
     def fault(self, state: Gaussian) -> str | None:
         """Why ``state`` is unusable (non-finite, outside the box, a bad variance), or None."""
         x, P = state.x, state.P
         if not (np.isfinite(x).all() and np.isfinite(P).all()):
             return 'non-finite state'
-        lo, hi = np.asarray(self.lower), np.asarray(self.upper)
-        out = np.flatnonzero((x < lo) | (x > hi))
-        if out.size:
-            k = int(out[0])
+        lo, hi, max_var = self._arrays
+        out = (x < lo) | (x > hi)
+        if out.any():
+            k = int(np.argmax(out))
             return f'{self.names[k]} {x[k]:.6g} outside [{lo[k]:.6g}, {hi[k]:.6g}]'
-        var = np.diag(P)
-        bad = np.flatnonzero((var < 0.0) | (var > np.asarray(self.max_var)))
-        if bad.size:
-            k = int(bad[0])
+        var = P.diagonal()
+        bad = (var < 0.0) | (var > max_var)
+        if bad.any():
+            k = int(np.argmax(bad))
             return f'{self.names[k]} variance {var[k]:.6g} out of range'
         return None
 

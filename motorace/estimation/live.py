@@ -122,6 +122,10 @@ def finite_values(values: Mapping[str, Any], optional: frozenset[str] = OPTIONAL
     Fields in ``optional`` may be NaN (unknown by contract), never ±inf.
     """
     for key, value in values.items():
+        if isinstance(value, float | int):  # the common case, without an array
+            if not (math.isfinite(value) or (key in optional and math.isnan(value))):
+                return key
+            continue
         arr = np.asarray(value)
         if arr.dtype.kind not in 'fiu':
             continue

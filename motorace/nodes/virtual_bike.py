@@ -218,13 +218,13 @@ class VirtualBike(Node):
         self.ride.set_torque_plan(self._gates.straights(straights_in(msg)))
 
     def _on_progress(self, msg: Float64MultiArray) -> None:
-        self._pacing.got(_FIX, labelled_in(msg).get('stamp_s', math.nan), self.ride.t_s)
+        self._pacing.got(_FIX, labelled_in(msg).get('stamp_s', math.nan))
 
     def _on_battery(self, msg: BatteryState) -> None:
-        self._pacing.got(_BMS, stamp_ns(msg.header.stamp) / _NS, self.ride.t_s)
+        self._pacing.got(_BMS, stamp_ns(msg.header.stamp) / _NS)
 
     def _on_cog(self, msg: Imu) -> None:
-        self._pacing.got(_IMU, stamp_ns(msg.header.stamp) / _NS, self.ride.t_s)
+        self._pacing.got(_IMU, stamp_ns(msg.header.stamp) / _NS)
 
     def _on_limit(self, msg: Float64) -> None:
         self.limits_received += 1
@@ -269,6 +269,7 @@ class VirtualBike(Node):
         if self._pacing.holding(now):  # the pipeline is behind: sim time waits for it
             self._clock_pub.publish(ClockMsg(clock=_stamp(self.ride.t_s)))
             return
+        self._pacing.sample(self.ride.t_s)
         msgs = self.ride.advance(self.ride.t_s + step)
         self._clock_pub.publish(ClockMsg(clock=_stamp(self.ride.t_s)))
         self._pacing.advanced(self.ride.t_s)
@@ -357,9 +358,10 @@ _OUTPUT = {_FIX: LAP_PROGRESS.path, _BMS: BATTERY_STATE.path, _IMU: IMU_COG.path
 class _Pacing:
     """Lock-step back-pressure and the pipeline lag as the bike sees it (module docstring).
 
-    The lag of an output is the bike's sim time when it arrives minus the sim time its input
-    went out (the end of the tick that published it): what the loop acts on, whatever the
-    recorder's own delays.
+    The lag is sampled at every tick that advances sim time, before it does: the sim time
+    now minus the sim time the newest input the pipeline has answered went out (the end of
+    the tick that published it) — how stale the state the loop acts on is, whatever the
+    recorder's own delays, and counting the outputs that never come.
     """
 
     def __init__(self, *, lag_s: float, grace_s: float, timeout_s: float) -> None:
@@ -384,14 +386,21 @@ class _Pacing:
             self.first.setdefault(topic, t_s)
             self.last[topic] = t_s
 
-    def got(self, stream: str, stamp_s: float, now_s: float) -> None:
-        """An output for input ``stream`` (its input's stamp) arrived at sim time ``now_s``."""
-        if not math.isfinite(stamp_s):
-            return
-        self.output[stream] = max(stamp_s, self.output.get(stream, -math.inf))
-        k = bisect.bisect_right(self.ticks, stamp_s)
-        out_at = self.ticks[k] if k < len(self.ticks) else stamp_s
-        self.lags[_OUTPUT[stream]].append(max(now_s - out_at, 0.0))
+    def got(self, stream: str, stamp_s: float) -> None:
+        """An output for input ``stream`` (its input's stamp) arrived."""
+        if math.isfinite(stamp_s):
+            self.output[stream] = max(stamp_s, self.output.get(stream, -math.inf))
+
+    def sample(self, now_s: float) -> None:
+        """The lag of each input stream now (before the tick advances sim time)."""
+        for stream, first in self.first.items():
+            stamp = self.output.get(stream)
+            if stamp is None:  # nothing answered yet: stale since the first input
+                out_at = first
+            else:
+                k = bisect.bisect_right(self.ticks, stamp)
+                out_at = self.ticks[k] if k < len(self.ticks) else stamp
+            self.lags[_OUTPUT[stream]].append(max(now_s - out_at, 0.0))
 
     def behind(self) -> bool:
         """Whether some output trails its newest input by more than ``lag_s``."""

@@ -121,16 +121,20 @@ def test_lockstep_pacing_holds_while_the_pipeline_trails_and_rides_past_a_silent
     p.sent('/gps/fix', 1.5)  # 0.5 s past the grace without an output: behind
     assert p.holding(1.0)
     assert p.holds == 1
-    p.got('/gps/fix', 1.2, 1.6)  # the progress of the fix at 1.2 s: 0.3 s behind still
+    p.sample(1.6)  # no answer yet: stale since the first fix went out
+    p.got('/gps/fix', 1.2)  # the progress of the fix at 1.2 s: 0.3 s behind still
     assert p.holding(2.0)
-    p.got('/gps/fix', 1.4, 1.9)  # caught up to within 0.2 s, 0.3 s after it went out
+    p.got('/gps/fix', 1.4)  # caught up to within 0.2 s
     assert not p.holding(3.0)
+    p.advanced(1.8)
+    p.sample(1.8)  # the newest answered input went out at the tick ending at 1.6 s
     s = p.summary()
     assert s['held_wall_s'] == pytest.approx(2.0)
-    assert s['lag']['/lap/progress']['max_s'] == pytest.approx(0.3)
+    assert s['lag']['/lap/progress']['max_s'] == pytest.approx(1.6)
+    assert s['lag']['/lap/progress']['p50_s'] == pytest.approx(0.9)
     assert s['lag']['/lap/progress']['count'] == 2
     p.sent('/battery/measured', 10.0)
-    p.got('/battery/measured', 8.0, 10.0)
+    p.got('/battery/measured', 8.0)
     assert p.holding(10.0)
     assert not p.holding(16.0)  # silent for over 5 wall s: ridden past, counted
     assert p.timeouts == 1

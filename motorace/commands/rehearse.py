@@ -22,7 +22,8 @@ processes over DDS with sim time paced by the bike (lock-step: ``/clock`` waits 
 pipeline's ``/lap/progress`` or ``/battery/state`` trails the bike's inputs by more than
 ``--lockstep-lag``; ``--pacing free`` rides on the wall clock alone, as before); ``inprocess``
 runs the same cores in this process without DDS, as fast as the CPU allows, deterministic
-for a seed (:mod:`motorace.closedloop`). Both write the same bag topics, summary and report.
+for a seed (:mod:`motorace.closedloop`; ``--rate`` there only sets the sensor rates, as it
+does for the DDS bike: IMU 400 Hz and BMS 50 Hz at ``--rate 1``, 50 and 20 Hz at 20). Both write the same bag topics, summary and report.
 Every rehearsal measures its pipeline lag (recorded sim time of each derived message minus
 the stamp of its input; p50/p99/max per topic, :mod:`motorace.closedloop.lag`) and is
 **invalid** (``valid: false``, a banner in the report, exit 3) when the p99 lag of a topic

@@ -57,6 +57,7 @@ def test_rehearsal_with_the_planner_finishes_within_limits(tmp_path, capsys):
     assert (report / 'summary.json').is_file()
 
 
+@pytest.mark.timeout(1800)  # lock-step: a loaded machine slows the DDS run, never skews it
 def test_inprocess_and_dds_rehearsals_agree_at_real_time(tmp_path, capsys):
     """Assen, one lap, combined strategy: the in-process loop is the DDS loop at --rate 1."""
     figures = {}

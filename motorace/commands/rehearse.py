@@ -19,15 +19,17 @@ the planner out (a rider without limits), for comparison.
 
 Two engines give the same race (``--engine``): ``dds`` (default) runs the real node
 processes over DDS with sim time paced by the bike (lock-step: ``/clock`` waits while the
-pipeline's ``/lap/progress`` or ``/battery/state`` trails the bike's inputs by more than
-``--lockstep-lag``; ``--pacing free`` rides on the wall clock alone, as before); ``inprocess``
-runs the same cores in this process without DDS, as fast as the CPU allows, deterministic
-for a seed (:mod:`motorace.closedloop`; ``--rate`` there only sets the sensor rates, as it
-does for the DDS bike: IMU 400 Hz and BMS 50 Hz at ``--rate 1``, 50 and 20 Hz at 20). Both write the same bag topics, summary and report.
-Every rehearsal measures its pipeline lag (recorded sim time of each derived message minus
-the stamp of its input; p50/p99/max per topic, :mod:`motorace.closedloop.lag`) and is
-**invalid** (``valid: false``, a banner in the report, exit 3) when the p99 lag of a topic
-the planner acts on exceeds ``--max-lag`` (0.5 s): its re-plans acted on a stale state.
+pipeline's ``/lap/progress``, ``/battery/state`` or ``/imu/cog`` trails the bike's inputs by
+more than ``--lockstep-lag``; ``--pacing free`` rides on the wall clock alone, as before);
+``inprocess`` runs the same cores in this process without DDS, as fast as the CPU allows,
+deterministic for a seed (:mod:`motorace.closedloop`; ``--rate`` there only sets the sensor
+rates, as it does for the DDS bike: IMU 400 Hz and BMS 50 Hz at ``--rate 1``, 50 and 20 Hz
+at 20). Both write the same bag topics, summary and report. Every rehearsal measures its
+pipeline lag (p50/p99/max per topic in sim seconds: over DDS as the bike sees it, the
+staleness of the newest answered input at every tick; in the bag, each derived message's
+recorded time minus its input's, :mod:`motorace.closedloop.lag`) and is **invalid**
+(``valid: false``, a banner in the report, exit 3) when the p99 lag of a topic the planner
+acts on exceeds ``--max-lag`` (0.5 s): its re-plans acted on a stale state.
 
 The topics carry motor torque limits only, while the ``temperature`` and ``combined``
 strategies (thesis 7.1.2) also set per-straight speed limits and a global power cap. By
@@ -50,7 +52,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-from motorace.closedloop.lag import DEFAULT_MAX_LAG_S
 from motorace.commands._args import CELL_TEMP_C, integer, number
 from motorace.nodes import PIPELINE
 from motorace.processes import spawn, stop_processes
@@ -114,8 +115,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         '--max-lag',
         type=number(gt=0.0, le=60.0),
-        default=DEFAULT_MAX_LAG_S,
-        help='p99 pipeline lag [sim s] above which the run is invalid (exit 3)',
+        help='p99 pipeline lag [sim s] above which the run is invalid, exit 3 (default 0.5: '
+        'motorace.closedloop.lag.DEFAULT_MAX_LAG_S)',
     )
     parser.add_argument(
         '--pacing',
@@ -146,9 +147,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _check(args: argparse.Namespace) -> None:
+    from motorace.closedloop.lag import DEFAULT_MAX_LAG_S
     from motorace.model.effects import parse_effects
 
     parse_effects(args.effect)
+    if args.max_lag is None:
+        args.max_lag = DEFAULT_MAX_LAG_S
 
 
 def _spec(args: argparse.Namespace, energy: float | None = None) -> Any:

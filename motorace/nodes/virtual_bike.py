@@ -269,7 +269,7 @@ class VirtualBike(Node):
         if self._pacing.holding(now):  # the pipeline is behind: sim time waits for it
             self._clock_pub.publish(ClockMsg(clock=_stamp(self.ride.t_s)))
             return
-        self._pacing.sample(self.ride.t_s)
+        self._pacing.sample()
         msgs = self.ride.advance(self.ride.t_s + step)
         self._clock_pub.publish(ClockMsg(clock=_stamp(self.ride.t_s)))
         self._pacing.advanced(self.ride.t_s)
@@ -359,9 +359,10 @@ class _Pacing:
     """Lock-step back-pressure and the pipeline lag as the bike sees it (module docstring).
 
     The lag is sampled at every tick that advances sim time, before it does: the sim time
-    now minus the sim time the newest input the pipeline has answered went out (the end of
-    the tick that published it) — how stale the state the loop acts on is, whatever the
-    recorder's own delays, and counting the outputs that never come.
+    the newest input of a stream went out (the end of the tick that published it) minus the
+    sim time the newest input the pipeline has answered went out — how far the state the
+    loop acts on trails what the bike has sent, whatever the recorder's own delays, counting
+    the outputs that never come, and not the gaps of the input itself (a GPS dropout).
     """
 
     def __init__(self, *, lag_s: float, grace_s: float, timeout_s: float) -> None:
@@ -391,16 +392,17 @@ class _Pacing:
         if math.isfinite(stamp_s):
             self.output[stream] = max(stamp_s, self.output.get(stream, -math.inf))
 
-    def sample(self, now_s: float) -> None:
+    def _out_at(self, stamp_s: float) -> float:
+        """Sim time an input stamped ``stamp_s`` went out: the end of the tick that sent it."""
+        k = bisect.bisect_right(self.ticks, stamp_s)
+        return self.ticks[k] if k < len(self.ticks) else stamp_s
+
+    def sample(self) -> None:
         """The lag of each input stream now (before the tick advances sim time)."""
         for stream, first in self.first.items():
-            stamp = self.output.get(stream)
-            if stamp is None:  # nothing answered yet: stale since the first input
-                out_at = first
-            else:
-                k = bisect.bisect_right(self.ticks, stamp)
-                out_at = self.ticks[k] if k < len(self.ticks) else stamp
-            self.lags[_OUTPUT[stream]].append(max(now_s - out_at, 0.0))
+            answered = self.output.get(stream, first)  # nothing answered yet: since the first
+            lag = self._out_at(self.last[stream]) - self._out_at(answered)
+            self.lags[_OUTPUT[stream]].append(max(lag, 0.0))
 
     def behind(self) -> bool:
         """Whether some output trails its newest input by more than ``lag_s``."""

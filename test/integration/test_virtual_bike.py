@@ -121,18 +121,22 @@ def test_lockstep_pacing_holds_while_the_pipeline_trails_and_rides_past_a_silent
     p.sent('/gps/fix', 1.5)  # 0.5 s past the grace without an output: behind
     assert p.holding(1.0)
     assert p.holds == 1
-    p.sample(1.6)  # no answer yet: stale since the first fix went out
+    p.sample()  # no answer yet: the fix sent at the 1.6 s tick trails the first (1.0 s)
     p.got('/gps/fix', 1.2)  # the progress of the fix at 1.2 s: 0.3 s behind still
     assert p.holding(2.0)
+    p.got('/gps/fix', 0.9)  # an older one, late: the newest answered stays
+    assert p.holding(2.5)
     p.got('/gps/fix', 1.4)  # caught up to within 0.2 s
+    p.sample()  # the newest answered fix went out with the newest sent: no lag
     assert not p.holding(3.0)
     p.advanced(1.8)
-    p.sample(1.8)  # the newest answered input went out at the tick ending at 1.6 s
+    p.advanced(2.0)  # a GPS dropout: nothing sent, nothing to answer
+    p.sample()
     s = p.summary()
     assert s['held_wall_s'] == pytest.approx(2.0)
-    assert s['lag']['/lap/progress']['max_s'] == pytest.approx(1.6)
-    assert s['lag']['/lap/progress']['p50_s'] == pytest.approx(0.9)
-    assert s['lag']['/lap/progress']['count'] == 2
+    assert s['lag']['/lap/progress']['max_s'] == pytest.approx(0.6)
+    assert s['lag']['/lap/progress']['p50_s'] == pytest.approx(0.0)
+    assert s['lag']['/lap/progress']['count'] == 3
     p.sent('/battery/measured', 10.0)
     p.got('/battery/measured', 8.0)
     assert p.holding(10.0)

@@ -10,7 +10,7 @@ from motorace.closedloop.lag import DEFAULT_MAX_LAG_S, LagMeter, lag_verdict, pi
 from motorace.errors import UsageError
 from motorace.estimation.live import PROGRESS_FIELDS
 from motorace.io import bags
-from motorace.topics import BATTERY_STATE, LAP_PROGRESS, LIVE, SYNTH, VEHICLE_ODOM
+from motorace.topics import BATTERY_STATE, IMU_COG, LAP_PROGRESS, LIVE, SYNTH, VEHICLE_ODOM
 
 # a flat-out Assen lap (no planner: no start-up plan to wait for) at low sensor rates
 FAST = {'track': 'assen', 'strategy': None, 'imu_rate_hz': 20.0, 'battery_rate_hz': 10.0}
@@ -67,7 +67,9 @@ def test_bag_holds_the_rehearsal_topics_with_zero_pipeline_lag(flat_out):
     lag = pipeline_lag(bag)
     for topic in (LAP_PROGRESS.path, BATTERY_STATE.path):
         assert lag[topic]['count'] > 100
-        assert lag[topic]['max_s'] == pytest.approx(0.001, abs=1e-6)  # the receive delay
+        assert lag[topic]['max_s'] == 0.0  # recorded at its input's receive time
+    # the CoG sample comes with the IMU sample that completes its derivative window
+    assert lag[IMU_COG.path]['p50_s'] == pytest.approx(0.1, abs=0.051)
     assert lag_verdict(lag, DEFAULT_MAX_LAG_S) == []
 
 
@@ -82,6 +84,7 @@ def _state(stamp_s: float, log_s: float) -> bags.RawMessage:
 
 
 def test_lag_meter_reads_stamps_of_both_layouts_and_bounds_the_p99():
+    """Derived messages without their inputs in the bag: the lag from the stamps."""
     meter = LagMeter()
     lags = [0.01 * k for k in range(100)]  # 0 .. 0.99 s
     meter.add_all(_progress(10.0 + k, 10.0 + k + lag) for k, lag in enumerate(lags))
@@ -96,3 +99,14 @@ def test_lag_meter_reads_stamps_of_both_layouts_and_bounds_the_p99():
     assert LAP_PROGRESS.path in violations[0]
     assert lag_verdict(s, 1.0) == []
     assert lag_verdict(LagMeter().summary(), 1.0)  # nothing derived at all: invalid
+
+
+def test_lag_is_measured_from_the_inputs_receive_time():
+    """A fix received 0.3 s after its stamp (a batch sent at once) is no pipeline lag."""
+    fix = bags.serialized(
+        '/gps/fix', bags.navsatfix_msg(10 * 10**9, latitude_deg=52.0, longitude_deg=6.5),
+        10_300_000_000,
+    )  # fmt: skip
+    meter = LagMeter()
+    meter.add_all([fix, _progress(10.0, 10.4), _progress(11.0, 11.2)])  # the second: no fix
+    assert meter.lags_s[LAP_PROGRESS.path] == pytest.approx([0.1, 0.2])

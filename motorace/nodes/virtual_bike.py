@@ -269,7 +269,7 @@ class VirtualBike(Node):
         if self._pacing.holding(now):  # the pipeline is behind: sim time waits for it
             self._clock_pub.publish(ClockMsg(clock=_stamp(self.ride.t_s)))
             return
-        self._pacing.sample()
+        self._pacing.sample(self.ride.t_s)
         msgs = self.ride.advance(self.ride.t_s + step)
         self._clock_pub.publish(ClockMsg(clock=_stamp(self.ride.t_s)))
         self._pacing.advanced(self.ride.t_s)
@@ -278,6 +278,7 @@ class VirtualBike(Node):
             self._pacing.sent(m.topic, m.log_time_ns / _NS)
         self.published += len(msgs)
         if self.ride.finished:
+            self._pacing.sample(self.ride.t_s)  # what the pipeline still owes at the flag
             self._finish()
 
     def _status(self) -> DiagnosticStatus:
@@ -358,17 +359,19 @@ _OUTPUT = {_FIX: LAP_PROGRESS.path, _BMS: BATTERY_STATE.path, _IMU: IMU_COG.path
 class _Pacing:
     """Lock-step back-pressure and the pipeline lag as the bike sees it (module docstring).
 
-    The lag is sampled at every tick that advances sim time, before it does: the sim time
-    the newest input of a stream went out (the end of the tick that published it) minus the
-    sim time the newest input the pipeline has answered went out — how far the state the
-    loop acts on trails what the bike has sent, whatever the recorder's own delays, counting
-    the outputs that never come, and not the gaps of the input itself (a GPS dropout).
+    The lag is sampled at every tick that advances sim time (before it does) and at the
+    finish: how long, in sim time, the oldest input the pipeline has not answered yet has
+    been out (since the end of the tick that published it; 0 when every input sent is
+    answered) — how stale the state the loop acts on is, whatever the recorder's own delays,
+    counting the outputs that never come and not the gaps of the input itself (a GPS
+    dropout).
     """
 
     def __init__(self, *, lag_s: float, grace_s: float, timeout_s: float) -> None:
         self.lag_s, self.grace_s, self.timeout_s = lag_s, grace_s, timeout_s
         self.first: dict[str, float] = {}  # per input stream: first and last sim time sent
         self.last: dict[str, float] = {}
+        self.stamps: dict[str, list[float]] = {}  # every input sent, in order
         self.output: dict[str, float] = {}  # newest output stamp per input stream
         self.ticks: list[float] = []  # sim time at the end of each tick that advanced
         self.lags: dict[str, list[float]] = {_OUTPUT[k]: [] for k in _OUTPUT}
@@ -386,6 +389,7 @@ class _Pacing:
         if topic in _OUTPUT:
             self.first.setdefault(topic, t_s)
             self.last[topic] = t_s
+            self.stamps.setdefault(topic, []).append(t_s)
 
     def got(self, stream: str, stamp_s: float) -> None:
         """An output for input ``stream`` (its input's stamp) arrived."""
@@ -397,11 +401,11 @@ class _Pacing:
         k = bisect.bisect_right(self.ticks, stamp_s)
         return self.ticks[k] if k < len(self.ticks) else stamp_s
 
-    def sample(self) -> None:
-        """The lag of each input stream now (before the tick advances sim time)."""
-        for stream, first in self.first.items():
-            answered = self.output.get(stream, first)  # nothing answered yet: since the first
-            lag = self._out_at(self.last[stream]) - self._out_at(answered)
+    def sample(self, now_s: float) -> None:
+        """The lag of each input stream at sim time ``now_s`` (class docstring)."""
+        for stream, sent in self.stamps.items():
+            k = bisect.bisect_right(sent, self.output.get(stream, -math.inf))
+            lag = now_s - self._out_at(sent[k]) if k < len(sent) else 0.0
             self.lags[_OUTPUT[stream]].append(max(lag, 0.0))
 
     def behind(self) -> bool:

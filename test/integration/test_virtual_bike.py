@@ -121,21 +121,23 @@ def test_lockstep_pacing_holds_while_the_pipeline_trails_and_rides_past_a_silent
     p.sent('/gps/fix', 1.5)  # 0.5 s past the grace without an output: behind
     assert p.holding(1.0)
     assert p.holds == 1
-    p.sample()  # no answer yet: the fix sent at the 1.6 s tick trails the first (1.0 s)
+    p.sample(1.6)  # nothing answered: the first fix has been out since 1.0 s
     p.got('/gps/fix', 1.2)  # the progress of the fix at 1.2 s: 0.3 s behind still
     assert p.holding(2.0)
     p.got('/gps/fix', 0.9)  # an older one, late: the newest answered stays
     assert p.holding(2.5)
-    p.got('/gps/fix', 1.4)  # caught up to within 0.2 s
-    p.sample()  # the newest answered fix went out with the newest sent: no lag
+    p.got('/gps/fix', 1.5)  # caught up: every fix sent is answered
     assert not p.holding(3.0)
     p.advanced(1.8)
     p.advanced(2.0)  # a GPS dropout: nothing sent, nothing to answer
-    p.sample()
+    p.sample(2.0)
+    p.advanced(2.2)
+    p.sent('/gps/fix', 2.1)
+    p.sample(2.6)  # the fix out at 2.2 s unanswered at 2.6 s (the dropout is no lag)
     s = p.summary()
     assert s['held_wall_s'] == pytest.approx(2.0)
     assert s['lag']['/lap/progress']['max_s'] == pytest.approx(0.6)
-    assert s['lag']['/lap/progress']['p50_s'] == pytest.approx(0.0)
+    assert s['lag']['/lap/progress']['p50_s'] == pytest.approx(0.4)
     assert s['lag']['/lap/progress']['count'] == 3
     p.sent('/battery/measured', 10.0)
     p.got('/battery/measured', 8.0)

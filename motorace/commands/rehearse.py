@@ -25,8 +25,8 @@ more than ``--lockstep-lag``; ``--pacing free`` rides on the wall clock alone, a
 deterministic for a seed (:mod:`motorace.closedloop`; ``--rate`` there only sets the sensor
 rates, as it does for the DDS bike: IMU 400 Hz and BMS 50 Hz at ``--rate 1``, 50 and 20 Hz
 at 20). Both write the same bag topics, summary and report. Every rehearsal measures its
-pipeline lag (p50/p99/max per topic in sim seconds: over DDS as the bike sees it, the
-staleness of the newest answered input at every tick; in the bag, each derived message's
+pipeline lag (p50/p99/max per topic in sim seconds: over DDS as the bike sees it, how long
+the oldest unanswered input has been out, at every tick; in the bag, each derived message's
 recorded time minus its input's, :mod:`motorace.closedloop.lag`) and is **invalid**
 (``valid: false``, a banner in the report, exit 3) when the p99 lag of a topic the planner
 acts on exceeds ``--max-lag`` (0.5 s): its re-plans acted on a stale state.

@@ -50,6 +50,7 @@ import dataclasses
 import json
 import math
 import os
+import struct
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -275,7 +276,7 @@ class VirtualBike(Node):
         self._pacing.advanced(self.ride.t_s)
         for m in msgs:
             self._pubs[m.topic].publish(m.data)
-            self._pacing.sent(m.topic, m.log_time_ns / _NS)
+            self._pacing.sent(m.topic, _header_s(m.data))
         self.published += len(msgs)
         if self.ride.finished:
             self._pacing.sample(self.ride.t_s)  # what the pipeline still owes at the flag
@@ -352,8 +353,15 @@ class VirtualBike(Node):
 
 
 _FIX, _BMS, _IMU = GPS_FIX.path, BATTERY_MEASURED.path, IMU_RAW.path
+_HEADER = struct.Struct('<iI')  # builtin_interfaces/Time right after the CDR header
 _OUTPUT = {_FIX: LAP_PROGRESS.path, _BMS: BATTERY_STATE.path, _IMU: IMU_COG.path}
 """Input stream -> the pipeline output the bike watches for it."""
+
+
+def _header_s(cdr: bytes) -> float:
+    """Header stamp [s] of a serialised stamped message (what its outputs carry)."""
+    sec, nanosec = _HEADER.unpack_from(cdr, 4)
+    return sec + nanosec / _NS
 
 
 class _Pacing:
@@ -385,7 +393,7 @@ class _Pacing:
         self.ticks.append(t_s)
 
     def sent(self, topic: str, t_s: float) -> None:
-        """An input message of ``topic`` went out, stamped (received) at sim time ``t_s``."""
+        """An input message of ``topic`` went out, stamped ``t_s`` (its header stamp)."""
         if topic in _OUTPUT:
             self.first.setdefault(topic, t_s)
             self.last[topic] = t_s

@@ -15,6 +15,17 @@ limits of ``/strategy/torque_limits``, or, with ``plan_file`` (the planner's own
 after every plan), the whole limits file with speed limits and the power cap, which the
 topics do not carry.
 
+Pacing (``lockstep_lag_s`` > 0, what ``motorace rehearse`` uses): sim time advances at most
+``max_step_s`` per tick, and not at all while the pipeline is behind — while the newest
+``/lap/progress`` stamp trails the newest ``/gps/fix`` sent, the newest ``/battery/state``
+stamp the newest ``/battery/measured``, or the newest ``/imu/cog`` the newest
+``/imu/data_raw`` (its stamp is half a derivative window back), by more than
+``lockstep_lag_s`` of sim time (before
+a stream's first output: ``lockstep_grace_s`` after its first input). So ``rate`` is an upper
+bound and the pipeline never falls behind the bike; a pipeline that does not answer for
+``lockstep_timeout_s`` wall seconds (a node restarting) is ridden past (counted,
+``lockstep_timeouts``). ``lockstep_lag_s:=0`` rides on the wall clock alone.
+
 At the race distance it logs the laps, writes ``summary_path`` (per-lap time, energy, peak
 temperatures) and ``truth_path`` (true states at 10 Hz), and exits when ``exit_at_end``.
 
@@ -23,7 +34,8 @@ Parameters: ``vehicle``, ``track``, ``laps``, ``rate``, ``seed``, ``effects``
 rates for fast rehearsals: the Python nodes take about 1000 messages per wall second),
 ``initial_soc``, ``initial_cell_temp_c``, ``obey``, ``plan_file``, ``start_delay_s``,
 ``wait_for_plan_s`` (hold at the start line until the planner's first
-``/strategy/torque_limits``), ``tick_hz``, ``summary_path``, ``truth_path``, ``exit_at_end``.
+``/strategy/torque_limits``), ``tick_hz``, ``lockstep_lag_s``, ``lockstep_grace_s``,
+``lockstep_timeout_s``, ``max_step_s``, ``summary_path``, ``truth_path``, ``exit_at_end``.
 
 Robustness: a torque limit or plan outside the vehicle's gates (NaN, negative, above twice
 the motor's peak torque, an empty or out-of-course segment; ``inf`` is no limit) is ignored
@@ -33,30 +45,46 @@ counted (ERROR), never stops the ride.
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import json
 import math
 import os
+import struct
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import BatteryState, Imu
 from std_msgs.msg import Float64, Float64MultiArray
 
 from motorace.errors import ConfigError, DataError, MotoraceError
 from motorace.estimation.gates import InputGates
-from motorace.nodes._msgs import straights_in, time_msg
+from motorace.nodes._msgs import labelled_in, stamp_ns, straights_in, time_msg
 from motorace.nodes._runtime import declare, guarded, spin_node
 from motorace.nodes.qos import publisher, subscription
 from motorace.strategy.limits import read_limits
-from motorace.topics import CLOCK, DIAGNOSTICS, SYNTH, TORQUE_LIMIT, TORQUE_LIMITS
+from motorace.topics import (
+    BATTERY_MEASURED,
+    BATTERY_STATE,
+    CLOCK,
+    DIAGNOSTICS,
+    GPS_FIX,
+    IMU_COG,
+    IMU_RAW,
+    LAP_PROGRESS,
+    SYNTH,
+    TORQUE_LIMIT,
+    TORQUE_LIMITS,
+)
 from motorace.units import NS_PER_S
 
 __all__ = ['VirtualBike', 'create_node', 'main']
@@ -95,6 +123,13 @@ class VirtualBike(Node):
             self, 'wait_for_plan_s', 0.0, "wait up to this long for the planner's first plan"
         )
         tick_hz = declare(self, 'tick_hz', 50.0, 'wall-clock publishing ticks per second')
+        self._pacing = _Pacing(
+            lag_s=declare(self, 'lockstep_lag_s', 0.0, 'hold sim time while the pipeline '
+                          'trails the inputs by more [s] (0: wall clock only)'),
+            grace_s=declare(self, 'lockstep_grace_s', 3.0, 'sim time to the first output [s]'),
+            timeout_s=declare(self, 'lockstep_timeout_s', 5.0, 'wall s to ride past a hold'),
+        )  # fmt: skip
+        self._max_step_s = declare(self, 'max_step_s', 0.0, 'sim time per tick at most (0: any)')
         self._summary = declare(self, 'summary_path', '', 'write the lap summary JSON here')
         self._truth = declare(self, 'truth_path', '', 'write the true states JSON here')
         self._exit = declare(self, 'exit_at_end', True, 'shut down at the race distance')
@@ -143,6 +178,11 @@ class VirtualBike(Node):
         self.last_problem = ''
         subscription(self, TORQUE_LIMIT, self._guard('limit', self._on_limit))
         subscription(self, TORQUE_LIMITS, self._guard('plan', self._on_plan))
+        # the pipeline's outputs: the lag as the bike sees it, and the lock-step
+        subscription(self, LAP_PROGRESS, self._guard('progress', self._on_progress))
+        subscription(self, BATTERY_STATE, self._guard('battery', self._on_battery))
+        subscription(self, IMU_COG, self._guard('cog', self._on_cog))
+        self._last_tick: float | None = None
         self._wall0: float | None = None
         self._created = time.monotonic()
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -175,6 +215,15 @@ class VirtualBike(Node):
         if self._obey != 'plan' or self._plan_file:
             return
         self.ride.set_torque_plan(self._gates.straights(straights_in(msg)))
+
+    def _on_progress(self, msg: Float64MultiArray) -> None:
+        self._pacing.got(_FIX, labelled_in(msg).get('stamp_s', math.nan))
+
+    def _on_battery(self, msg: BatteryState) -> None:
+        self._pacing.got(_BMS, stamp_ns(msg.header.stamp) / NS_PER_S)
+
+    def _on_cog(self, msg: Imu) -> None:
+        self._pacing.got(_IMU, stamp_ns(msg.header.stamp) / NS_PER_S)
 
     def _on_limit(self, msg: Float64) -> None:
         self.limits_received += 1
@@ -215,13 +264,24 @@ class VirtualBike(Node):
             if now - self._created < self._delay_s or waiting:
                 self._clock_pub.publish(ClockMsg(clock=_stamp(0.0)))
                 return
-            self._wall0 = now
-        msgs = self.ride.advance((now - self._wall0) * self._rate)
+            self._wall0 = self._last_tick = now
+        step = (now - (self._last_tick or now)) * self._rate
+        self._last_tick = now
+        if self._max_step_s > 0.0:
+            step = min(step, self._max_step_s)
+        if self._pacing.holding(now):  # the pipeline is behind: sim time waits for it
+            self._clock_pub.publish(ClockMsg(clock=_stamp(self.ride.t_s)))
+            return
+        self._pacing.sample(self.ride.t_s)
+        msgs = self.ride.advance(self.ride.t_s + step)
         self._clock_pub.publish(ClockMsg(clock=_stamp(self.ride.t_s)))
+        self._pacing.advanced(self.ride.t_s)
         for m in msgs:
             self._pubs[m.topic].publish(m.data)
+            self._pacing.sent(m.topic, _header_s(m.data))
         self.published += len(msgs)
         if self.ride.finished:
+            self._pacing.sample(self.ride.t_s)  # what the pipeline still owes at the flag
             self._finish()
 
     def _status(self) -> DiagnosticStatus:
@@ -234,6 +294,8 @@ class VirtualBike(Node):
             'replans': str(r.replans),
             'messages_published': str(self.published),
             'finished': str(r.finished).lower(),
+            'lockstep_holds': str(self._pacing.holds),
+            'lockstep_timeouts': str(self._pacing.timeouts),
             **{f'rejected.{k}': str(n) for k, n in sorted(self.rejected.items())},
             **{f'exceptions.{k}': str(n) for k, n in sorted(self.failures.items())},
         }
@@ -276,6 +338,7 @@ class VirtualBike(Node):
             'limits_received': self.limits_received,
             'infeasible_plans': self.infeasible_plans,
             'effects': dict(self.ride.bike.effects),
+            'lockstep': self._pacing.summary(),
         }
         outputs = [(self._summary, summary)]
         if self._truth:
@@ -290,6 +353,117 @@ class VirtualBike(Node):
         self._report()
         if self._exit:  # after a moment, so the last messages leave the process
             self.create_timer(0.5, self.context.try_shutdown, clock=self._steady)
+
+
+_FIX, _BMS, _IMU = GPS_FIX.path, BATTERY_MEASURED.path, IMU_RAW.path
+_HEADER = struct.Struct('<iI')  # builtin_interfaces/Time right after the CDR header
+_OUTPUT = {_FIX: LAP_PROGRESS.path, _BMS: BATTERY_STATE.path, _IMU: IMU_COG.path}
+"""Input stream -> the pipeline output the bike watches for it."""
+
+
+def _header_s(cdr: bytes) -> float:
+    """Header stamp [s] of a serialised stamped message (what its outputs carry)."""
+    sec, nanosec = _HEADER.unpack_from(cdr, 4)
+    return sec + nanosec / NS_PER_S
+
+
+class _Pacing:
+    """Lock-step back-pressure and the pipeline lag as the bike sees it (module docstring).
+
+    The lag is sampled at every tick that advances sim time (before it does) and at the
+    finish: how long, in sim time, the oldest input the pipeline has not answered yet has
+    been out (since the end of the tick that published it; 0 when every input sent is
+    answered) — how stale the state the loop acts on is, whatever the recorder's own delays,
+    counting the outputs that never come and not the gaps of the input itself (a GPS
+    dropout).
+    """
+
+    def __init__(self, *, lag_s: float, grace_s: float, timeout_s: float) -> None:
+        self.lag_s, self.grace_s, self.timeout_s = lag_s, grace_s, timeout_s
+        self.first: dict[str, float] = {}  # per input stream: first and last sim time sent
+        self.last: dict[str, float] = {}
+        self.stamps: dict[str, list[float]] = {}  # every input sent, in order
+        self.output: dict[str, float] = {}  # newest output stamp per input stream
+        self.ticks: list[float] = []  # sim time at the end of each tick that advanced
+        self.lags: dict[str, list[float]] = {_OUTPUT[k]: [] for k in _OUTPUT}
+        self.held_since: float | None = None
+        self.holds = 0
+        self.timeouts = 0
+        self.held_wall_s = 0.0
+
+    def advanced(self, t_s: float) -> None:
+        """A tick advanced sim time to ``t_s`` (its messages go out now)."""
+        self.ticks.append(t_s)
+
+    def sent(self, topic: str, t_s: float) -> None:
+        """An input message of ``topic`` went out, stamped ``t_s`` (its header stamp)."""
+        if topic in _OUTPUT:
+            self.first.setdefault(topic, t_s)
+            self.last[topic] = t_s
+            self.stamps.setdefault(topic, []).append(t_s)
+
+    def got(self, stream: str, stamp_s: float) -> None:
+        """An output for input ``stream`` (its input's stamp) arrived."""
+        if math.isfinite(stamp_s):
+            self.output[stream] = max(stamp_s, self.output.get(stream, -math.inf))
+
+    def _out_at(self, stamp_s: float) -> float:
+        """Sim time an input stamped ``stamp_s`` went out: the end of the tick that sent it."""
+        k = bisect.bisect_right(self.ticks, stamp_s)
+        return self.ticks[k] if k < len(self.ticks) else stamp_s
+
+    def sample(self, now_s: float) -> None:
+        """The lag of each input stream at sim time ``now_s`` (class docstring)."""
+        for stream, sent in self.stamps.items():
+            k = bisect.bisect_right(sent, self.output.get(stream, -math.inf))
+            lag = now_s - self._out_at(sent[k]) if k < len(sent) else 0.0
+            self.lags[_OUTPUT[stream]].append(max(lag, 0.0))
+
+    def behind(self) -> bool:
+        """Whether some output trails its newest input by more than ``lag_s``."""
+        for stream, last in self.last.items():
+            done = self.output.get(stream, self.first[stream] + self.grace_s)
+            if last - done > self.lag_s:
+                return True
+        return False
+
+    def holding(self, now: float) -> bool:
+        """Hold sim time now? False when off, caught up, or held past the timeout."""
+        if self.lag_s <= 0.0 or not self.behind():
+            if self.held_since is not None:
+                self.held_wall_s += now - self.held_since
+            self.held_since = None
+            return False
+        if self.held_since is None:
+            self.held_since = now
+            self.holds += 1
+        if now - self.held_since > self.timeout_s:  # a silent pipeline: ride past it
+            self.timeouts += 1
+            self.held_wall_s += now - self.held_since
+            self.held_since = None
+            self.output = dict(self.last)
+            return False
+        return True
+
+    def summary(self) -> dict[str, Any]:
+        """Holds, timeouts, wall seconds held; per output topic the lag p50/p99/max [s]."""
+        lag = {}
+        for topic, values in self.lags.items():
+            a = np.asarray(values)
+            lag[topic] = {
+                'count': int(a.size),
+                **{
+                    name: round(float(np.percentile(a, q)), 4) if a.size else None
+                    for name, q in (('p50_s', 50), ('p99_s', 99), ('max_s', 100))
+                },
+            }
+        return {
+            'lag_s': self.lag_s,
+            'holds': self.holds,
+            'timeouts': self.timeouts,
+            'held_wall_s': round(self.held_wall_s, 3),
+            'lag': lag,
+        }
 
 
 def create_node() -> Node:

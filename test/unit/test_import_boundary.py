@@ -70,10 +70,11 @@ MAY_IMPORT: dict[str, str] = {
     'diagnosis': 'base, model, io, estimation',
     'synth': 'base, model, io, estimation, strategy, diagnosis',
     'sweep': 'base, model, io, estimation, strategy',
+    'closedloop': 'base, model, io, estimation, strategy, synth',
     'dashboard': 'base, model, io',
     'nodes': 'base, model, analysis, dashboard',
     'replay': 'base, model, io, estimation, strategy, nodes',
-    'commands': 'base, model, analysis, dashboard, nodes, replay',
+    'commands': 'base, model, analysis, closedloop, dashboard, nodes, replay',
     'cli': 'base, commands',
     '__main__': 'cli',
 }

@@ -9,14 +9,13 @@ from report_html import PNG_MAGIC, image_sources
 
 from motorace import replay
 from motorace.cli import main
-from motorace.estimation.live import PROGRESS_FIELDS
+from motorace.estimation.live import PROGRESS_FIELDS, CogChunks
 from motorace.io import bags
 from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
 from motorace.model.effects import apply_effects
 from motorace.replay import ReplaySetup
 from motorace.replay.stages.lap import Decimator
-from motorace.replay.stages.telemetry import _CogChunks
 from motorace.synth.session import RideSpec, synth_session
 
 NS = 1_000_000_000
@@ -254,7 +253,7 @@ def test_cog_chunks_equal_the_live_step():
     t = np.arange(300) * dt
     gyro = np.column_stack([np.sin(3 * t), np.cos(2 * t), 0.3 * t]) + rng.normal(0, 0.01, (300, 3))
     accel = rng.normal(0, 1.0, (300, 3)) + np.array([0.0, 0.0, 9.81])
-    chunks = _CogChunks(core)
+    chunks = CogChunks(core)
     got = [
         chunks.push(t[a:b], gyro[a:b], accel[a:b], b == 300)
         for a, b in ((0, 50), (50, 51), (51, 300))

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from motorace.errors import MotoraceError
-from motorace.estimation.live import TelemetryCore
+from motorace.estimation.live import CogChunks, TelemetryCore
 from motorace.io import bags
 from motorace.model.track import azimuthal_equidistant
 from motorace.replay.stages.lap import (
@@ -40,39 +40,6 @@ _NS = 1_000_000_000
 IMU, FIX, VEL, MOTOR = IMU_RAW.path, GPS_FIX.path, GPS_VEL.path, MOTOR_STATE.path
 COG, ODOM, PROGRESS = IMU_COG.path, VEHICLE_ODOM.path, LAP_PROGRESS.path
 _COMPLETE = 0.98  # share of the lap length that makes a log part a complete lap
-
-
-class _CogChunks:
-    """Whole-array ``ImuToCog.transform`` over consecutive chunks, continuous across them.
-
-    The last ``window − 1`` samples are held as context, so every sample is output once with
-    a full derivative window on both sides (the live :meth:`ImuToCog.step` result).
-    """
-
-    def __init__(self, core: TelemetryCore) -> None:
-        self.cog = core.cog
-        self.half = core.cog.window // 2
-        self._t = np.empty(0)
-        self._g = np.empty((0, 3))
-        self._a = np.empty((0, 3))
-        self._done = -np.inf
-
-    def push(self, t_s: np.ndarray, gyro: np.ndarray, accel: np.ndarray, final: bool) -> Any:
-        """CoG samples ready after these IMU samples: ``(t_s, gyro, accel, accel_std)``."""
-        t = np.concatenate([self._t, t_s])
-        g = np.concatenate([self._g, gyro])
-        a = np.concatenate([self._a, accel])
-        if not len(t):
-            return t, g, a, g
-        out = self.cog.transform(t, g, a)
-        last = len(t) if final else max(len(t) - self.half, 0)
-        sel = np.flatnonzero(t[:last] > self._done)
-        sel = sel[np.isfinite(out.angular_accel_radps2[sel]).all(axis=1)]
-        if len(sel):
-            self._done = t[sel[-1]]
-        keep = max(len(t) - (self.cog.window - 1) - self.half, 0)
-        self._t, self._g, self._a = t[keep:], g[keep:], a[keep:]
-        return t[sel], out.gyro_radps[sel], out.accel_mps2[sel], out.accel_std_mps2[sel]
 
 
 class TelemetryStage(LapStage):
@@ -124,7 +91,7 @@ class TelemetryStage(LapStage):
         if imu is not None and len(imu):
             if self.core is None:
                 self.core = self._make_core(imu)
-                self._cog = _CogChunks(self.core)
+                self._cog = CogChunks(self.core)
             ok = imu.valid
             cols = (
                 imu.stamp_ns[ok],

@@ -15,8 +15,8 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
+from motorace import interrupts
 from motorace.nodes.dds import clean_shared_memory
-from motorace.nodes.dds import starting as dds_starting
 
 __all__ = ['recording']
 
@@ -85,7 +85,7 @@ def recording(
     clean_shared_memory()  # a killed earlier run's zombie ports would hang this start
     writer = recorder = executor = None
     try:
-        with dds_starting(f'the {name} recorder'):  # no output exists yet: Ctrl-C exits here
+        with interrupts.held():  # Ctrl-C once DDS is up (its threads never see it)
             rclpy.init(args=[f'motorace-{name}'], signal_handler_options=SignalHandlerOptions.NO)
             recorder = _recorder(topics, name)
         writer = recorder.writer = BagWriter(path, overwrite=overwrite)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import fcntl
 import os
-import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -41,34 +41,21 @@ def test_a_killed_participants_port_goes_a_live_ones_stays():
             f.unlink(missing_ok=True)
 
 
-def _stuck(timeout_s: float, interrupt_after_s: float | None) -> subprocess.CompletedProcess:
-    """A process whose main thread is stuck inside :func:`starting` (as in a zombie port)."""
-    code = (
-        'import os, signal, threading, time\n'
-        'from motorace.nodes.dds import starting\n'
-        f'if {interrupt_after_s!r} is not None:\n'
-        f'    kill = (os.getpid(), signal.SIGINT)\n'
-        f'    threading.Timer({interrupt_after_s!r}, os.kill, kill).start()\n'
-        f'with starting("the probe", timeout_s={timeout_s!r}):\n'
-        '    for _ in range(50):\n'
-        '        try:\n'
-        '            time.sleep(0.1)\n'
-        '        except KeyboardInterrupt:  # stuck in C, a handler would not run: stay\n'
-        '            pass\n'
-        'print("left the block")\n'
-    )
-    return subprocess.run([sys.executable, '-c', code], capture_output=True, text=True)
-
-
-def test_ctrl_c_while_dds_starts_exits_130_at_once():
-    done = _stuck(timeout_s=30.0, interrupt_after_s=0.5)
-    assert done.returncode == 130
-    assert done.stderr.strip().splitlines()[-1] == 'motorace: interrupted'
-    assert 'left the block' not in done.stdout
-
-
-def test_a_dds_start_that_never_ends_is_one_line_and_exit_1():
-    done = _stuck(timeout_s=1.0, interrupt_after_s=None)
-    assert done.returncode == 1
-    assert 'the probe: no DDS after 1 s' in done.stderr
-    assert 'fastdds shm clean' in done.stderr
+@pytest.mark.skipif(not SHM.is_dir(), reason='no /dev/shm')
+def test_a_segment_its_creator_never_finished_goes():
+    unfinished = SHM / f'fastrtps_{os.getpid():016x}'  # the name form of a participant's
+    finished = SHM / f'fastrtps_{os.getpid() + 1:016x}'
+    fresh = SHM / f'fastrtps_{os.getpid() + 2:016x}'  # a creator at work: not yet
+    old = time.time() - 10.0
+    try:
+        for path, state in ((unfinished, 1), (finished, 2), (fresh, 0)):
+            path.write_bytes(state.to_bytes(4, sys.byteorder) + bytes(60))
+        for path in (unfinished, finished):
+            os.utime(path, (old, old))
+        clean_shared_memory()
+        assert not unfinished.exists()
+        assert finished.exists()
+        assert fresh.exists()
+    finally:
+        for path in (unfinished, finished, fresh):
+            path.unlink(missing_ok=True)

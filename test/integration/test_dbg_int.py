@@ -20,6 +20,7 @@ import concurrent.futures
 import contextlib
 import functools
 import hashlib
+import itertools
 import json
 import os
 import random
@@ -27,7 +28,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import threading
 import time
 import uuid
 from collections import Counter
@@ -121,15 +121,17 @@ def _input_files(inputs: Path) -> list[Path]:
     return [inputs / 'in.mcap', inputs / 'kiro_4.txt', *shipped]
 
 
-_SLOTS = threading.local()
-_NEXT_SLOT = iter(range(1_000))
+_RUNS = itertools.count()
 
 
 def _env(tag: str) -> dict[str, str]:
-    """The environment of one run: a tag to find its processes, a DDS domain per thread."""
-    if not hasattr(_SLOTS, 'slot'):
-        _SLOTS.slot = next(_NEXT_SLOT)
-    domain = 220 + (os.getpid() % 3) * 4 + _SLOTS.slot % 4  # apart from conftest's 100-219
+    """The environment of one run: a tag to find its processes, a DDS domain of its own.
+
+    A fresh domain per run (1-99, apart from conftest's 100-219): a run killed with ``kill
+    -9`` can leave its domain's Fast DDS shared-memory ports half made, and the next
+    participant to open one waits for ever (motorace.nodes.dds cleans what it can see).
+    """
+    domain = 1 + (os.getpid() * 37 + next(_RUNS)) % 99
     return {**os.environ, 'MOTORACE_TEST_TAG': tag, 'ROS_DOMAIN_ID': str(domain)}
 
 
@@ -192,16 +194,7 @@ def _run(command: Command, inputs: Path, cwd: Path, kill: tuple[int, float] | No
                 proc.wait(timeout=60)
             except subprocess.TimeoutExpired:
                 dump = subprocess.run(['/tmp/spy/bin/py-spy', 'dump', '--native', '--pid', str(proc.pid)], capture_output=True, text=True)
-                kids = subprocess.run(['ps', '-o', 'pid,pgid,stat,wchan:30,cmd', '--ppid', str(proc.pid)], capture_output=True, text=True)
-                with open(f'/tmp/hang_{proc.pid}.txt', 'w') as fh:
-                    fh.write(dump.stdout + dump.stderr + kids.stdout + open(f'/proc/{proc.pid}/status').read() + subprocess.run(['ls', '-l', f'/proc/{proc.pid}/task'], capture_output=True, text=True).stdout + ''.join(open(f'/proc/{proc.pid}/task/{t}/wchan').read() + ' ' + open(f'/proc/{proc.pid}/task/{t}/comm').read() for t in os.listdir(f'/proc/{proc.pid}/task')))
-                    for line in kids.stdout.splitlines()[1:]:
-                        pid = line.split()[0]
-                        d = subprocess.run(['/tmp/spy/bin/py-spy', 'dump', '--pid', pid], capture_output=True, text=True)
-                        fh.write(d.stdout[:3000])
-                g = subprocess.run(['gdb', '-p', str(proc.pid), '-batch', '-ex', 'thread apply all bt 25'], capture_output=True, text=True, timeout=120)
-                with open(f'/tmp/hang_{proc.pid}.gdb', 'w') as fh:
-                    fh.write(g.stdout[-20000:] + g.stderr[-3000:])
+                open(f'/tmp/hang_{proc.pid}.txt', 'w').write(dump.stdout)
                 proc.kill()
                 proc.wait()
         wall = time.monotonic() - start

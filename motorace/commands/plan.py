@@ -7,7 +7,7 @@ import re
 from pathlib import Path
 from typing import Any
 
-from motorace.commands._args import CELL_TEMP_C, integer, number
+from motorace.commands._args import CELL_TEMP_C, add_conditions, conditions_of, integer, number
 from motorace.commands._figures import pyplot, save_figure
 from motorace.commands.track import add_track_arguments, track_from_args
 from motorace.errors import UsageError
@@ -74,6 +74,7 @@ def add_plan_arguments(parser: argparse.ArgumentParser) -> None:
         '--workers', type=integer(ge=1, le=256), default=2, help='processes (default 2)'
     )
     parser.add_argument('--full', action='store_true', help='full powertrain solver (slower)')
+    add_conditions(parser)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -127,6 +128,7 @@ def plan_from_args(args: argparse.Namespace, vehicle: Any = None, track: Any = N
             power_limit_w=power,
             initial_soc=args.soc,
             initial_cell_temp_c=args.cell_temp,
+            conditions=conditions_of(args),
             workers=args.workers,
             mode='full' if args.full else 'fast',
             samples=args.samples,

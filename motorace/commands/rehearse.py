@@ -38,7 +38,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from motorace.commands._args import CELL_TEMP_C, integer, number
+from motorace.commands._args import CELL_TEMP_C, add_conditions, conditions_of, integer, number
 from motorace.nodes import PIPELINE
 from motorace.processes import spawn, stop_processes
 
@@ -99,6 +99,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         'run directory rehearsal_<date>-<time>/)',
     )
     parser.add_argument('--force', action='store_true', help='overwrite an existing --out')
+    add_conditions(parser)
     parser.add_argument(
         '--timeout',
         type=number(gt=0.0),
@@ -123,9 +124,10 @@ def _energy_target(args: argparse.Namespace, vehicle: Any, track: Any) -> float:
     from motorace.model.lapsim import LapOptions, simulate_lap
 
     pack = Pack.from_vehicle(vehicle)
-    lap = simulate_lap(
-        vehicle, track, LapOptions(initial_soc=args.soc, initial_cell_temp_c=args.cell_temp)
+    opts = LapOptions(
+        initial_soc=args.soc, initial_cell_temp_c=args.cell_temp, conditions=conditions_of(args)
     )
+    lap = simulate_lap(vehicle, track, opts)
     stored_kwh = (args.soc - lap.final_soc) * pack.capacity_wh / 1e3
     terminal_share = lap.energy_kwh / stored_kwh if stored_kwh > 0.0 else 1.0
     usable = pack.capacity_wh / 1e3 * args.soc * (1.0 - args.reserve) * terminal_share
@@ -213,6 +215,7 @@ def _ros_args(args: argparse.Namespace, energy: float, work: Path) -> tuple[list
         '-p', f'track:={args.track}',
         '-p', f'initial_soc:={float(args.soc)}',
         '-p', f'initial_cell_temp_c:={float(args.cell_temp)}',
+        *_condition_params(args),
     ]  # fmt: skip
     node_args = [
         *common,
@@ -238,6 +241,19 @@ def _ros_args(args: argparse.Namespace, energy: float, work: Path) -> tuple[list
         '-p', f'imu_rate_hz:={imu_hz}',
     ]  # fmt: skip
     return node_args, bike_args
+
+
+def _condition_params(args: argparse.Namespace) -> list[str]:
+    """``-p NAME:=VALUE`` of the given race-day conditions (every node reads the same)."""
+    import dataclasses
+
+    conditions = conditions_of(args)
+    out = []
+    for f in dataclasses.fields(conditions):
+        value = getattr(conditions, f.name)
+        if value is not None:
+            out += ['-p', f'{f.name}:={float(value)}']
+    return out
 
 
 def _result(args, vehicle, track, summary_path, procs, recorded, timed_out) -> dict[str, Any]:

@@ -7,7 +7,14 @@ import csv
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from motorace.commands._args import CELL_TEMP_C, SOC, integer, number
+from motorace.commands._args import (
+    CELL_TEMP_C,
+    SOC,
+    add_conditions,
+    conditions_of,
+    integer,
+    number,
+)
 from motorace.commands._figures import pyplot, save_figure
 from motorace.commands.track import add_track_arguments, track_from_args
 
@@ -47,15 +54,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument('--soc', type=SOC, default=1.0, help='initial SOC (0–1)')
     parser.add_argument('--cell-temp', type=CELL_TEMP_C, default=25.0, help='initial cell °C')
-    parser.add_argument(
-        '--air-temp', type=number(ge=-40.0, le=60.0), default=25.0, help='ambient air °C'
-    )
-    parser.add_argument(
-        '--wind', type=number(ge=0.0, le=60.0), default=0.0, help='wind speed, m/s'
-    )
-    parser.add_argument(
-        '--wind-from', type=number(ge=-360.0, le=360.0), default=0.0, help='wind bearing, degrees'
-    )
+    add_conditions(parser)
     parser.add_argument('--out', metavar='FILE', help='write the trace (.csv or .json)')
     parser.add_argument('--plot', metavar='PNG', help='speed/torque/SOC/temperature plot + map')
 
@@ -234,9 +233,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         enforce_limits=args.enforce_limits,
         initial_soc=args.soc,
         initial_cell_temp_c=args.cell_temp,
-        air_temp_c=args.air_temp,
-        wind_mps=args.wind,
-        wind_from_deg=args.wind_from,
+        conditions=conditions_of(args),
         **limits,
     )
     result = LapSimulator(vehicle).simulate(track, options)

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from motorace.commands._args import CELL_TEMP_C, integer, number
+from motorace.commands._args import CELL_TEMP_C, add_conditions, conditions_of, integer, number
 
 NAME = 'sweep'
 HELP = 'design study: plan + lap for every point of a parameter grid (local pool or Dask)'
@@ -56,6 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         '--strategy', choices=SWEEP_STRATEGIES, help='planner strategy, or none (default)'
     )
     parser.add_argument('--full', action='store_true', help='full powertrain solver (slower)')
+    add_conditions(parser)
     parser.add_argument(
         '--energy-kwh', type=number(gt=0.0, le=1000.0), help='energy target of the lap'
     )
@@ -123,6 +124,7 @@ def study_from_args(args: argparse.Namespace):
         options['strategy'] = args.strategy
     if args.full:
         options['mode'] = 'full'
+    options['conditions'] = dataclasses.asdict(conditions_of(args, study.options.conditions))
     axes = list(study.axes)
     for text in args.vary:
         axis = make_axis(*parse_assignment(text, '--vary'), source)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from motorace.commands._args import integer, number
+from motorace.commands._args import add_conditions, conditions_of, integer, number
 
 NAME = 'synth'
 HELP = 'synthesise a sensor log (rosbag2) of the virtual bike, with hidden effects and truth'
@@ -47,6 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument('--full', action='store_true', help='voltage-dependent full solver')
     parser.add_argument('--force', action='store_true', help='overwrite an existing --out')
+    add_conditions(parser)
     parser.set_defaults(topic=None, lap=0)
 
 
@@ -73,7 +74,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         bike,
         track,
         args.out,
-        RideSpec(laps=args.laps, seed=args.seed, mode='full' if args.full else 'fast'),
+        RideSpec(
+            laps=args.laps,
+            seed=args.seed,
+            mode='full' if args.full else 'fast',
+            conditions=conditions_of(args),
+        ),
         truth=args.truth,
         overwrite=args.force,
     )

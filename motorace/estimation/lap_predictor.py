@@ -106,7 +106,7 @@ class LapPredictor:
         self.torque = _per_point(torque_limit_nm, n, 'torque_limit_nm')
         self.speed = _per_point(speed_limit_mps, n, 'speed_limit_mps')
         base = plan_options or LapOptions()
-        self.air_temp_c = base.air_temp_c
+        self.conditions = base.conditions
         self.plan: LapResult = self.sim.simulate(
             track,
             dataclasses.replace(
@@ -179,7 +179,7 @@ class LapPredictor:
             initial_state=pack_state,
             torque_limit_nm=None if self.torque is None else self.torque[idx],
             speed_limit_mps=None if self.speed is None else self.speed[idx],
-            air_temp_c=self.air_temp_c,
+            conditions=self.conditions,
         )
         res = self.sim.simulate(sub, opts)
         t_gap = gap / max(speed_mps, 1.0)

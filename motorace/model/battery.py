@@ -381,9 +381,11 @@ class Pack:
         a = np.exp(-np.abs(i * self.params.hysteresis_gamma * np.asarray(dt_s) / q_as))
         return a, -(1.0 - a) * np.sign(i)
 
-    def _cooling_wpk(self, t_cell_c, t_air_c, speed_mps) -> NDArray[np.float64]:
+    def _cooling_wpk(
+        self, t_cell_c, t_air_c, speed_mps, air_density_kgpm3=None
+    ) -> NDArray[np.float64]:
         """Per-cell conductance to air, including the duct shared equally by all cells."""
-        duct = duct_conductance_wpk(self.params.duct, speed_mps) / self.n_cells
+        duct = duct_conductance_wpk(self.params.duct, speed_mps, air_density_kgpm3) / self.n_cells
         return cooling_conductance_wpk(self.params.thermal, t_cell_c, t_air_c) + duct
 
     # ---- public API ---------------------------------------------------------------------
@@ -466,6 +468,7 @@ class Pack:
         speed_mps: ArrayLike = 0.0,
         current_ms_a2: ArrayLike | None = None,
         t_cell_guess_c: ArrayLike | None = None,
+        air_density_kgpm3: ArrayLike | None = None,
     ) -> SimResult:
         """Simulate a current profile; the same discrete solution as repeated :meth:`step`.
 
@@ -487,6 +490,9 @@ class Pack:
             Cell temperature per sample to start the thermal relaxation from (e.g. the
             ``t_cell_c`` of a simulation of a nearly equal current); the same solution in
             fewer iterations. Default: the start temperature throughout.
+        air_density_kgpm3
+            Air density (scalar or per sample) for the duct's Reynolds number (None: the
+            300 K sea-level air of :mod:`~motorace.model.cooling`).
 
         The thermal waveform relaxation stops when no cell temperature changes by more than
         1e-5 K; ModelError if it needs more than 50 rounds.
@@ -496,6 +502,7 @@ class Pack:
         dt, times = _time_base(n, dt_s, t_s)
         t_air = np.broadcast_to(np.asarray(t_air_c, dtype=float), (n,))
         speed = np.broadcast_to(np.asarray(speed_mps, dtype=float), (n,))
+        rho = None if air_density_kgpm3 is None else np.broadcast_to(air_density_kgpm3, (n,))
         i = current / self.params.cells_parallel
         ripple = (
             0.0
@@ -525,7 +532,7 @@ class Pack:
             v = _terminal(ocv, i, r0, i_rc1[:-1] * r1 + i_rc2[:-1] * r2, v_hyst)
             ohmic = i * (ocv - v) + r0 * ripple
             ent = entropic_heat_w(i, temp[:-1], docv_dt)
-            g = self._cooling_wpk(temp[:-1], t_air, speed)
+            g = self._cooling_wpk(temp[:-1], t_air, speed, rho)
             a_t, u_t = thermal_update(temp[:-1], ohmic + ent, g, t_air, dt, self.heat_capacity_jpk)
             new_temp = ltv_filter(a_t, u_t, state0.t_cell_c)
             change = float(np.max(np.abs(new_temp - temp)))

@@ -9,7 +9,9 @@ diameter ``D_h = 2 W H / (W + H)``. The Nusselt number is Gnielinski's simplifie
 cell edges) above Re 2300 and ``64/Re`` below; the drag is the pressure loss
 ``Δp = f (L/D_h) ½ ρ v²`` times the channel cross-section ``W H`` (7.3 as printed lacks the
 H factor, read here as an OCR loss; the force must scale with the flow area). Duct air speed is
-``ratio × road speed``, capped at 100 m/s. Air properties: dry air near 300 K.
+``ratio × road speed``, capped at 100 m/s. Air properties: dry air near 300 K; the
+Reynolds number scales with the air density (``ν = μ / ρ``, μ held at its 300 K value), so
+thin air (altitude) carries less heat at the same speed (not thesis: it takes sea level).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     'AIR_CONDUCTIVITY_WPMK',
+    'AIR_DENSITY_300K_KGPM3',
     'AIR_KINEMATIC_VISCOSITY_M2PS',
     'AIR_PRANDTL',
     'DuctParams',
@@ -42,6 +45,7 @@ __all__ = [
 AIR_CONDUCTIVITY_WPMK = 0.0263
 AIR_KINEMATIC_VISCOSITY_M2PS = 1.59e-5
 AIR_PRANDTL = 0.707
+AIR_DENSITY_300K_KGPM3 = 1.177  # the density at which ν above holds (1 atm, 300 K)
 _RE_TRANSITION = 2300.0
 _F_ROUGH = 0.075
 
@@ -64,11 +68,16 @@ def hydraulic_diameter_m(duct: DuctParams) -> float:
     return 2.0 * duct.width_m * duct.height_m / (duct.width_m + duct.height_m)
 
 
-def _duct_speed_re(duct: DuctParams, speed_mps: ArrayLike) -> tuple[NDArray, NDArray]:
+def _duct_speed_re(
+    duct: DuctParams, speed_mps: ArrayLike, air_density_kgpm3: ArrayLike | None = None
+) -> tuple[NDArray, NDArray]:
     v = np.minimum(
         duct.speed_ratio * np.abs(np.asarray(speed_mps, dtype=float)), duct.max_speed_mps
     )
-    return v, v * hydraulic_diameter_m(duct) / AIR_KINEMATIC_VISCOSITY_M2PS
+    re = v * hydraulic_diameter_m(duct) / AIR_KINEMATIC_VISCOSITY_M2PS
+    if air_density_kgpm3 is not None:
+        re = re * (np.asarray(air_density_kgpm3, dtype=float) / AIR_DENSITY_300K_KGPM3)
+    return v, re
 
 
 def nusselt(duct: DuctParams, reynolds: ArrayLike) -> NDArray[np.float64]:
@@ -79,12 +88,17 @@ def nusselt(duct: DuctParams, reynolds: ArrayLike) -> NDArray[np.float64]:
     return np.where(re > _RE_TRANSITION, turbulent, graetz)
 
 
-def duct_conductance_wpk(duct: DuctParams | None, speed_mps: ArrayLike) -> NDArray[np.float64]:
-    """Pack-total thermal conductance ``channels · h H L`` of the duct in W/K (7.4)."""
+def duct_conductance_wpk(
+    duct: DuctParams | None, speed_mps: ArrayLike, air_density_kgpm3: ArrayLike | None = None
+) -> NDArray[np.float64]:
+    """Pack-total thermal conductance ``channels · h H L`` of the duct in W/K (7.4).
+
+    ``air_density_kgpm3`` scales the Reynolds number (None: the 300 K sea-level air of ν).
+    """
     speed = np.asarray(speed_mps, dtype=float)
     if duct is None or not duct.enabled:
         return np.zeros_like(speed)
-    _, re = _duct_speed_re(duct, speed)
+    _, re = _duct_speed_re(duct, speed, air_density_kgpm3)
     h = nusselt(duct, re) * AIR_CONDUCTIVITY_WPMK / hydraulic_diameter_m(duct)
     return duct.channels * h * duct.height_m * duct.length_m
 

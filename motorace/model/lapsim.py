@@ -18,11 +18,19 @@ Three speed limits, combined by taking the minimum (fig. 6.9):
 Time follows from distance and speed, ``Δt = 2 Δs / (v_i + v_{i+1})``; the rear-wheel force
 then gives the DC power (all powertrain losses) and the pack is simulated in full along the
 lap (RC-1, hysteresis, entropic heat, cooling) with the current that delivers that power at
-its own terminal voltage. ``fast`` mode uses the drive map interpolated at the nominal voltage;
+its own terminal voltage. ``fast`` mode uses the drive map interpolated at the loaded nominal
+voltage (:func:`fast_map_voltage_v`: 3.85 V/cell less the pack's R0 + R_DC drop at a
+full-power launch, so the shortcut is not optimistic against ``full``);
 ``full`` mode tabulates the torque envelope against the DC-link voltage and evaluates the full
 powertrain solver at every point with the simulated pack voltage, iterating lap ↔ battery to a
 fixed point. With ``enforce_limits`` the penalty of thesis 6.3.4 applies once the pack is empty
 or over temperature: power off, coast, never below 5 m/s.
+
+The day's air (:class:`~motorace.model.atmosphere.Conditions`, ``options.conditions``)
+follows the course elevation (barometric formula): the drag of each step uses the density
+there, the GGV (downforce, hence grip and wheelie) and the rolling resistance use the mean
+density of the lap, and the pack is cooled by the local air temperature and density (duct
+Reynolds number). Without conditions the vehicle file's constant density applies, as before.
 
 Simplifications (documented, not thesis): tyre slip is ignored in the motor speed and
 effective mass (κ = 0); rolling resistance uses the static loads at zero longitudinal force;
@@ -31,19 +39,21 @@ the aerodynamic load in the GGV uses road speed, drag uses air speed (wind).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from motorace.errors import DataError, ModelError
+from motorace.model.atmosphere import Air, Conditions, air_along
 from motorace.model.battery import Pack, PackState, SimResult
 from motorace.model.chassis import effective_mass, normal_loads
 from motorace.model.ggv import GGV, build_ggv
 from motorace.model.laptrace import LapResult, LapTrace, Mode, battery_along_lap
-from motorace.model.powertrain import DriveMap, build_drive_map
+from motorace.model.powertrain import NOMINAL_CELL_VOLTAGE_V, DriveMap, build_drive_map
 from motorace.model.track import Track
 from motorace.model.tyre import tyres_of
 from motorace.model.vehicle import Vehicle
@@ -54,6 +64,7 @@ __all__ = [
     'LapResult',
     'LapSimulator',
     'battery_along_lap',
+    'fast_map_voltage_v',
     'hold_torque_nm',
     'lap_mode',
     'lateral_speed_limit',
@@ -129,8 +140,8 @@ class LapOptions:
         cell temperature limit; otherwise only report where that happened.
     initial_state
         Pack state at the start (default: rested at ``initial_soc``, ``initial_cell_temp_c``).
-    air_temp_c, wind_mps, wind_from_deg
-        Ambient air; the wind blows from the bearing ``wind_from_deg`` (0 = from north).
+    conditions
+        The day's air and wind (default: none given, the model as before).
     """
 
     mode: Mode = 'fast'
@@ -142,9 +153,7 @@ class LapOptions:
     initial_soc: float = 1.0
     initial_cell_temp_c: float = 25.0
     initial_state: PackState | None = None
-    air_temp_c: float = 25.0
-    wind_mps: float = 0.0
-    wind_from_deg: float = 0.0
+    conditions: Conditions = field(default_factory=Conditions)
     penalty_speed_mps: float = 5.0
 
     def __post_init__(self) -> None:
@@ -194,13 +203,37 @@ class _Tables:
     mass: float
     m_eq: float
     k_drag: float
+    cd_a_m2: float
     gravity: float
+
+
+@functools.lru_cache(maxsize=16)
+def fast_map_voltage_v(vehicle: Vehicle) -> float:
+    """DC-link voltage of the fast mode's nominal map: the loaded bus at a full-power launch.
+
+    The open-circuit voltage is 3.85 V per cell (the thesis' nominal map); the source
+    resistance is the pack's instantaneous R0 (25 °C, at that OCV) plus R_DC; the bus is
+    the fixed point of :meth:`~motorace.model.powertrain.DriveMap.loaded_knee_rpm` (the
+    current of the drive's full power at its knee, where the voltage starts to matter).
+    """
+    pack = Pack.from_vehicle(vehicle)
+    par = pack.params
+    ocv_cell = NOMINAL_CELL_VOLTAGE_V
+    r0 = float(pack.parameters(25.0, ocv_cell)[0])
+    r_source = par.cells_series * r0 / par.cells_parallel + par.r_dc_ohm
+    e_open = ocv_cell * par.cells_series
+    return build_drive_map(vehicle).loaded_knee_rpm(e_open, r_source)[1]
+
+
+def _fast_drive(vehicle: Vehicle) -> DriveMap:
+    """The simulator's drive map: the solver, with the fast map at the loaded voltage."""
+    return build_drive_map(vehicle, fast_map_voltage_v(vehicle))
 
 
 @functools.lru_cache(maxsize=8)
 def _tables(vehicle: Vehicle) -> _Tables:
     ggv = build_ggv(vehicle)
-    drive = build_drive_map(vehicle)
+    drive = _fast_drive(vehicle)
     fast = drive.fast
     v_motor = float(fast.v_mps[-1])
     v_top = min(float(ggv.speeds_mps[-1]), v_motor)
@@ -220,7 +253,7 @@ def _tables(vehicle: Vehicle) -> _Tables:
     f2 = drive.wheel_force_from_torque(v, 200.0)
     gain = (f2 - f1) / 100.0
     t_max_fast = np.interp(v, fast.v_mps, fast.t_max_nm, right=0.0)
-    v_nom = drive.v_dc_nominal_v
+    v_nom = NOMINAL_CELL_VOLTAGE_V * vehicle.battery.cells_series  # full mode's voltage grid
     vdc = np.linspace(0.6 * v_nom, min(1.15 * v_nom, vehicle.inverter.max_dc_voltage_v), _N_VDC)
     t_full = drive.max_torque_nm(v[:, None], vdc[None, :])
     a = vehicle.aero
@@ -242,6 +275,7 @@ def _tables(vehicle: Vehicle) -> _Tables:
         mass=m,
         m_eq=float(effective_mass(vehicle)),
         k_drag=0.5 * a.air_density_kgpm3 * (a.cd_a_m2 + a.winglet_cd_a_m2),
+        cd_a_m2=a.cd_a_m2 + a.winglet_cd_a_m2,
         gravity=vehicle.chassis.gravity_mps2,
     )
 
@@ -259,6 +293,8 @@ class _Course:
     v_cap: Array
     cap_label: NDArray[np.int8]
     torque_cap: Array
+    k_drag: Array  # ½ ρ C_D A of each step's air, N/(m/s)²
+    air: Air
 
 
 def _per_point(name: str, value: ArrayLike | None, n_lap: int, laps: int, default: float) -> Array:
@@ -280,7 +316,7 @@ def _per_point(name: str, value: ArrayLike | None, n_lap: int, laps: int, defaul
     return arr
 
 
-def _course(track: Track, opts: LapOptions, tab: _Tables, ggv: GGV) -> _Course:
+def _course(track: Track, opts: LapOptions, tab: _Tables, ggv: GGV, air: Air) -> _Course:
     laps = opts.laps
     if not track.closed and laps != 1:
         raise ModelError(f'{track.name} is an open course: laps must be 1, got {laps}')
@@ -297,7 +333,8 @@ def _course(track: Track, opts: LapOptions, tab: _Tables, ggv: GGV) -> _Course:
     else:
         d_east, d_north = np.gradient(track.east_m), np.gradient(track.north_m)
     heading = np.arctan2(d_east, d_north)  # bearing of travel, from north
-    headwind = opts.wind_mps * np.cos(heading - math.radians(opts.wind_from_deg))
+    wind = opts.conditions
+    headwind = wind.wind_mps * np.cos(heading - math.radians(wind.wind_from_deg))
     torque = _per_point('torque_limit_nm', opts.torque_limit_nm, n, laps, np.inf)
     speed = _per_point('speed_limit_mps', opts.speed_limit_mps, n, laps, np.inf)
 
@@ -316,6 +353,7 @@ def _course(track: Track, opts: LapOptions, tab: _Tables, ggv: GGV) -> _Course:
     top = np.full(kappa.size, tab.v_top)
     caps = np.stack([v_lat, speed, top])
     label = np.argmin(caps, axis=0).astype(np.int8)  # 0 lateral, 1 speed limit, 2 top speed
+    run_air = Air(density_kgpm3=run(air.density_kgpm3), temperature_c=run(air.temperature_c))
     return _Course(
         s=s,
         ds=ds,
@@ -326,6 +364,8 @@ def _course(track: Track, opts: LapOptions, tab: _Tables, ggv: GGV) -> _Course:
         v_cap=caps.min(axis=0),
         cap_label=label,
         torque_cap=torque,
+        k_drag=0.5 * run_air.density_kgpm3 * tab.cd_a_m2,
+        air=run_air,
     )
 
 
@@ -337,7 +377,7 @@ def _backward(tab: _Tables, c: _Course, v_end: float) -> list[float]:
     ds, kap, grad, wind = c.ds.tolist(), c.kappa.tolist(), c.grad.tolist(), c.headwind.tolist()
     inv_dv, kmax, nt = 1.0 / _DV, tab.n_v - 2, tab.n_theta
     ay_max, x_min, frr = tab.ay_max, tab.x_min, tab.frr
-    m, kd, mg = tab.mass, tab.k_drag, tab.mass * tab.gravity
+    m, kd, mg = tab.mass, c.k_drag.tolist(), tab.mass * tab.gravity
     theta_scale = (nt - 1) / (0.5 * math.pi)
     for i in range(n - 2, -1, -1):
         v = vb[i + 1]
@@ -358,7 +398,7 @@ def _backward(tab: _Tables, c: _Course, v_end: float) -> list[float]:
             hi_v = x_min[p] + (x_min[p + 1] - x_min[p]) * wt
             xb = lo_v + (hi_v - lo_v) * wv
         air = v + wind[i]
-        resist = kd * air * abs(air) + frr[k] + (frr[k + 1] - frr[k]) * wv + mg * grad[i]
+        resist = kd[i] * air * abs(air) + frr[k] + (frr[k + 1] - frr[k]) * wv + mg * grad[i]
         v2 = v * v - 2.0 * ds[i] * (xb - resist) / m
         vi = math.sqrt(v2) if v2 > 0.0 else 0.0
         if vi < vb[i]:
@@ -390,7 +430,7 @@ def _forward(
     n_vdc = len(vdc_grid)
     vdc0, inv_dvdc = vdc_grid[0], (n_vdc - 1) / (vdc_grid[-1] - vdc_grid[0])
     vdc_list = None if vdc is None else vdc.tolist()
-    m_eq, kd, mg = tab.m_eq, tab.k_drag, tab.mass * tab.gravity
+    m_eq, kd, mg = tab.m_eq, c.k_drag.tolist(), tab.mass * tab.gravity
     theta_scale = (nt - 1) / (0.5 * math.pi)
     stop = n if penalty_from is None else penalty_from
     for i in range(n - 1):
@@ -399,7 +439,7 @@ def _forward(
         k = min(int(x), kmax)
         wv = x - k
         air = v + wind[i]
-        resist = kd * air * abs(air) + frr[k] + (frr[k + 1] - frr[k]) * wv + mg * grad[i]
+        resist = kd[i] * air * abs(air) + frr[k] + (frr[k + 1] - frr[k]) * wv + mg * grad[i]
         powered = i < stop
         if powered:
             am = ay_max[k] + (ay_max[k + 1] - ay_max[k]) * wv
@@ -488,7 +528,7 @@ class LapSimulator:
     def __init__(self, vehicle: Vehicle, pack: Pack | None = None) -> None:
         self.vehicle = vehicle
         self.ggv: GGV = build_ggv(vehicle)
-        self.drive: DriveMap = build_drive_map(vehicle)
+        self.drive: DriveMap = _fast_drive(vehicle)
         self.pack = pack or Pack.from_vehicle(vehicle)
         self.tables = _tables(vehicle)
 
@@ -513,6 +553,11 @@ class LapSimulator:
             v_cap=c.v_cap[order],
             cap_label=c.cap_label[order],
             torque_cap=c.torque_cap[order],
+            k_drag=c.k_drag[order],
+            air=Air(
+                density_kgpm3=c.air.density_kgpm3[order],
+                temperature_c=c.air.temperature_c[order],
+            ),
         )
         return rot, (n - anchor) % n, float(c.v_cap[base + anchor])
 
@@ -536,11 +581,23 @@ class LapSimulator:
         )
         return force, self.drive.battery_power(v, force, vdc)
 
+    def _in_air(self, track: Track, conditions: Conditions) -> tuple[Air, GGV, _Tables]:
+        """The air along ``track`` and the GGV and tables at its mean density (cached)."""
+        rho0 = self.vehicle.aero.air_density_kgpm3
+        air = air_along(conditions, track.elevation_m, rho0)
+        if not conditions.has_atmosphere:
+            return air, self.ggv, self.tables
+        rho = round(float(np.mean(air.density_kgpm3)), 3)  # 1 g/m³: cache-friendly
+        aero = dataclasses.replace(self.vehicle.aero, air_density_kgpm3=rho)
+        vehicle = dataclasses.replace(self.vehicle, aero=aero)
+        return air, build_ggv(vehicle), _tables(vehicle)
+
     def simulate(self, track: Track, options: LapOptions | None = None) -> LapResult:
         """Simulate ``options.laps`` laps of ``track`` (see the module docstring)."""
         opts = options or LapOptions()
-        tab = self.tables
-        c = _course(track, opts, tab, self.ggv)
+        air, ggv, tab = self._in_air(track, opts.conditions)
+        c = _course(track, opts, tab, ggv, air)
+        pack_rho = c.air.density_kgpm3 if opts.conditions.has_atmosphere else None
         notes: list[str] = []
         if track.closed:
             rot, start, v_anchor = self._rotated(track, c, opts.laps - 1)
@@ -571,7 +628,14 @@ class LapSimulator:
             if penalty is not None:
                 p[penalty:] = 0.0
             sim, pack_current, clipped = battery_along_lap(
-                self.pack, state0, p, dt, t_air_c=opts.air_temp_c, speed_mps=v, current_a=current
+                self.pack,
+                state0,
+                p,
+                dt,
+                t_air_c=c.air.temperature_c,
+                speed_mps=v,
+                current_a=current,
+                air_density_kgpm3=pack_rho,
             )
             current = pack_current  # the next round's first guess
             lap_time = float(dt.sum())
@@ -598,7 +662,7 @@ class LapSimulator:
             battery=sim,
             penalty_from=penalty,
         )
-        return self._result(track, opts, c, trace, iterations, notes)
+        return self._result(track, opts, c, trace, ggv, iterations, notes)
 
     def _crossing(self, sim: SimResult) -> int | None:
         """First sample where the pack is empty or over its cell temperature limit."""
@@ -612,10 +676,11 @@ class LapSimulator:
         opts: LapOptions,
         c: _Course,
         trace: LapTrace,
+        ggv: GGV,
         iterations: int,
         notes: list[str],
     ) -> LapResult:
-        """The reported run of the final lap/battery round ``trace``."""
+        """The reported run of the final lap/battery round ``trace`` (``ggv`` of its air)."""
         v, f, p, dt = trace.v_mps, trace.drive_force_n, trace.battery_power_w, trace.dt_s
         sim, penalty = trace.battery, trace.penalty_from
         at_cap = v >= c.v_cap - 1e-6
@@ -623,7 +688,7 @@ class LapSimulator:
         ay = v**2 * c.kappa
         tyre = lab == _TYRE
         if np.any(tyre):
-            names = self.ggv.limit_max(np.minimum(v[tyre], self.ggv.speeds_mps[-1]), ay[tyre])
+            names = ggv.limit_max(np.minimum(v[tyre], ggv.speeds_mps[-1]), ay[tyre])
             lab[np.flatnonzero(tyre)[names == 'wheelie']] = _WHEELIE
         t = np.concatenate([[0.0], np.cumsum(dt[:-1])])
         ax = np.append((v[1:] ** 2 - v[:-1] ** 2) / (2.0 * c.ds), 0.0)
@@ -646,7 +711,7 @@ class LapSimulator:
             v_mps=v,
             ax_mps2=ax,
             ay_mps2=ay,
-            roll_rad=self.ggv.roll_rad(ay),
+            roll_rad=ggv.roll_rad(ay),
             curvature_1pm=c.kappa,
             gradient=c.grad,
             drive_force_n=f,

@@ -57,9 +57,10 @@ def battery_along_lap(
     power_w: ArrayLike,
     dt_s: ArrayLike,
     *,
-    t_air_c: float = 25.0,
+    t_air_c: ArrayLike = 25.0,
     speed_mps: ArrayLike = 0.0,
     current_a: ArrayLike | None = None,
+    air_density_kgpm3: ArrayLike | None = None,
 ) -> tuple[SimResult, Array, NDArray[np.bool_]]:
     """Simulate the pack delivering a terminal power profile (each sample held for Δt).
 
@@ -69,6 +70,8 @@ def battery_along_lap(
     Returns ``(SimResult, current_a, clipped)``; ``clipped`` marks samples beyond the
     pack's ``E²/4R`` (current held at its maximum there). ``current_a`` is a first guess;
     the iteration stops when the current changes less than 1 mA (at most 20 rounds).
+    ``t_air_c`` and ``air_density_kgpm3`` are the air the pack is cooled by (scalars or per
+    sample; see :meth:`Pack.simulate`).
     """
     p = np.asarray(power_w, dtype=float)
     dt = np.asarray(dt_s, dtype=float)
@@ -77,7 +80,13 @@ def battery_along_lap(
     guess = None
     for _ in range(_CURRENT_ITER):
         sim = pack.simulate(
-            state0, current, dt_s=dt, t_air_c=t_air_c, speed_mps=speed_mps, t_cell_guess_c=guess
+            state0,
+            current,
+            dt_s=dt,
+            t_air_c=t_air_c,
+            speed_mps=speed_mps,
+            t_cell_guess_c=guess,
+            air_density_kgpm3=air_density_kgpm3,
         )
         guess = sim.t_cell_c
         r0 = pack.parameters(sim.t_cell_c, sim.ocv_v)[0]
@@ -91,7 +100,13 @@ def battery_along_lap(
         if change < _CURRENT_TOL_A:
             break
     sim = pack.simulate(
-        state0, current, dt_s=dt, t_air_c=t_air_c, speed_mps=speed_mps, t_cell_guess_c=guess
+        state0,
+        current,
+        dt_s=dt,
+        t_air_c=t_air_c,
+        speed_mps=speed_mps,
+        t_cell_guess_c=guess,
+        air_density_kgpm3=air_density_kgpm3,
     )
     return sim, current, clipped
 

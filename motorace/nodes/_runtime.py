@@ -20,6 +20,7 @@ what happened and how many times since the last beat.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
@@ -39,6 +40,7 @@ from std_msgs.msg import Float64MultiArray
 from motorace.errors import ConfigError, MotoraceError
 from motorace.estimation.gates import Gate, InputGates, RejectedError
 from motorace.estimation.live import FaultLog
+from motorace.model.atmosphere import Conditions, load_conditions
 from motorace.nodes._msgs import diagnostics_msg, labelled_in, nonfinite_field, stamp_ns
 from motorace.nodes.qos import publisher, subscription
 from motorace.topics import BATTERY_STATE, DIAGNOSTICS, LAP_PROGRESS
@@ -50,6 +52,7 @@ __all__ = [
     'NodeStatus',
     'RaceInputs',
     'declare',
+    'declare_conditions',
     'declare_positive',
     'guarded',
     'spin_node',
@@ -108,6 +111,26 @@ def declare_positive(node: Node, name: str, default: float, description: str) ->
     if not value > 0.0:
         raise ConfigError(node.get_name(), name, f'must be > 0, got {value}')
     return float(value)
+
+
+def declare_conditions(node: Node) -> Conditions:
+    """The race-day conditions parameters (those of ``--conditions``; NaN = not given).
+
+    ``conditions_file`` is a conditions YAML; ``air_temp_c``, ``pressure_pa``,
+    ``altitude_m``, ``wind_mps`` and ``wind_from_deg`` override its keys. Nothing given:
+    the vehicle file's air and 25 °C, as before. ConfigError naming the node and parameter.
+    """
+    path = declare(node, 'conditions_file', '', 'race-day conditions YAML (empty: none)')
+    base = load_conditions(path) if path else Conditions()
+    given = {}
+    for f in dataclasses.fields(Conditions):
+        value = float(declare(node, f.name, math.nan, f'{f.metadata["doc"]} (NaN: not given)'))
+        if not math.isnan(value):
+            given[f.name] = value
+    try:
+        return dataclasses.replace(base, **given)
+    except ConfigError as exc:
+        raise ConfigError(node.get_name(), exc.key, exc.message) from None
 
 
 class Health:

@@ -37,7 +37,14 @@ from motorace.estimation.battery_ekf import SOC, TEMP
 from motorace.estimation.live import BatteryCore
 from motorace.io.params import load_vehicle
 from motorace.nodes._msgs import battery_in, battery_state_msg, stamp_ns
-from motorace.nodes._runtime import Health, NodeStatus, declare, declare_positive, spin_node
+from motorace.nodes._runtime import (
+    Health,
+    NodeStatus,
+    declare,
+    declare_conditions,
+    declare_positive,
+    spin_node,
+)
 from motorace.nodes.qos import publisher, subscription
 from motorace.topics import BATTERY_MEASURED, BATTERY_STATE, VEHICLE_ODOM
 
@@ -52,7 +59,7 @@ class BatteryEstimator(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('battery_estimator', **kwargs)
         vehicle = load_vehicle(declare(self, 'vehicle', 'tt2018', 'vehicle name or YAML path'))
-        self.air_c = declare(self, 'air_temp_c', 25.0, 'ambient air temperature [°C]')
+        self.air_c = declare_conditions(self).ambient_c
         self.soc0 = declare(
             self, 'initial_soc', -1.0, 'start SOC (< 0: the first voltage at its current)'
         )

@@ -51,6 +51,7 @@ from motorace.nodes._runtime import (
     NodeStatus,
     RaceInputs,
     declare,
+    declare_conditions,
     declare_positive,
     spin_node,
 )
@@ -95,6 +96,7 @@ class DeploymentPlanner(Node):
         power = declare(self, 'power_limit_w', -1.0, 'global power cap [W] (<0 default, 0 none)')
         self.soc0 = declare(self, 'initial_soc', 1.0, 'SOC at the start line of the first plan')
         self.temp0 = declare(self, 'initial_cell_temp_c', 25.0, 'cell temperature then [°C]')
+        self.conditions = declare_conditions(self)
         self.workers = int(declare(self, 'workers', 1, 'processes for the start-up plan'))
         self.soc_tol = declare_positive(self, 'soc_tolerance', 0.01, 'SOC drift that re-plans')
         self.temp_tol = declare_positive(
@@ -173,6 +175,7 @@ class DeploymentPlanner(Node):
                 track_key=self.track_key,
                 initial_soc=self.soc0,
                 initial_cell_temp_c=self.temp0,
+                conditions=self.conditions,
                 workers=self.workers,
                 **self.plan_args,
             ),

@@ -48,6 +48,7 @@ from motorace.nodes._runtime import (
     NodeStatus,
     RaceInputs,
     declare,
+    declare_conditions,
     declare_positive,
     spin_node,
 )
@@ -75,7 +76,9 @@ class LapPredictor(Node):
         stale = declare_positive(self, 'stale_after_s', 3.0, 'input silence that is STALE [s]')
         bike = power_capped(vehicle, power if power > 0.0 else None)
         self.sim = LapSimulator(bike)
-        self.plan_options = LapOptions(initial_soc=soc0, initial_cell_temp_c=temp0)
+        self.plan_options = LapOptions(
+            initial_soc=soc0, initial_cell_temp_c=temp0, conditions=declare_conditions(self)
+        )
         self.no_limit_nm = float(max(bike.motor.demand_torque_nm))
         self.capacity_kwh = self.sim.pack.capacity_wh / 1e3
         self.predictor = self._predictor(None)

@@ -23,7 +23,9 @@ Parameters: ``vehicle``, ``track``, ``laps``, ``rate``, ``seed``, ``effects``
 rates for fast rehearsals: the Python nodes take about 1000 messages per wall second),
 ``initial_soc``, ``initial_cell_temp_c``, ``obey``, ``plan_file``, ``start_delay_s``,
 ``wait_for_plan_s`` (hold at the start line until the planner's first
-``/strategy/torque_limits``), ``tick_hz``, ``summary_path``, ``truth_path``, ``exit_at_end``.
+``/strategy/torque_limits``), ``tick_hz``, ``summary_path``, ``truth_path``, ``exit_at_end``,
+and the race-day conditions (``conditions_file``, ``air_temp_c``, ``pressure_pa``,
+``altitude_m``, ``wind_mps``, ``wind_from_deg``; NaN = not given).
 
 Robustness: a torque limit or plan outside the vehicle's gates (NaN, negative, above twice
 the motor's peak torque, an empty or out-of-course segment; ``inf`` is no limit) is ignored
@@ -53,7 +55,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 from motorace.errors import ConfigError, DataError, MotoraceError
 from motorace.estimation.gates import InputGates
 from motorace.nodes._msgs import straights_in, time_msg
-from motorace.nodes._runtime import declare, guarded, spin_node
+from motorace.nodes._runtime import declare, declare_conditions, guarded, spin_node
 from motorace.nodes.qos import publisher, subscription
 from motorace.strategy.limits import read_limits
 from motorace.topics import CLOCK, DIAGNOSTICS, SYNTH, TORQUE_LIMIT, TORQUE_LIMITS
@@ -124,10 +126,11 @@ class VirtualBike(Node):
         self._gates = InputGates.from_vehicle(base)
         bike = apply_effects(base, parse_effects(e for e in effects if e), sensors=params)
         start = bike.pack().initial_state(soc=soc, t_cell_c=temp)
+        conditions = declare_conditions(self)
         self.ride = LiveRide(
             bike,
             load_track(track),
-            RideSpec(laps=laps, seed=seed, initial_state=start),
+            RideSpec(laps=laps, seed=seed, initial_state=start, conditions=conditions),
             noise=SensorNoise(battery_rate_hz=bms_hz, motor_rate_hz=bms_hz),
         )
         self._pubs = {topic.path: publisher(self, topic) for topic in SYNTH}

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from motorace.errors import ModelError
+from motorace.model.atmosphere import Conditions
 from motorace.model.battery import PackState
 from motorace.model.lapsim import LapOptions, LapResult, LapSimulator, lap_mode
 from motorace.model.track import Track
@@ -94,6 +95,8 @@ class LapRunner:
         Cell temperature limit of the plan (penalty threshold); default the vehicle's.
     initial_soc, initial_cell_temp_c
         Pack state at the start line.
+    conditions
+        The day's air and wind (default: none given, the vehicle file's air).
     workers
         Processes for :meth:`simulate_many` (1: in this process).
     mode
@@ -109,6 +112,7 @@ class LapRunner:
         max_cell_temp_c: float | None = None,
         initial_soc: float = 1.0,
         initial_cell_temp_c: float = 25.0,
+        conditions: Conditions | None = None,
         workers: int = 1,
         mode: str = 'fast',
     ) -> None:
@@ -124,6 +128,7 @@ class LapRunner:
         self.max_cell_temp_c = bike.battery.max_cell_temperature_c
         self.initial_soc = initial_soc
         self.initial_cell_temp_c = initial_cell_temp_c
+        self.conditions = conditions or Conditions()
         self.workers = workers
         self.mode = lap_mode(mode)
         self.sim = LapSimulator(bike)
@@ -166,6 +171,7 @@ class LapRunner:
                 enforce_limits=enforce_limits,
                 initial_soc=self.initial_soc,
                 initial_cell_temp_c=self.initial_cell_temp_c,
+                conditions=self.conditions,
             )
             return self.sim.simulate(self.track, opts)
         start_i = self.start_index(state.distance_m)
@@ -178,6 +184,7 @@ class LapRunner:
             enforce_limits=enforce_limits,
             start_speed_mps=min(max(state.speed_mps, 0.0), 99.0),
             initial_state=state.pack_state(),
+            conditions=self.conditions,
         )
         return self.sim.simulate(rest, opts)
 

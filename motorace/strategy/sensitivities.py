@@ -154,6 +154,7 @@ def sensitivities(plan: Plan, *, names: tuple[str, ...] | None = None) -> list[S
                 max_cell_temp_c=base.max_cell_temp_c,
                 initial_soc=base.initial_soc,
                 initial_cell_temp_c=base.initial_cell_temp_c,
+                conditions=base.conditions,
                 workers=base.workers,
                 mode=base.mode,
             )

@@ -27,12 +27,13 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from motorace.errors import ModelError
+from motorace.model.atmosphere import Conditions
 from motorace.model.lapsim import LapResult, Mode, lap_mode
 from motorace.model.track import Track
 from motorace.model.vehicle import Vehicle
@@ -205,6 +206,8 @@ class PlanSettings:
         (thesis 7.1.2), none for ``energy``; ``combined`` plans both and keeps the faster.
     initial_soc, initial_cell_temp_c
         The pack at the start of the lap.
+    conditions
+        The day's air and wind (default: none given, the vehicle file's air).
     workers
         Processes for the sampling and the parallel bisection.
     mode
@@ -221,6 +224,7 @@ class PlanSettings:
     power_limit_w: float | str | None = 'default'
     initial_soc: float = 1.0
     initial_cell_temp_c: float = 25.0
+    conditions: Conditions = field(default_factory=Conditions)
     workers: int = 1
     mode: Mode = 'fast'
     samples: int = 8
@@ -431,6 +435,7 @@ def make_plan(
         max_cell_temp_c=settings.max_cell_temp_c,
         initial_soc=settings.initial_soc,
         initial_cell_temp_c=settings.initial_cell_temp_c,
+        conditions=settings.conditions,
         workers=settings.workers,
         mode=settings.mode,
     )

@@ -64,6 +64,7 @@ def run_strategy(
                 mode=options.mode,
                 initial_soc=options.initial_soc,
                 initial_cell_temp_c=options.initial_cell_temp_c,
+                conditions=options.conditions,
             ),
         )
         return lap, {'feasible': None, 'laps': 1}
@@ -80,6 +81,7 @@ def run_strategy(
             power_limit_w=_power_limit_w(options, 'default'),
             initial_soc=options.initial_soc,
             initial_cell_temp_c=options.initial_cell_temp_c,
+            conditions=options.conditions,
             workers=1,
             mode=options.mode,
             samples=options.samples,

@@ -22,6 +22,7 @@ from typing import Any, Literal
 
 from motorace.config import build, param
 from motorace.errors import ConfigError
+from motorace.model.atmosphere import Conditions
 from motorace.model.cooling import with_duct_drag
 from motorace.model.vehicle import Vehicle
 from motorace.sweep import SWEEP_STRATEGIES
@@ -59,6 +60,7 @@ class RunOptions:
     initial_soc: float = param('SOC at the start line', default=1.0, gt=0.0, le=1.0)
     initial_cell_temp_c: float = param('cell temperature at the start', default=25.0, ge=-30.0)
     samples: int = param('planner settings sampled per straight', default=8, ge=3, le=64)
+    conditions: Conditions = dataclasses.field(default_factory=Conditions)
 
     def validate(self) -> tuple[str, str] | None:
         """Reject a cell start temperature at or over the limit (the lap would be penalised)."""
@@ -147,7 +149,8 @@ def apply_overrides(
         value = canonical_value(key, value)
         head, _, rest = key.partition('.')
         if head == RUN_PREFIX:
-            run[rest] = value
+            section, _, leaf = rest.rpartition('.')  # run.conditions.altitude_m: nested
+            (run.setdefault(section, {}) if section else run)[leaf] = value
             continue
         *sections, leaf = key.split('.')
         node = vehicle
@@ -172,7 +175,9 @@ def build_point(
         range (must be > 0.0)``.
     """
     vehicle = build(Vehicle, vehicle_data, source)
-    options = build(
-        RunOptions, {**dataclasses.asdict(base), **run_data}, source, prefix=RUN_PREFIX
-    )
+    merged = dataclasses.asdict(base)
+    for key, value in run_data.items():  # a nested section (conditions) is merged key by key
+        old = merged.get(key)
+        merged[key] = {**old, **value} if isinstance(old, dict) else value
+    options = build(RunOptions, merged, source, prefix=RUN_PREFIX)
     return with_duct_drag(vehicle), options

@@ -34,6 +34,7 @@ from motorace.atomic import write_text
 from motorace.config import as_dict, param
 from motorace.errors import DataError, ModelError
 from motorace.io.bags import BagWriter
+from motorace.model.atmosphere import Conditions
 from motorace.model.battery import PackState
 from motorace.model.effects import RealBike, motor_torque_cap_nm, winding_temperature_c
 from motorace.model.lapsim import (
@@ -97,8 +98,8 @@ class RideSpec:
         Lap simulator mode (``'fast'`` or ``'full'``).
     initial_state
         Pack state at the start (default: rested, full, at 25 °C).
-    air_temp_c
-        Ambient air.
+    conditions
+        The day's air and wind (the real bike's hidden wind adds to it).
     """
 
     laps: int = 1
@@ -106,7 +107,7 @@ class RideSpec:
     rider: Rider = Rider()
     mode: Mode = 'fast'
     initial_state: PackState | None = None
-    air_temp_c: float = 25.0
+    conditions: Conditions = field(default_factory=Conditions)
 
     def __post_init__(self) -> None:
         if not isinstance(self.laps, int) or self.laps < 1:
@@ -207,7 +208,7 @@ def ride(
     spec = spec or RideSpec()
     leg = leg or RideLeg()
     course = bike.course(track)
-    weather = bike.lap_options(course)
+    weather = spec.conditions.with_wind(**bike.lap_options(course))
     if leg.start_index:
         course = rotate_course(course, leg.start_index)
     sim = LapSimulator(bike.vehicle, pack=bike.pack())
@@ -239,8 +240,7 @@ def ride(
             speed_limit_mps=speed_limit,
             initial_state=spec.initial_state,
             start_speed_mps=leg.start_speed_mps,
-            air_temp_c=spec.air_temp_c,
-            **weather,
+            conditions=weather,
         )
         result = sim.simulate(course, opts)
         dt = np.append(np.diff(result.t_s), 0.0)

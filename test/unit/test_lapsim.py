@@ -8,6 +8,7 @@ from scipy import integrate, optimize
 
 from motorace.errors import DataError, ModelError
 from motorace.io.params import load_vehicle
+from motorace.model.atmosphere import Conditions
 from motorace.model.chassis import aero_forces, effective_mass, normal_loads
 from motorace.model.ggv import ay_limit, build_ggv
 from motorace.model.lapsim import (
@@ -105,7 +106,11 @@ def test_torque_cap_on_a_straight_gives_the_terminal_speed(tt, sim, gradient, he
     t_max_at_terminal = np.interp(v_term, drive.fast.v_mps, drive.fast.t_max_nm)
     assert cap < t_max_at_terminal  # the cap, not the motor, binds
     track = make_track(np.zeros(4001), 5.0, closed=False, gradient=gradient)
-    options = LapOptions(torque_limit_nm=cap, start_speed_mps=v_term * 0.5, wind_mps=headwind_mps)
+    options = LapOptions(
+        torque_limit_nm=cap,
+        start_speed_mps=v_term * 0.5,
+        conditions=Conditions(wind_mps=headwind_mps),
+    )
     # the synthetic course heads north: wind from 0° is a headwind
     res = sim.simulate(track, options)
     assert res.v_mps[-1] == pytest.approx(v_term, rel=2e-3)

@@ -9,6 +9,7 @@ with its CSV/JSON writers.
 from __future__ import annotations
 
 import csv
+import functools
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -77,17 +78,17 @@ def battery_along_lap(
     dt = np.asarray(dt_s, dtype=float)
     par = pack.params
     current = p / pack.nominal_voltage_v if current_a is None else np.asarray(current_a, float)
+    run = functools.partial(
+        pack.simulate,
+        state0,
+        dt_s=dt,
+        t_air_c=t_air_c,
+        speed_mps=speed_mps,
+        air_density_kgpm3=air_density_kgpm3,
+    )
     guess = None
     for _ in range(_CURRENT_ITER):
-        sim = pack.simulate(
-            state0,
-            current,
-            dt_s=dt,
-            t_air_c=t_air_c,
-            speed_mps=speed_mps,
-            t_cell_guess_c=guess,
-            air_density_kgpm3=air_density_kgpm3,
-        )
+        sim = run(current, t_cell_guess_c=guess)
         guess = sim.t_cell_c
         r0 = pack.parameters(sim.t_cell_c, sim.ocv_v)[0]
         r = par.cells_series * r0 / par.cells_parallel + par.r_dc_ohm
@@ -99,15 +100,7 @@ def battery_along_lap(
         current = new
         if change < _CURRENT_TOL_A:
             break
-    sim = pack.simulate(
-        state0,
-        current,
-        dt_s=dt,
-        t_air_c=t_air_c,
-        speed_mps=speed_mps,
-        t_cell_guess_c=guess,
-        air_density_kgpm3=air_density_kgpm3,
-    )
+    sim = run(current, t_cell_guess_c=guess)
     return sim, current, clipped
 
 

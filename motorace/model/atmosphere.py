@@ -129,7 +129,11 @@ class Conditions:
 
     @property
     def ambient_c(self) -> float:
-        """The air temperature the pack sees at the start (25 °C when not given)."""
+        """The air temperature at the start for a node without a course (the battery estimator).
+
+        ``air_temp_c``; else ISA at ``altitude_m`` (sea level if only the pressure is given)
+        when the atmosphere applies; else 25 °C, as before.
+        """
         if self.air_temp_c is not None:
             return self.air_temp_c
         if self.has_atmosphere:

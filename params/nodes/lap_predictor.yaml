@@ -9,3 +9,11 @@ lap_predictor:
     rate_hz: 1.0
     diagnostics_rate_hz: 1.0
     stale_after_s: 3.0
+    # race-day conditions (as `--conditions` / `--air-temp` ...; .nan = not given: the
+    # vehicle file's air density and 25 °C, as before)
+    conditions_file: ''
+    air_temp_c: .nan
+    pressure_pa: .nan
+    altitude_m: .nan
+    wind_mps: .nan
+    wind_from_deg: .nan

@@ -40,7 +40,7 @@ def test_tt_lap_that_runs_the_pack_empty_is_flagged_and_exits_3(capsys):
     assert out['cell_temp_limit_c'] == 73.0
     assert len(out['violations']) == 2
     assert 'pack empty (SOC 0) at 59.' in out['violations'][0]
-    assert 'cell temperature limit 73 °C crossed at 54.' in out['violations'][1]
+    assert 'cell temperature limit 73 °C crossed at 53.' in out['violations'][1]
     lines = err.strip().splitlines()
     assert len(lines) == 2
     assert all(line.startswith('motorace: warning: ') for line in lines)

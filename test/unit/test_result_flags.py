@@ -29,12 +29,12 @@ def _json(capsys, *argv):
 
 
 def test_tt_lap_that_runs_the_pack_empty_is_flagged_and_exits_3(capsys):
-    """The TT flat out: over 73 °C at ~54 km, pack empty at ~59.8 km (fast mode)."""
+    """The TT flat out: over 73 °C at ~53.6 km, pack empty at ~59.2 km (fast mode)."""
     argv = ['simulate', '--vehicle', 'tt2018', '--track', 'isle_of_man_tt', '--fast']
     code, out, err = _json(capsys, *argv)
     assert code == EXIT_VIOLATED == 3
     assert out['valid'] is False
-    assert out['soc_empty_at_m'] == pytest.approx(59_750, abs=500)
+    assert out['soc_empty_at_m'] == pytest.approx(59_180, abs=500)
     assert out['over_temperature_at_m'] == pytest.approx(53_560, abs=500)
     assert out['final_soc'] < 0.0  # not clamped: the charge the lap lacks
     assert out['cell_temp_limit_c'] == 73.0

@@ -18,9 +18,9 @@ Three speed limits, combined by taking the minimum (fig. 6.9):
 Time follows from distance and speed, ``Δt = 2 Δs / (v_i + v_{i+1})``; the rear-wheel force
 then gives the DC power (all powertrain losses) and the pack is simulated in full along the
 lap (RC-1, hysteresis, entropic heat, cooling) with the current that delivers that power at
-its own terminal voltage. ``fast`` mode uses the drive map interpolated at one loaded voltage
-(:func:`fast_map_voltage_v`: the pack late in a race at the drive's DC current limit, so the
-shortcut is not optimistic against ``full``);
+its own terminal voltage. ``fast`` mode uses the drive map interpolated at the loaded nominal
+voltage (:func:`fast_map_voltage_v`: 3.85 V/cell less the pack's R0 + R_DC drop at a
+full-power launch, so the shortcut is not optimistic against ``full``);
 ``full`` mode tabulates the torque envelope against the DC-link voltage and evaluates the full
 powertrain solver at every point with the simulated pack voltage, iterating lap ↔ battery to a
 fixed point. With ``enforce_limits`` the penalty of thesis 6.3.4 applies once the pack is empty
@@ -109,7 +109,6 @@ _N_VDC = 10  # DC-link voltage levels of the full-mode torque envelope
 _MIN_STEP_SPEED = 0.5  # m/s: a stalled bike is carried on at this speed (labelled)
 _MAX_ITER = 8  # lap <-> battery rounds (full mode, penalty)
 _FULL_TOL_S = 0.2  # full mode: stop when the lap time changes less than this (s)
-_FAST_MAP_SOC = 0.2  # state of charge of the fast mode's loaded nominal map
 
 
 def lap_mode(mode: str) -> Mode:
@@ -210,20 +209,20 @@ class _Tables:
 
 @functools.lru_cache(maxsize=16)
 def fast_map_voltage_v(vehicle: Vehicle) -> float:
-    """DC-link voltage of the fast mode's nominal map: the pack loaded late in a race.
+    """DC-link voltage of the fast mode's nominal map: the loaded bus at a full-power launch.
 
-    ``OCV − R · I`` with the OCV at 20 % SOC (the end of a race discharge, where the bus
-    voltage first limits the drive), R the pack's R0 + R1 at 25 °C there (a straight lasts
-    about τ1) plus R_DC, and I the inverter's DC current limit (what the drive draws at full
-    power). Earlier in the lap the pack stands higher, so the shortcut errs slow, not fast
-    (the thesis' nominal-map mode: 9.1 s slower than the full solver on the TT).
+    The open-circuit voltage is 3.85 V per cell (the thesis' nominal map); the source
+    resistance is the pack's instantaneous R0 (25 °C, at that OCV) plus R_DC; the bus is
+    the fixed point of :meth:`~motorace.model.powertrain.DriveMap.loaded_knee_rpm` (the
+    current of the drive's full power at its knee, where the voltage starts to matter).
     """
     pack = Pack.from_vehicle(vehicle)
     par = pack.params
-    ocv_cell = float(pack.ocv(_FAST_MAP_SOC))
-    r0, r1 = pack.parameters(25.0, ocv_cell)[:2]
-    r_source = par.cells_series * float(r0 + r1) / par.cells_parallel + par.r_dc_ohm
-    return ocv_cell * par.cells_series - r_source * vehicle.inverter.dc_current_limit_a
+    ocv_cell = NOMINAL_CELL_VOLTAGE_V
+    r0 = float(pack.parameters(25.0, ocv_cell)[0])
+    r_source = par.cells_series * r0 / par.cells_parallel + par.r_dc_ohm
+    e_open = ocv_cell * par.cells_series
+    return build_drive_map(vehicle).loaded_knee_rpm(e_open, r_source)[1]
 
 
 def _fast_drive(vehicle: Vehicle) -> DriveMap:

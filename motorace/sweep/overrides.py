@@ -60,9 +60,7 @@ class RunOptions:
     initial_soc: float = param('SOC at the start line', default=1.0, gt=0.0, le=1.0)
     initial_cell_temp_c: float = param('cell temperature at the start', default=25.0, ge=-30.0)
     samples: int = param('planner settings sampled per straight', default=8, ge=3, le=64)
-    conditions: Conditions = param(
-        "the day's air and wind (none given: as before)", default=Conditions()
-    )
+    conditions: Conditions = dataclasses.field(default_factory=Conditions)
 
     def validate(self) -> tuple[str, str] | None:
         """Reject a cell start temperature at or over the limit (the lap would be penalised)."""

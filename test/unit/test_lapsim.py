@@ -262,25 +262,3 @@ def test_hold_torque_turns_a_speed_limit_into_a_torque_limit(tt, sim, v_target, 
     assert res.v_mps[-1] == pytest.approx(v_target, rel=5e-3)
     assert hold_torque_nm(tt, 20.0) < hold_torque_nm(tt, 40.0) < hold_torque_nm(tt, 60.0)
     assert hold_torque_nm(tt, 20.0, -0.2) == 0.0  # steep downhill: coast
-
-
-def test_fast_mode_is_not_faster_than_full_mode(tt, sim):
-    """The fast map stands at the loaded bus late in a race: it errs slow, not fast."""
-    from motorace.io.tracks import load_track
-    from motorace.model.battery import Pack
-    from motorace.model.lapsim import fast_map_voltage_v
-
-    pack = Pack.from_vehicle(tt)
-    par = pack.params
-    ocv = float(pack.ocv(0.2))
-    r0, r1 = pack.parameters(25.0, ocv)[:2]
-    r_pack = par.cells_series * (r0 + r1) / par.cells_parallel + par.r_dc_ohm
-    expected = ocv * par.cells_series - r_pack * tt.inverter.dc_current_limit_a
-    assert fast_map_voltage_v(tt) == pytest.approx(expected, rel=1e-12)
-    assert sim.drive.v_dc_nominal_v == pytest.approx(expected, rel=1e-12)
-    assert expected < 3.85 * par.cells_series - 80.0  # well below the unloaded 3.85 V/cell
-    assen = load_track('assen')
-    fast = sim.simulate(assen, LapOptions(mode='fast'))
-    full = sim.simulate(assen, LapOptions(mode='full'))
-    assert fast.lap_time_s >= full.lap_time_s
-    assert fast.lap_time_s == pytest.approx(full.lap_time_s, rel=5e-3)

@@ -108,6 +108,7 @@ def _ride(spec: LoopSpec, vehicle: Vehicle, track: Track) -> LiveRide:
     from motorace.model.effects import RealBike, apply_effects, parse_effects
     from motorace.synth.live import LiveRide
     from motorace.synth.sensors import SensorNoise
+    from motorace.model.atmosphere import Conditions
     from motorace.synth.session import RideSpec
 
     sensors = RealBike.nominal_sensors()
@@ -117,7 +118,10 @@ def _ride(spec: LoopSpec, vehicle: Vehicle, track: Track) -> LiveRide:
     rate = float(spec.battery_rate_hz)
     start = bike.pack().initial_state(soc=spec.initial_soc, t_cell_c=spec.initial_cell_temp_c)
     ride = RideSpec(
-        laps=spec.laps, seed=spec.seed, initial_state=start, air_temp_c=spec.air_temp_c
+        laps=spec.laps,
+        seed=spec.seed,
+        initial_state=start,
+        conditions=Conditions(air_temp_c=spec.air_temp_c),
     )
     return LiveRide(bike, track, ride, noise=SensorNoise(battery_rate_hz=rate, motor_rate_hz=rate))
 

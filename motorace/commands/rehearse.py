@@ -52,7 +52,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from motorace.commands._args import CELL_TEMP_C, integer, number
+from motorace.commands._args import CELL_TEMP_C, add_conditions, conditions_of, integer, number
 from motorace.nodes import PIPELINE
 from motorace.processes import spawn, stop_processes
 from motorace.topics import LAP_PROGRESS
@@ -139,6 +139,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         'run directory rehearsal_<date>-<time>/)',
     )
     parser.add_argument('--force', action='store_true', help='overwrite an existing --out')
+    add_conditions(parser)
     parser.add_argument(
         '--timeout',
         type=number(gt=0.0),
@@ -148,11 +149,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _check(args: argparse.Namespace) -> None:
     from motorace.closedloop.lag import DEFAULT_MAX_LAG_S
+    from motorace.errors import UsageError
+    from motorace.model.atmosphere import Conditions
     from motorace.model.effects import parse_effects
 
     parse_effects(args.effect)
     if args.max_lag is None:
         args.max_lag = DEFAULT_MAX_LAG_S
+    if args.engine == 'inprocess' and conditions_of(args) != Conditions():
+        raise UsageError(
+            '--engine inprocess: the race-day conditions are not in the in-process loop yet '
+            '(use --engine dds)'
+        )
 
 
 def _spec(args: argparse.Namespace, energy: float | None = None) -> Any:
@@ -295,6 +303,7 @@ def _ros_args(args: argparse.Namespace, energy: float, work: Path) -> tuple[list
         '-p', f'track:={args.track}',
         '-p', f'initial_soc:={float(args.soc)}',
         '-p', f'initial_cell_temp_c:={float(args.cell_temp)}',
+        *_condition_params(args),
     ]  # fmt: skip
     node_args = [
         *common,
@@ -322,6 +331,19 @@ def _ros_args(args: argparse.Namespace, energy: float, work: Path) -> tuple[list
         '-p', f'max_step_s:={float(lockstep)}',
     ]  # fmt: skip
     return node_args, bike_args
+
+
+def _condition_params(args: argparse.Namespace) -> list[str]:
+    """``-p NAME:=VALUE`` of the given race-day conditions (every node reads the same)."""
+    import dataclasses
+
+    conditions = conditions_of(args)
+    out = []
+    for f in dataclasses.fields(conditions):
+        value = getattr(conditions, f.name)
+        if value is not None:
+            out += ['-p', f'{f.name}:={float(value)}']
+    return out
 
 
 def _report(

@@ -39,6 +39,7 @@ from motorace.estimation.imu import ImuToCog
 from motorace.estimation.kalman import StateBox
 from motorace.estimation.roll import PITCH, ROLL, RollEstimator, RollState
 from motorace.estimation.trackpos import CoursePath, TrackPosition, TrackPosState
+from motorace.model.atmosphere import Conditions
 from motorace.model.battery import Pack, PackState
 from motorace.model.sensors import SensorParams
 from motorace.model.track import Track
@@ -544,6 +545,9 @@ class PredictorCore:
         The course.
     initial_soc, initial_cell_temp_c
         Start of the planned lap.
+    conditions
+        The day's air (:class:`~motorace.model.atmosphere.Conditions`; ``None``: the
+        vehicle file's).
     """
 
     def __init__(
@@ -553,13 +557,16 @@ class PredictorCore:
         *,
         initial_soc: float = 1.0,
         initial_cell_temp_c: float = 25.0,
+        conditions: Conditions | None = None,
     ) -> None:
         from motorace.model.lapsim import LapOptions, LapSimulator
 
         self.track = track
         self.sim = LapSimulator(vehicle)
         self.plan_options = LapOptions(
-            initial_soc=initial_soc, initial_cell_temp_c=initial_cell_temp_c
+            initial_soc=initial_soc,
+            initial_cell_temp_c=initial_cell_temp_c,
+            conditions=Conditions() if conditions is None else conditions,
         )
         self.no_limit_nm = float(max(vehicle.motor.demand_torque_nm))
         self.capacity_kwh = self.sim.pack.capacity_wh / 1e3

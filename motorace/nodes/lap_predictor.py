@@ -44,6 +44,7 @@ from motorace.nodes._runtime import (
     NodeStatus,
     RaceInputs,
     declare,
+    declare_conditions,
     declare_positive,
     spin_node,
 )
@@ -74,6 +75,7 @@ class LapPredictor(Node):
             track,
             initial_soc=soc0,
             initial_cell_temp_c=temp0,
+            conditions=declare_conditions(self),
         )
         self.last: dict[str, float] = {}
         self.compute_s = math.nan

@@ -105,10 +105,10 @@ def start_plan(spec: LoopSpec) -> Plan:
 
 
 def _ride(spec: LoopSpec, vehicle: Vehicle, track: Track) -> LiveRide:
+    from motorace.model.atmosphere import Conditions
     from motorace.model.effects import RealBike, apply_effects, parse_effects
     from motorace.synth.live import LiveRide
     from motorace.synth.sensors import SensorNoise
-    from motorace.model.atmosphere import Conditions
     from motorace.synth.session import RideSpec
 
     sensors = RealBike.nominal_sensors()

@@ -443,39 +443,6 @@ def _result(args, vehicle, track, bike, codes, messages) -> dict[str, Any]:
     }
 
 
-def _report(args: argparse.Namespace, lag: dict, violations: list[str]) -> None:
-    """The replay report of the recording; an invalid run gets a banner on top."""
-    import html
-
-    from motorace import atomic
-    from motorace.replay import STAGES, replay
-
-    context = {
-        'vehicle': args.vehicle,
-        'track': args.track,
-        'rehearsal': True,
-        'engine': args.engine,
-        'pipeline_lag': lag,
-        'valid': not violations,
-        'violations': violations,
-    }
-    with atomic.replacing(args.report, directory=True, marker='index.html') as building:
-        replay(
-            args.bag,
-            report=building,
-            stages=[make() for make in STAGES.values()],
-            progress=False,
-            context=context,
-        )
-        if violations:
-            index = building / 'index.html'
-            banner = ''.join(f'<br>{html.escape(v)}' for v in violations)
-            page = index.read_text(encoding='utf-8').replace(
-                '<body>', f'<body><p class="damage"><b>INVALID RUN</b>{banner}</p>', 1
-            )
-            index.write_text(page, encoding='utf-8')
-
-
 def render(result: dict[str, Any]) -> str:
     """Per-lap table and the limit check."""
     who = 'planner in the loop' if result['planner'] else 'unlimited rider'

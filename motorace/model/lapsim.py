@@ -18,9 +18,7 @@ Three speed limits, combined by taking the minimum (fig. 6.9):
 Time follows from distance and speed, ``Δt = 2 Δs / (v_i + v_{i+1})``; the rear-wheel force
 then gives the DC power (all powertrain losses) and the pack is simulated in full along the
 lap (RC-1, hysteresis, entropic heat, cooling) with the current that delivers that power at
-its own terminal voltage. ``fast`` mode uses the drive map interpolated at the loaded nominal
-voltage (:func:`fast_map_voltage_v`: 3.85 V/cell less the pack's R0 + R_DC drop at a
-full-power launch, so the shortcut is not optimistic against ``full``);
+its own terminal voltage. ``fast`` mode uses the drive map interpolated at the nominal voltage;
 ``full`` mode tabulates the torque envelope against the DC-link voltage and evaluates the full
 powertrain solver at every point with the simulated pack voltage, iterating lap ↔ battery to a
 fixed point. With ``enforce_limits`` the penalty of thesis 6.3.4 applies once the pack is empty
@@ -53,7 +51,7 @@ from motorace.model.battery import Pack, PackState, SimResult
 from motorace.model.chassis import effective_mass, normal_loads
 from motorace.model.ggv import GGV, build_ggv
 from motorace.model.laptrace import LapResult, LapTrace, Mode, battery_along_lap
-from motorace.model.powertrain import NOMINAL_CELL_VOLTAGE_V, DriveMap, build_drive_map
+from motorace.model.powertrain import DriveMap, build_drive_map
 from motorace.model.track import Track
 from motorace.model.tyre import tyres_of
 from motorace.model.vehicle import Vehicle
@@ -64,7 +62,6 @@ __all__ = [
     'LapResult',
     'LapSimulator',
     'battery_along_lap',
-    'fast_map_voltage_v',
     'hold_torque_nm',
     'lap_mode',
     'lateral_speed_limit',
@@ -207,33 +204,10 @@ class _Tables:
     gravity: float
 
 
-@functools.lru_cache(maxsize=16)
-def fast_map_voltage_v(vehicle: Vehicle) -> float:
-    """DC-link voltage of the fast mode's nominal map: the loaded bus at a full-power launch.
-
-    The open-circuit voltage is 3.85 V per cell (the thesis' nominal map); the source
-    resistance is the pack's instantaneous R0 (25 °C, at that OCV) plus R_DC; the bus is
-    the fixed point of :meth:`~motorace.model.powertrain.DriveMap.loaded_knee_rpm` (the
-    current of the drive's full power at its knee, where the voltage starts to matter).
-    """
-    pack = Pack.from_vehicle(vehicle)
-    par = pack.params
-    ocv_cell = NOMINAL_CELL_VOLTAGE_V
-    r0 = float(pack.parameters(25.0, ocv_cell)[0])
-    r_source = par.cells_series * r0 / par.cells_parallel + par.r_dc_ohm
-    e_open = ocv_cell * par.cells_series
-    return build_drive_map(vehicle).loaded_knee_rpm(e_open, r_source)[1]
-
-
-def _fast_drive(vehicle: Vehicle) -> DriveMap:
-    """The simulator's drive map: the solver, with the fast map at the loaded voltage."""
-    return build_drive_map(vehicle, fast_map_voltage_v(vehicle))
-
-
 @functools.lru_cache(maxsize=8)
 def _tables(vehicle: Vehicle) -> _Tables:
     ggv = build_ggv(vehicle)
-    drive = _fast_drive(vehicle)
+    drive = build_drive_map(vehicle)
     fast = drive.fast
     v_motor = float(fast.v_mps[-1])
     v_top = min(float(ggv.speeds_mps[-1]), v_motor)
@@ -253,7 +227,7 @@ def _tables(vehicle: Vehicle) -> _Tables:
     f2 = drive.wheel_force_from_torque(v, 200.0)
     gain = (f2 - f1) / 100.0
     t_max_fast = np.interp(v, fast.v_mps, fast.t_max_nm, right=0.0)
-    v_nom = NOMINAL_CELL_VOLTAGE_V * vehicle.battery.cells_series  # full mode's voltage grid
+    v_nom = drive.v_dc_nominal_v
     vdc = np.linspace(0.6 * v_nom, min(1.15 * v_nom, vehicle.inverter.max_dc_voltage_v), _N_VDC)
     t_full = drive.max_torque_nm(v[:, None], vdc[None, :])
     a = vehicle.aero
@@ -528,7 +502,7 @@ class LapSimulator:
     def __init__(self, vehicle: Vehicle, pack: Pack | None = None) -> None:
         self.vehicle = vehicle
         self.ggv: GGV = build_ggv(vehicle)
-        self.drive: DriveMap = _fast_drive(vehicle)
+        self.drive: DriveMap = build_drive_map(vehicle)
         self.pack = pack or Pack.from_vehicle(vehicle)
         self.tables = _tables(vehicle)
 

@@ -214,7 +214,7 @@ def build(cls: type[T], data: Any, source: str, prefix: str = '') -> T:
     for f in fields:
         key = _join(prefix, f.name)
         if f.name not in data:
-            if f.default is not _MISSING:
+            if f.default is not _MISSING or f.default_factory is not _MISSING:
                 continue
             raise ConfigError(source, key, 'missing required key')
         values[f.name] = _convert(hints[f.name], data[f.name], f.metadata, source, key)

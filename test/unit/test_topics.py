@@ -24,6 +24,8 @@ ALLOWED = {
     ('dashboard/server.py', '/api/history'),
     ('dashboard/server.py', '/api/info'),
     ('dashboard/server.py', '/ws'),
+    # a file system path: Fast DDS's shared memory
+    ('nodes/dds.py', '/dev/shm'),
 }
 QOS_CLASSES = {'SENSOR', 'STATE', 'PLAN', 'CLOCK', 'DIAGNOSTICS'}
 

@@ -10,6 +10,7 @@ process pool (``concurrent.futures``, fork start: workers inherit the built tabl
 from __future__ import annotations
 
 import concurrent.futures
+import copy
 import dataclasses
 import multiprocessing
 from collections.abc import Sequence
@@ -31,12 +32,19 @@ _WORKER: LapRunner | None = None
 
 @dataclass(frozen=True, kw_only=True)
 class MidLapState:
-    """Where the bike is: distance from the start line, speed, SOC and cell temperature."""
+    """Where the bike is: distance from the start line, speed, SOC and cell temperature.
+
+    ``rc_current_a`` (the cells' RC-branch current) and ``hysteresis`` (h, −1…1) are the
+    battery EKF's; 0 (a rested pack) when unknown. A re-plan from a rested pack after a hard
+    straight misses the R1 heat still to come (τ1 ≈ 15 s).
+    """
 
     distance_m: float
     speed_mps: float
     soc: float
     cell_temp_c: float
+    rc_current_a: float = 0.0
+    hysteresis: float = 0.0
 
     def __post_init__(self) -> None:
         checks = (
@@ -44,14 +52,21 @@ class MidLapState:
             ('speed_mps', self.speed_mps, 0.0, 100.0),
             ('soc', self.soc, 0.0, 1.0),
             ('cell_temp_c', self.cell_temp_c, -40.0, 150.0),
+            ('rc_current_a', self.rc_current_a, -1e4, 1e4),
+            ('hysteresis', self.hysteresis, -1.0, 1.0),
         )
         for name, value, lo, hi in checks:
             if not lo <= value <= hi:
                 raise ModelError(f'mid-lap state {name} = {value!r} out of [{lo}, {hi}]')
 
     def pack_state(self) -> PackState:
-        """A rested pack at this SOC and temperature (RC currents and hysteresis zero)."""
-        return PackState(soc=self.soc, t_cell_c=self.cell_temp_c)
+        """The pack at this SOC, temperature, RC current and hysteresis (RC-2's second 0)."""
+        return PackState(
+            soc=self.soc,
+            t_cell_c=self.cell_temp_c,
+            i_rc=(self.rc_current_a, 0.0),
+            h=self.hysteresis,
+        )
 
 
 def sub_track(track: Track, start_i: int) -> Track:
@@ -127,6 +142,20 @@ class LapRunner:
         self.workers = workers
         self.mode = lap_mode(mode)
         self.sim = LapSimulator(bike)
+
+    def with_battery(self, vehicle: Vehicle) -> LapRunner:
+        """A copy of the runner with the pack of ``vehicle`` (its battery; e.g. as measured).
+
+        Only the pack changes (resistance maps, heat capacity): the GGV, drive map and speed
+        tables are the ones built already, and the plan's power cap and cell limit stay.
+        """
+        battery = dataclasses.replace(vehicle.battery, max_cell_temperature_c=self.max_cell_temp_c)
+        new = copy.copy(self)
+        new.vehicle = dataclasses.replace(self.vehicle, battery=battery)
+        new.sim = copy.copy(self.sim)
+        new.sim.vehicle = new.vehicle
+        new.sim.pack = dataclasses.replace(self.sim.pack, params=battery)
+        return new
 
     @property
     def top_speed_mps(self) -> float:

@@ -12,10 +12,11 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -24,9 +25,10 @@ from motorace.errors import ModelError
 
 if TYPE_CHECKING:  # the lap simulator loads only when a re-plan runs
     from motorace.model.vehicle import Vehicle
-    from motorace.strategy.laps import MidLapState
+    from motorace.strategy.laps import LapRunner, MidLapState
+    from motorace.strategy.learned import Learned, Margins, Outlook, Race, Span
     from motorace.strategy.limits import Limits
-    from motorace.strategy.strategies import Plan
+    from motorace.strategy.strategies import Constraints, Plan
 
 __all__ = [
     'REPUBLISH_NM',
@@ -101,7 +103,16 @@ def plan_mismatch(limits: Limits, vehicle: Vehicle, track: str, strategy: str) -
 
 @dataclass(kw_only=True)
 class ReplanPolicy:
-    """Re-planning on drift or a new lap (module docstring); mutable live state.
+    """Re-planning on drift, a new lap or the outlook (module docstring); mutable live state.
+
+    With ``margins`` (the default) the re-plans use what the ride has taught
+    (:mod:`motorace.strategy.learned`): the pack as measured (:meth:`learn`: the battery
+    EKF's ρ; the heat factor κ fitted to the measured temperature rise), the SOC-use factor
+    ε, the limits minus ``k σ``, best effort when nothing meets them and, with ``race``, a
+    lap SOC floor re-shared over the laps left. They also re-plan when the outlook (peak
+    cell temperature, end SOC of the active plan, corrected by what was measured) crosses
+    the limit or leaves a binding one unused, or ρ moves. ``margins=None``: the nominal
+    re-plan (vehicle file, the plan's own constraints, drift and new-lap triggers only).
 
     Parameters
     ----------
@@ -111,34 +122,57 @@ class ReplanPolicy:
         Drift from the active plan's prediction that re-plans.
     min_interval_s
         Shortest time between re-plans (the caller's clock).
+    margins
+        Margins and outlook tolerances (None: no learning).
+    race
+        Race laps and reserve (None: the plan's energy target per lap).
     """
 
     base: Plan
     soc_tolerance: float = 0.01
     temperature_tolerance_c: float = 2.0
     min_interval_s: float = 2.0
+    margins: Margins | None = field(default_factory=lambda: _learned().Margins())
+    race: Race | None = None
     plan: Plan | None = None
     lap: float | None = None
     last_s: float = -math.inf
     replans: int = 0
     drift: tuple[float, float] = (math.nan, math.nan)
+    reason: str = ''
+    learned: Learned | None = None
+    laps_started: int = 0
+    spans: tuple[Span, ...] = ()
+    start: MidLapState | None = None
+    factors: tuple[float, float] = (1.0, 1.0)
+    _runners: dict[tuple[float, float], LapRunner] = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
         if self.plan is None:
             self.plan = self.base
 
+    def learn(self, learned: Learned) -> None:
+        """The estimators' latest view of the pack (the battery EKF's ρ and 1σs)."""
+        self.learned = learned
+
     def due(self, now_s: float, lap: float, state: MidLapState) -> bool:
-        """Update the lap and drift; True if a re-plan is due now (the plan may reset)."""
+        """Update the lap, drift and outlook; True if a re-plan is due now (the plan may reset).
+
+        :attr:`reason` says why ('' when none is).
+        """
         new_lap = self.lap is not None and lap != self.lap
         self.lap = lap
+        if new_lap:
+            self._close(state, at_end=True)
+            self.laps_started += 1
+            self.plan = self.base
         self.drift = plan_drift(self._active(), state.distance_m, state.soc, state.cell_temp_c)
         drifted = (
             abs(self.drift[0]) > self.soc_tolerance
             or abs(self.drift[1]) > self.temperature_tolerance_c
         )
-        if new_lap:
-            self.plan = self.base
-        return (new_lap or drifted) and now_s - self.last_s >= self.min_interval_s
+        self.reason = 'new lap' if new_lap else 'drift' if drifted else self._outlook(state)
+        return bool(self.reason) and now_s - self.last_s >= self.min_interval_s
 
     def replan(self, now_s: float, state: MidLapState) -> Plan:
         """Re-plan the rest of the lap from ``state`` (warm-started); the new active plan."""
@@ -146,14 +180,122 @@ class ReplanPolicy:
 
         self.last_s = now_s
         self.replans += 1
-        self.plan = replan(self._active(), state)
+        active = self._active()
+        if self.margins is None:
+            self.plan = replan(active, state)
+            return self.plan
+        self._close(state)
+        rho, (heat, heat_std), (use, _) = self._factors(state)
+        rise = self._outlook_of(active, state, heat, use).rise_ahead_c
+        cons = self._targets(state, rise, heat_std, use)
+        self.plan = replan(active, state, constraints=cons, runner=self._runner(rho, heat))
+        self.start, self.factors = state, (rho, heat)
         return self.plan
 
     def step(self, now_s: float, lap: float, state: MidLapState) -> Plan | None:
         """:meth:`due` then :meth:`replan`: the new plan, or None if none was due."""
         return self.replan(now_s, state) if self.due(now_s, lap, state) else None
 
+    # ---- what the ride has taught -------------------------------------------------------
     def _active(self) -> Plan:
         if self.plan is None:  # set after construction: there is no plan to follow
             raise ModelError('re-planning policy: no active plan (plan was set to None)')
         return self.plan
+
+    def _close(self, state: MidLapState, *, at_end: bool = False) -> None:
+        """The stretch ridden under the active plan (one begun at a measured state) ends."""
+        if self.start is None or self.margins is None:
+            return
+        L = _learned()
+        at = self.base.runner.track.length_m if at_end else None
+        rho, heat = self.factors
+        piece = L.span(self._active(), self.start, state, at_m=at, rho=rho, heat=heat)
+        self.spans = (*self.spans, piece)
+        self.start = None
+
+    def _factors(
+        self, state: MidLapState
+    ) -> tuple[float, tuple[float, float], tuple[float, float]]:
+        """ρ now, and κ and ε with their 1σ over the stretches ridden (the open one too)."""
+        L = _learned()
+        learned = self.learned or L.Learned()
+        spans = self.spans
+        if self.start is not None:
+            rho, heat = self.factors
+            spans = (*spans, L.span(self._active(), self.start, state, rho=rho, heat=heat))
+        rho = learned.resistance_factor
+        noise_c = max(math.sqrt(2.0) * learned.cell_temp_std_c, 0.3)
+        return rho, L.heat_factor(spans, rho, noise_c=noise_c), L.energy_factor(spans)
+
+    def _outlook_of(self, plan: Plan, state: MidLapState, heat: float, use: float) -> Outlook:
+        rho_p, heat_p = self.factors if self.start is not None else (1.0, 1.0)
+        rho = (self.learned or _learned().Learned()).resistance_factor
+        return _learned().outlook(plan, state, rho * heat / (rho_p * heat_p), use)
+
+    def _targets(
+        self, state: MidLapState, rise: float, heat_std: float, use: float
+    ) -> Constraints:
+        """Constraints of the rest of the lap (``use`` = 1: the true targets, for the outlook)."""
+        L = _learned()
+        assert self.margins is not None
+        learned = self.learned or L.Learned()
+        sigma = (L.temperature_sigma(learned, heat_std, rise), learned.soc_std)
+        limit = self.base.constraints.max_cell_temp_c
+        cons = L.rest_constraints(limit, self._floor(state), state, sigma, self.margins, use)
+        target = self._active().constraints.energy_kwh
+        if self.race is None and target is not None:  # the plan's energy target per lap
+            used = _learned().predicted(self._active(), state.distance_m)[0]
+            cons = dataclasses.replace(cons, energy_kwh=max(target - used, 1e-6))
+        return cons
+
+    def _floor(self, state: MidLapState) -> float:
+        """SOC floor at the end of this lap: the plan's, or the race budget's share."""
+        if self.race is None:
+            return self.base.constraints.min_soc
+        r = self.base.result
+        _, soc_b, _ = _learned().predicted(self.base, state.distance_m)
+        lap_use = max(float(r.soc[0]) - r.final_soc, 1e-9)
+        share = min(max((soc_b - r.final_soc) / lap_use, 0.0), 1.0)
+        laps_after = self.race.laps - self.laps_started - 1
+        return _learned().lap_soc_floor(self.race, laps_after, state.soc, share)
+
+    def _runner(self, rho: float, heat: float) -> LapRunner:
+        key = (round(rho, 3), round(heat, 3))
+        if key not in self._runners:
+            vehicle = _learned().measured_vehicle(self.base.runner.vehicle, *key)
+            self._runners = {key: self.base.runner.with_battery(vehicle)}  # keep one
+        return self._runners[key]
+
+    def _outlook(self, state: MidLapState) -> str:
+        """Why the outlook re-plans ('' if it does not): ρ moved, a limit crossed or unused."""
+        m, plan = self.margins, self._active()
+        if m is None or self.start is None:
+            return ''
+        learned = self.learned or _learned().Learned()
+        rho = learned.resistance_factor
+        moved = max(m.resistance_change, 3.0 * learned.resistance_factor_std)
+        if abs(rho - self.factors[0]) > moved:
+            return 'resistance'
+        _, (heat, heat_std), (use, _) = self._factors(state)
+        out = self._outlook_of(plan, state, heat, use)
+        want = self._targets(state, out.rise_ahead_c, heat_std, 1.0)
+        planned = plan.constraints
+        if want.max_cell_temp_c is not None and planned.max_cell_temp_c is not None:
+            over = out.peak_c - want.max_cell_temp_c
+            binding = plan.result.max_cell_temp_c > planned.max_cell_temp_c - 0.5
+            if over > m.temperature_tolerance_c or (
+                binding and -over > m.under_use * m.temperature_tolerance_c
+            ):
+                return 'temperature outlook'
+        short = want.min_soc - out.end_soc
+        binding = plan.result.final_soc < planned.min_soc + 0.005
+        if short > m.soc_tolerance or (binding and -short > m.under_use * m.soc_tolerance):
+            return 'energy outlook'
+        return ''
+
+
+def _learned() -> Any:
+    """:mod:`motorace.strategy.learned`, loaded with the simulator (when a plan exists)."""
+    from motorace.strategy import learned
+
+    return learned

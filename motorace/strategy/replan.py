@@ -7,7 +7,12 @@ or temperature). The rest of the lap is then simulated from the measured state â
 cell temperature â€” and the budget corrected by secant steps, at most ``max_laps`` partial laps.
 If the steps end short of the constraint (all infeasible, or only the lower bound feasible), a
 bracketed search (at most five more partial laps) finds the largest deployment that meets it,
-rather than returning the lower bound, which on the TT parks the bike.
+rather than returning the lower bound, which on the TT parks the bike. When nothing meets the
+constraints, the least-violating deployment tried is kept (best effort; the lower bound is
+among the trials).
+
+The live re-plan passes the bike as measured (``runner``) and the rest-of-lap constraints with
+their margins (``constraints``): :mod:`motorace.strategy.learned`.
 """
 
 from __future__ import annotations
@@ -19,7 +24,8 @@ import numpy as np
 from motorace.errors import ModelError
 from motorace.model.lapsim import LapResult
 from motorace.strategy.deploy import to_limits
-from motorace.strategy.laps import MidLapState
+from motorace.strategy.laps import LapRunner, MidLapState
+from motorace.strategy.learned import predicted
 from motorace.strategy.limits import Limits
 from motorace.strategy.strategies import Constraints, Plan
 
@@ -28,18 +34,6 @@ __all__ = ['replan']
 _TEMP_SCALE_C = 100.0
 _GLOBAL_STEP_MPS = 2.0
 _BRACKET_LAPS = 5  # partial laps of the bracketed search when the secant steps miss
-
-
-def _predicted(plan: Plan, distance_m: float) -> tuple[float, float, float]:
-    """Energy used from the plan's start, SOC and cell temperature predicted at a distance."""
-    r = plan.result
-    s = r.s_m + plan.start_m
-    e = np.concatenate([[0.0], np.cumsum(r.battery_power_w[:-1] * np.diff(r.t_s))]) / 3.6e6
-    return (
-        float(np.interp(distance_m, s, e)),
-        float(np.interp(distance_m, s, r.soc)),
-        float(np.interp(distance_m, s, r.t_cell_c)),
-    )
 
 
 def _bracket(run, seen: dict, lo: float, tol: float, budget: int) -> None:
@@ -82,6 +76,8 @@ def replan(
     *,
     energy_left_kwh: float | None = None,
     max_laps: int = 3,
+    constraints: Constraints | None = None,
+    runner: LapRunner | None = None,
 ) -> Plan:
     """Plan the rest of the lap from ``state``, warm-started from ``plan``.
 
@@ -96,6 +92,13 @@ def replan(
         predicted to be used so far (no energy target: only the pack must not run empty).
     max_laps
         Partial laps simulated at most (the first is the warm start).
+    constraints
+        The rest of the lap's constraints (default: the plan's, with ``energy_left_kwh``);
+        e.g. :func:`~motorace.strategy.learned.rest_constraints`.
+    runner
+        The laps of the bike as measured (default the plan's: the vehicle file); e.g.
+        :meth:`~motorace.strategy.laps.LapRunner.with_vehicle` of
+        :func:`~motorace.strategy.learned.measured_vehicle`.
 
     Returns
     -------
@@ -103,35 +106,41 @@ def replan(
         Limits for the whole lap (straights behind unchanged), its ``result`` covering
         ``start_m`` to the finish line.
     """
-    runner = plan.runner
+    runner = runner or plan.runner
     if not 0.0 <= state.distance_m < runner.track.length_m:
         raise ModelError(f'distance {state.distance_m!r} m outside the lap')
     if max_laps < 1:
         raise ModelError(f'max_laps must be >= 1, got {max_laps}')
     fam = plan.family
     ahead = np.array([g.end_m > state.distance_m for g in plan.straights])
-    used_pred, soc_pred, temp_pred = _predicted(plan, state.distance_m)
+    used_pred, soc_pred, temp_pred = predicted(plan, state.distance_m)
     target = plan.constraints.energy_kwh
     if energy_left_kwh is None and target is not None:
         energy_left_kwh = target - used_pred
     rest_pred = plan.result.energy_kwh - used_pred
-    cons = Constraints(
+    cons = constraints or Constraints(
         energy_kwh=None if energy_left_kwh is None else max(energy_left_kwh, 1e-6),
         max_cell_temp_c=plan.constraints.max_cell_temp_c,
         min_soc=plan.constraints.min_soc,
     )
+    if cons.energy_kwh is not None:
+        energy_left_kwh = cons.energy_kwh
     if fam.kind == 'global':
         x0, scale = plan.x, _GLOBAL_STEP_MPS / plan.settings.tol
     elif fam.kind == 'clip':
+        # SOC the floor leaves over the plan's end (drift included), the energy left over
+        end_soc = plan.result.final_soc + state.soc - soc_pred
         spare = (
             energy_left_kwh - rest_pred
             if energy_left_kwh is not None
-            else (state.soc - soc_pred) * runner.capacity_kwh
+            else min(state.soc - soc_pred, end_soc - cons.min_soc) * runner.capacity_kwh
         )
         x0 = fam.spent(plan.deployment, ahead) + spare
         scale = cons.energy_kwh if cons.energy_kwh is not None else runner.capacity_kwh
     else:
         x0 = fam.spent(plan.deployment, ahead) + temp_pred - state.cell_temp_c
+        if cons.max_cell_temp_c is not None:  # a lower limit than the plan reached
+            x0 += min(cons.max_cell_temp_c - plan.result.max_cell_temp_c, 0.0)
         scale = _TEMP_SCALE_C
     base = dataclasses.replace(fam, base=plan.deployment)
 
@@ -173,10 +182,14 @@ def replan(
     _bracket(run, seen, fam.lo, tol, _BRACKET_LAPS)
     feasible = [x for x, (m, _) in seen.items() if m <= 0.0]
     ok = bool(feasible)
-    x = max(feasible) if ok else run(fam.lo)
+    if ok:
+        x = max(feasible)
+    else:  # best effort: the least-violating trial (the lower bound is among them)
+        run(fam.lo)
+        x = min(seen, key=lambda t: (seen[t][0], t))
     lap = seen[x][1]
     limits = cons.stamp(limits_of(x), lap)
-    notes = () if ok else ('no deployment of the rest meets the constraints: lower bound',)
+    notes = () if ok else (f'nothing meets the constraints: best effort x={x:.4g}',)
     return dataclasses.replace(
         plan,
         limits=limits,

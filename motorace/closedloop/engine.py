@@ -136,6 +136,7 @@ def _pipeline(
 ) -> Pipeline:
     from motorace.estimation.live import BatteryCore, PredictorCore, TelemetryCore
     from motorace.model.effects import RealBike
+    from motorace.strategy.learned import Race
 
     sensors = RealBike.nominal_sensors()  # the telemetry node's defaults, at the IMU's rate
     imu = dataclasses.replace(sensors.imu, rate_hz=float(spec.imu_rate_hz))
@@ -147,6 +148,7 @@ def _pipeline(
             soc_tolerance=spec.soc_tolerance,
             temperature_tolerance_c=spec.temperature_tolerance_c,
             min_interval_s=spec.min_replan_interval_s,
+            race=Race(laps=spec.laps, reserve_soc=spec.reserve * spec.initial_soc),
         )
     return Pipeline(
         TelemetryCore(dataclasses.replace(sensors, imu=imu), vehicle, track),

@@ -201,7 +201,7 @@ class Pipeline:
         self.soc, self.cell_temp_c = est['soc'], est['cell_temp_c']
         self.predictor.battery(self.progress.get('lap'), self.soc, self.cell_temp_c)
         if self.planner is not None:
-            out = self.planner.on_battery(log_ns / _NS, self.soc, self.cell_temp_c)
+            out = self.planner.on_battery(log_ns / _NS, self.soc, self.cell_temp_c, est)
             self._planned(out, log_ns)
 
     # ------------------------------------------------------------------ output

@@ -14,12 +14,14 @@ the last plan, as the node does.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from motorace.errors import MotoraceError
 from motorace.model.powertrain import peak_torque_nm
 from motorace.strategy.laps import MidLapState
+from motorace.strategy.learned import Race, learned_from, pack_state_of
 from motorace.strategy.live import REPUBLISH_NM, ReplanPolicy
 
 if TYPE_CHECKING:
@@ -59,6 +61,7 @@ class LoopPlanner:
         soc_tolerance: float = 0.01,
         temperature_tolerance_c: float = 2.0,
         min_interval_s: float = 2.0,
+        race: Race | None = None,
     ) -> None:
         self.vehicle = vehicle
         self.policy = ReplanPolicy(
@@ -66,7 +69,9 @@ class LoopPlanner:
             soc_tolerance=soc_tolerance,
             temperature_tolerance_c=temperature_tolerance_c,
             min_interval_s=min_interval_s,
+            race=race,
         )
+        self.pack = (0.0, 0.0)  # the EKF's RC current and hysteresis
         self.limits: Limits = base.limits
         self.no_limit_nm = peak_torque_nm(vehicle)
         self.current: float | None = None
@@ -87,9 +92,15 @@ class LoopPlanner:
         self.progress = fields
         return self._on_state(t_s)
 
-    def on_battery(self, t_s: float, soc: float, cell_temp_c: float) -> PlannerOutput:
-        """A ``/battery/state`` message."""
+    def on_battery(
+        self, t_s: float, soc: float, cell_temp_c: float, estimate: Mapping[str, float] = {}
+    ) -> PlannerOutput:
+        """A ``/battery/state`` message (and the estimate of ``/battery/estimate``)."""
         self.soc, self.cell_temp_c = soc, cell_temp_c
+        learned = learned_from(estimate)
+        if learned is not None:
+            self.policy.learn(learned)
+            self.pack = pack_state_of(estimate)
         return self._on_state(t_s)
 
     def _state(self) -> MidLapState | None:
@@ -100,6 +111,8 @@ class LoopPlanner:
             speed_mps=max(self.progress['speed_mps'], 0.0),
             soc=self.soc,
             cell_temp_c=self.cell_temp_c,
+            rc_current_a=self.pack[0],
+            hysteresis=self.pack[1],
         )
 
     def _on_state(self, t_s: float) -> PlannerOutput:

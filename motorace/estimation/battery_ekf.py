@@ -44,7 +44,12 @@ from motorace.model.cooling import duct_conductance_wpk
 from motorace.model.thermal import KELVIN_OFFSET, cooling_conductance_wpk
 
 __all__ = [
+    'HYS',
+    'IRC',
+    'RHO',
+    'SOC',
     'STATE_BOX',
+    'TEMP',
     'BatteryEKF',
     'BatteryEstimate',
     'BatteryOptions',

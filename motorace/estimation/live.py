@@ -33,7 +33,16 @@ from typing import Any
 
 import numpy as np
 
-from motorace.estimation.battery_ekf import SOC, STATE_BOX, TEMP, BatteryEKF, BatteryEstimate
+from motorace.estimation.battery_ekf import (
+    HYS,
+    IRC,
+    RHO,
+    SOC,
+    STATE_BOX,
+    TEMP,
+    BatteryEKF,
+    BatteryEstimate,
+)
 from motorace.estimation.gates import InputGates
 from motorace.estimation.imu import ImuToCog
 from motorace.estimation.kalman import StateBox
@@ -451,8 +460,10 @@ class BatteryCore:
 
         Returns SOC (clipped to [0, 1], the ``BatteryState.percentage`` range: the filter's
         own state may stray past a full pack by its noise) and cell temperature with their
-        1σ, energy remaining ± 1σ [Wh]; None when the filter had to re-initialise (from the
-        next measurement's voltage). Gated (NaN temperature: not measured):
+        1σ, energy remaining ± 1σ [Wh], the resistance factor ρ ± 1σ, the cells' RC current
+        and hysteresis (what the planner re-plans with); None when the filter had to
+        re-initialise (from the next measurement's voltage). Gated (NaN temperature: not
+        measured):
         :class:`RejectedError`.
         """
         g = self.gates
@@ -512,6 +523,10 @@ class BatteryCore:
             'cell_temp_std_c': float(math.sqrt(P[TEMP, TEMP])),
             'energy_remaining_wh': energy,
             'energy_remaining_std_wh': energy_std,
+            'resistance_factor': float(x[RHO]),
+            'resistance_factor_std': float(math.sqrt(P[RHO, RHO])),
+            'rc_current_a': float(x[IRC]),
+            'hysteresis': float(x[HYS]),
         }
 
     def _reset(self, why: str) -> None:

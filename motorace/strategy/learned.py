@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,8 +53,10 @@ __all__ = [
     'energy_factor',
     'heat_factor',
     'lap_soc_floor',
+    'learned_from',
     'measured_vehicle',
     'outlook',
+    'pack_state_of',
     'predicted',
     'rest_constraints',
     'span',
@@ -79,6 +82,30 @@ class Learned:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ModelError(f'{name} = {value!r} must be finite and >= 0')
+
+
+def learned_from(fields: Mapping[str, float]) -> Learned | None:
+    """:class:`Learned` from a battery estimate (``/battery/estimate``, ``BatteryCore``).
+
+    Keys ``resistance_factor``, ``resistance_factor_std``, ``soc_std``, ``cell_temp_std_c``;
+    None when one is missing, not finite or out of range (the last view is kept).
+    """
+    keys = ('resistance_factor', 'resistance_factor_std', 'soc_std', 'cell_temp_std_c')
+    try:
+        return Learned(**{k: float(fields[k]) for k in keys})
+    except (KeyError, TypeError, ValueError, ModelError):
+        return None
+
+
+def pack_state_of(fields: Mapping[str, float]) -> tuple[float, float]:
+    """``(rc_current_a, hysteresis)`` of a battery estimate for a :class:`MidLapState`.
+
+    Missing or not finite: 0 (a rested pack); hysteresis clipped to [−1, 1].
+    """
+    rc = float(fields.get('rc_current_a', 0.0))
+    h = float(fields.get('hysteresis', 0.0))
+    rc = float(np.clip(rc, -1e4, 1e4)) if math.isfinite(rc) else 0.0
+    return rc, float(np.clip(h, -1.0, 1.0)) if math.isfinite(h) else 0.0
 
 
 @dataclass(frozen=True, kw_only=True)

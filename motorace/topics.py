@@ -35,6 +35,7 @@ from typing import Literal
 from motorace.errors import UsageError
 
 __all__ = [
+    'BATTERY_ESTIMATE',
     'BATTERY_MEASURED',
     'BATTERY_STATE',
     'CLOCK',
@@ -132,6 +133,12 @@ LAP_PROGRESS = Topic(
     'lap/progress', _F64_ARRAY, 'STATE', 'labelled: lap, distance m, speed m/s, stamp s'
 )
 BATTERY_STATE = Topic('battery/state', _BATTERY, 'STATE', 'estimated SOC (0–1), V, A, °C')
+BATTERY_ESTIMATE = Topic(
+    'battery/estimate',
+    _F64_ARRAY,
+    'STATE',
+    'labelled: SOC, cell °C, resistance factor, their 1σ, RC current A, hysteresis, stamp s',
+)
 LAP_PREDICTION = Topic(
     'lap/prediction', _F64_ARRAY, 'STATE', 'labelled: lap time s, energy kWh, deltas to plan'
 )
@@ -174,6 +181,7 @@ LIVE = (
     VEHICLE_ODOM,
     LAP_PROGRESS,
     BATTERY_STATE,
+    BATTERY_ESTIMATE,
     LAP_PREDICTION,
     TORQUE_LIMITS,
     TORQUE_LIMIT,

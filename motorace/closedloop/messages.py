@@ -17,10 +17,11 @@ from typing import Any
 
 import numpy as np
 
-from motorace.estimation.live import PREDICTION_FIELDS, PROGRESS_FIELDS
+from motorace.estimation.live import ESTIMATE_FIELDS, PREDICTION_FIELDS, PROGRESS_FIELDS
 from motorace.frames import quaternion_rpy
 from motorace.io import bags
 from motorace.topics import (
+    BATTERY_ESTIMATE,
     BATTERY_STATE,
     IMU_COG,
     LAP_PREDICTION,
@@ -158,6 +159,14 @@ def prediction(fields: Mapping[str, float], log_time_ns: int) -> bags.RawMessage
     """``/lap/prediction`` (:data:`~motorace.estimation.live.PREDICTION_FIELDS`)."""
     data = _labelled_encoder(PREDICTION_FIELDS).encode([fields[k] for k in PREDICTION_FIELDS])
     return bags.serialized(LAP_PREDICTION.path, data, log_time_ns)
+
+
+def estimate(t_ns: int, est: Mapping[str, float], log_time_ns: int) -> bags.RawMessage:
+    """``/battery/estimate`` (:data:`~motorace.estimation.live.ESTIMATE_FIELDS`, ``stamp_s``)."""
+    fields = (*ESTIMATE_FIELDS, 'stamp_s')
+    values = [est[k] for k in ESTIMATE_FIELDS] + [t_ns / _NS]
+    data = _labelled_encoder(fields).encode(values)
+    return bags.serialized(BATTERY_ESTIMATE.path, data, log_time_ns)
 
 
 def state(

@@ -32,7 +32,13 @@ import numpy as np
 from motorace.closedloop import messages
 from motorace.closedloop.planner import LoopPlanner
 from motorace.errors import MotoraceError
-from motorace.estimation.live import BatteryCore, CogChunks, PredictorCore, TelemetryCore
+from motorace.estimation.live import (
+    ESTIMATE_PERIOD_S,
+    BatteryCore,
+    CogChunks,
+    PredictorCore,
+    TelemetryCore,
+)
 from motorace.io import bags
 from motorace.model.track import Track, azimuthal_equidistant
 from motorace.strategy.limits import Limits
@@ -84,6 +90,7 @@ class Pipeline:
     ) -> None:
         self.telemetry, self.battery, self.predictor = telemetry, battery, predictor
         self.planner = planner
+        self._estimate_ns = -(2**62)
         self.track = track
         self.period_s = prediction_period_s
         self.joint = motor_joint
@@ -198,6 +205,9 @@ class Pipeline:
         if self.record:
             cap = self.battery.capacity_ah
             self.out.append(messages.state(t_ns, (voltage, current), est, cap, log_ns))
+            if t_ns - self._estimate_ns >= ESTIMATE_PERIOD_S * _NS:  # as the node sends it
+                self._estimate_ns = t_ns
+                self.out.append(messages.estimate(t_ns, est, log_ns))
         self.soc, self.cell_temp_c = est['soc'], est['cell_temp_c']
         self.predictor.battery(self.progress.get('lap'), self.soc, self.cell_temp_c)
         if self.planner is not None:

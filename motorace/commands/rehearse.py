@@ -296,6 +296,8 @@ def _ros_args(args: argparse.Namespace, energy: float, work: Path) -> tuple[list
         '-p', 'use_sim_time:=true',
         '-p', f'strategy:={args.strategy}',
         '-p', f'energy_kwh:={energy}',
+        '-p', f'race_laps:={args.laps}',
+        '-p', f'reserve_soc:={float(args.soc) * float(args.reserve)}',
         '-p', f'plan_file:={plan_file}',
         '-p', f'imu_rate_hz:={imu_hz}',
     ]  # fmt: skip

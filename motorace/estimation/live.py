@@ -55,6 +55,8 @@ from motorace.model.vehicle import Vehicle
 
 __all__ = [
     'BACKWARDS_S',
+    'ESTIMATE_FIELDS',
+    'ESTIMATE_PERIOD_S',
     'NUMERIC_FAILURES',
     'PREDICTION_FIELDS',
     'PROGRESS_FIELDS',
@@ -67,6 +69,19 @@ __all__ = [
     'finite_values',
 ]
 
+ESTIMATE_FIELDS = (
+    'soc',
+    'soc_std',
+    'cell_temp_c',
+    'cell_temp_std_c',
+    'resistance_factor',
+    'resistance_factor_std',
+    'rc_current_a',
+    'hysteresis',
+)
+"""The ``/battery/estimate`` fields (of :meth:`BatteryCore.measured`; then ``stamp_s``)."""
+#: Sim time between two ``/battery/estimate`` messages [s] (the planner's learning).
+ESTIMATE_PERIOD_S = 0.2
 PROGRESS_FIELDS = (
     'lap',
     'distance_m',

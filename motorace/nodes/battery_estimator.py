@@ -13,7 +13,11 @@ read through the R0 drop; ``initial_soc`` < 0) or at ``initial_soc``, ± ``initi
 Publishes ``/battery/state`` ``sensor_msgs/BatteryState`` (STATE QoS) per measurement,
 stamped with it: ``percentage`` = SOC estimate on 0–1, ``voltage`` and ``current`` as
 measured (BatteryState sign), ``temperature`` = estimated cell temperature [°C],
-``charge``/``capacity`` [Ah]. ``/diagnostics`` carries the SOC and temperature covariance,
+``charge``/``capacity`` [Ah]; and ``/battery/estimate`` ``std_msgs/Float64MultiArray``
+(STATE QoS, labelled: ``soc``, ``soc_std``, ``cell_temp_c``, ``cell_temp_std_c``,
+``resistance_factor`` ρ and ``resistance_factor_std``, the cells' ``rc_current_a`` and
+``hysteresis``, ``stamp_s``), what the planner re-plans the bike as measured with, at most
+``estimate_rate_hz`` (sim time). ``/diagnostics`` carries the SOC and temperature covariance,
 energy remaining ± 1σ [Wh] and the available discharge/regen power [W] over
 ``power_horizon_s`` under the voltage and temperature limits.
 
@@ -34,12 +38,12 @@ from sensor_msgs.msg import BatteryState
 
 from motorace.errors import ConfigError
 from motorace.estimation.battery_ekf import SOC, TEMP
-from motorace.estimation.live import BatteryCore
+from motorace.estimation.live import ESTIMATE_FIELDS, ESTIMATE_PERIOD_S, BatteryCore
 from motorace.io.params import load_vehicle
-from motorace.nodes._msgs import battery_in, battery_state_msg, stamp_ns
+from motorace.nodes._msgs import battery_in, battery_state_msg, labelled_msg, stamp_ns
 from motorace.nodes._runtime import Health, NodeStatus, declare, declare_positive, spin_node
 from motorace.nodes.qos import publisher, subscription
-from motorace.topics import BATTERY_MEASURED, BATTERY_STATE, VEHICLE_ODOM
+from motorace.topics import BATTERY_ESTIMATE, BATTERY_MEASURED, BATTERY_STATE, VEHICLE_ODOM
 
 __all__ = ['BatteryEstimator', 'create_node', 'main']
 
@@ -63,6 +67,13 @@ class BatteryEstimator(Node):
         self.dropout_s = declare_positive(
             self, 'dropout_after_s', 0.5, 'longer gaps are a current dropout [s]'
         )
+        self.estimate_period_ns = round(
+            1e9
+            / declare_positive(
+                self, 'estimate_rate_hz', 1.0 / ESTIMATE_PERIOD_S, 'rate of the estimate topic [Hz]'
+            )
+        )
+        self.last_estimate_ns = -(2**62)
         rate = declare_positive(self, 'diagnostics_rate_hz', 1.0, 'heartbeat on /diagnostics')
         stale = declare_positive(self, 'stale_after_s', 2.0, 'input silence that is STALE [s]')
         if self.soc0 > 1.0:
@@ -75,6 +86,7 @@ class BatteryEstimator(Node):
             dropout_after_s=self.dropout_s,
         )
         self.pub = publisher(self, BATTERY_STATE)
+        self.pub_estimate = publisher(self, BATTERY_ESTIMATE)
         self.health = Health(self, (_IN,), self._status, rate_hz=rate, stale_after_s=stale)
         self.health.watch('battery', self.core.faults)
         subscription(self, BATTERY_MEASURED, self.health.guard(_IN, self.on_measured))
@@ -109,6 +121,11 @@ class BatteryEstimator(Node):
                 capacity_ah=self.core.capacity_ah,
             ),
         )
+        if r.t_ns - self.last_estimate_ns >= self.estimate_period_ns:
+            self.last_estimate_ns = r.t_ns
+            fields = {k: out[k] for k in ESTIMATE_FIELDS}
+            msg = labelled_msg({**fields, 'stamp_s': r.t_ns * 1e-9})
+            self.health.publish(self.pub_estimate, BATTERY_ESTIMATE.path, msg)
 
     def _status(self) -> NodeStatus:
         est, ekf = self.core.est, self.core.ekf

@@ -9,12 +9,16 @@ another vehicle, course or strategy, or one that does not read as a limits file,
 with a warning (:func:`motorace.strategy.live.plan_mismatch`). ``motorace run`` sets
 ``plan_file`` in its state directory.
 
-Subscribes (STATE QoS): ``/lap/progress`` (distance from the lap line, speed, lap count) and
-``/battery/state`` (SOC in ``percentage``, cell temperature). When the measured SOC or cell
-temperature drifts from the plan's prediction at the current distance by more than
-``soc_tolerance`` / ``temperature_tolerance_c``, or a new lap starts, the rest of the lap is
-re-planned from the live state (:func:`motorace.strategy.replan.replan`, warm-started) in the
-worker thread, at most once per ``min_replan_interval_s``.
+Subscribes (STATE QoS): ``/lap/progress`` (distance from the lap line, speed, lap count),
+``/battery/state`` (SOC in ``percentage``, cell temperature) and ``/battery/estimate`` (the
+battery EKF's resistance factor, 1σs, RC current and hysteresis; optional). The re-plan
+decisions are :class:`motorace.strategy.live.ReplanPolicy`'s (the same core as the in-process
+closed loop and the replay): on a drift from the plan's prediction beyond ``soc_tolerance`` /
+``temperature_tolerance_c``, a new lap, or an outlook (peak cell temperature, end SOC, ρ)
+crossing the limits, the rest of the lap is re-planned from the live state with the bike as
+measured and the limits minus ``k_sigma`` σ (:mod:`motorace.strategy.learned`), in the worker
+thread, at most once per ``min_replan_interval_s``. With ``race_laps`` > 0 the lap's SOC floor
+shares what is left above ``reserve_soc`` over the laps still to ride.
 
 Publishes (PLAN QoS: reliable, transient-local, depth 1, so a late subscriber gets the
 current plan at once):
@@ -40,12 +44,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from rclpy.node import Node
-from std_msgs.msg import Float64
+from std_msgs.msg import Float64, Float64MultiArray
 
 from motorace.errors import ConfigError, MotoraceError
-from motorace.estimation.gates import InputGates
+from motorace.estimation.gates import InputGates, RejectedError
 from motorace.io.params import load_vehicle
-from motorace.nodes._msgs import straights_msg
+from motorace.nodes._msgs import labelled_in, straights_msg
 from motorace.nodes._runtime import (
     Health,
     NodeStatus,
@@ -54,14 +58,15 @@ from motorace.nodes._runtime import (
     declare_positive,
     spin_node,
 )
-from motorace.nodes.qos import publisher
+from motorace.nodes.qos import publisher, subscription
 from motorace.strategy import STRATEGIES
 from motorace.strategy.limits import Limits, read_limits, write_limits
-from motorace.strategy.live import REPUBLISH_NM, plan_drift, plan_mismatch
-from motorace.topics import TORQUE_LIMIT, TORQUE_LIMITS
+from motorace.strategy.live import REPUBLISH_NM, plan_mismatch
+from motorace.topics import BATTERY_ESTIMATE, TORQUE_LIMIT, TORQUE_LIMITS
 
 if TYPE_CHECKING:
     from motorace.strategy.laps import MidLapState
+    from motorace.strategy.live import ReplanPolicy
     from motorace.strategy.strategies import Plan
 
 __all__ = ['DeploymentPlanner', 'create_node', 'main']
@@ -69,6 +74,7 @@ __all__ = ['DeploymentPlanner', 'create_node', 'main']
 #: Pause before re-planning the lap when a persisted plan was republished at start-up [s]:
 #: the DDS discovery of late subscribers (and the plan they get) comes first on a busy CPU.
 RECOMPUTE_DELAY_S = 1.0
+_ESTIMATE = BATTERY_ESTIMATE.path
 
 
 class DeploymentPlanner(Node):
@@ -103,6 +109,9 @@ class DeploymentPlanner(Node):
         self.min_interval_s = declare(
             self, 'min_replan_interval_s', 2.0, 'shortest time between re-plans [s]'
         )
+        self.race_laps = int(declare(self, 'race_laps', 0, 'race laps (0: energy_kwh per lap)'))
+        self.reserve_soc = declare(self, 'reserve_soc', 0.0, 'SOC to keep at the finish')
+        self.k_sigma = declare(self, 'k_sigma', 1.0, 'plan to the limits minus k σ')
         rate = declare_positive(self, 'diagnostics_rate_hz', 1.0, 'heartbeat on /diagnostics')
         stale = declare_positive(self, 'stale_after_s', 3.0, 'input silence that is STALE [s]')
         if self.strategy not in STRATEGIES:
@@ -115,27 +124,24 @@ class DeploymentPlanner(Node):
         from motorace.model.powertrain import peak_torque_nm
 
         self.no_limit_nm = peak_torque_nm(self.vehicle)
-        self.base: Plan | None = None  # the start-up plan of a whole lap
-        self.plan: Plan | None = None  # the active plan (base or re-planned)
-        self.lap: float | None = None
+        self.policy: ReplanPolicy | None = None  # start-up plan, active plan, what is learned
+        self.plan: Plan | None = None  # the active plan (start-up or re-planned)
+        self.estimate: dict[str, float] = {}
         self.busy = False
-        self.last_start = -math.inf
-        self.replans = 0
         self.latency_s = math.nan
-        self.drift = (math.nan, math.nan)
         self.error = ''
         required = (RaceInputs.PROGRESS, RaceInputs.BATTERY)
         self.health = Health(self, required, self._status, rate_hz=rate, stale_after_s=stale)
         self.inputs = RaceInputs(self, self.health, InputGates.from_vehicle(self.vehicle))
         self.inputs.on_progress = self.on_state
         self.inputs.on_battery = self.on_state
+        subscription(self, BATTERY_ESTIMATE, self.health.guard(_ESTIMATE, self.on_estimate))
         # after a republished plan, late subscribers first: the lap is re-planned a bit later
         self._work(self._plan_lap, None, RECOMPUTE_DELAY_S if self.limits else 0.0)
 
     # ---- planning (worker thread) -------------------------------------------------------
     def _work(self, job: Any, t_input: float | None, *args: Any) -> None:
         self.busy = True
-        self.last_start = time.monotonic()
         threading.Thread(target=self._run, args=(job, t_input, *args), daemon=True).start()
 
     def _run(self, job: Any, t_input: float | None, *args: Any) -> None:
@@ -160,8 +166,8 @@ class DeploymentPlanner(Node):
         # the planner's heavy imports come after the persisted plan is out (restart < 1 s)
         time.sleep(delay_s)
         from motorace.io.tracks import load_track
-        from motorace.strategy.laps import MidLapState
-        from motorace.strategy.replan import replan
+        from motorace.strategy.learned import Margins, Race
+        from motorace.strategy.live import ReplanPolicy
         from motorace.strategy.strategies import make_plan
 
         track = load_track(self.track_key)
@@ -175,15 +181,38 @@ class DeploymentPlanner(Node):
             workers=self.workers,
             **self.plan_args,
         )
-        self.base = plan
-        state = self.inputs.state()
-        return replan(plan, MidLapState(**state)) if state else plan
+        race = None
+        if self.race_laps > 0:
+            race = Race(laps=self.race_laps, reserve_soc=self.reserve_soc)
+        self.policy = ReplanPolicy(
+            base=plan,
+            soc_tolerance=self.soc_tol,
+            temperature_tolerance_c=self.temp_tol,
+            min_interval_s=self.min_interval_s,
+            margins=Margins(k_sigma=self.k_sigma),
+            race=race,
+        )
+        state = self._state()
+        if state is None:
+            return plan
+        now = time.monotonic()
+        self.policy.due(now, self.inputs.progress['lap'], state)
+        return self.policy.replan(now, state)
 
-    def _replan(self, state: MidLapState) -> Plan:
-        from motorace.strategy.replan import replan
+    def _replan(self, now: float, state: MidLapState) -> Plan:
+        assert self.policy is not None
+        return self.policy.replan(now, state)
 
-        self.replans += 1
-        return replan(self.plan, state)
+    def _state(self) -> MidLapState | None:
+        """The live state, with the EKF's RC current and hysteresis when it sent them."""
+        from motorace.strategy.laps import MidLapState
+        from motorace.strategy.learned import pack_state_of
+
+        state = self.inputs.state() if self.inputs is not None else None
+        if state is None:
+            return None
+        rc, h = pack_state_of(self.estimate)
+        return MidLapState(**state, rc_current_a=rc, hysteresis=h)
 
     def _publish(self, limits: Limits, *, persist: bool = True) -> None:
         with self.lock:
@@ -224,24 +253,30 @@ class DeploymentPlanner(Node):
             )
 
     # ---- live inputs --------------------------------------------------------------------
-    def on_state(self) -> None:
-        """New progress or battery state: current limit, drift check, maybe a re-plan."""
-        self._publish_current()
-        state = self.inputs.state()
-        if state is None or self.plan is None or self.busy:
-            return
-        lap = self.inputs.progress['lap']
-        new_lap = self.lap is not None and lap != self.lap
-        self.lap = lap
-        self.drift = plan_drift(self.plan, state['distance_m'], state['soc'], state['cell_temp_c'])
-        drifted = abs(self.drift[0]) > self.soc_tol or abs(self.drift[1]) > self.temp_tol
-        if new_lap:
-            with self.lock:
-                self.plan = self.base
-        if (new_lap or drifted) and time.monotonic() - self.last_start >= self.min_interval_s:
-            from motorace.strategy.laps import MidLapState
+    def on_estimate(self, msg: Float64MultiArray) -> None:
+        """``/battery/estimate``: what the re-plans learn (ignored when out of range)."""
+        from motorace.strategy.learned import learned_from
 
-            self._work(self._replan, time.monotonic(), MidLapState(**state))
+        fields = labelled_in(msg)
+        learned = learned_from(fields)
+        if learned is None:
+            raise RejectedError('malformed', f'{_ESTIMATE} lacks a valid resistance factor')
+        if self.health.accept(_ESTIMATE, round(fields.get('stamp_s', 0.0) * 1e9)):
+            self.estimate = fields
+            if self.policy is not None:
+                self.policy.learn(learned)
+
+    def on_state(self) -> None:
+        """New progress or battery state: current limit, re-plan check, maybe a re-plan."""
+        self._publish_current()
+        state = self._state()
+        policy = self.policy
+        if state is None or policy is None or self.plan is None or self.busy:
+            return
+        now = time.monotonic()
+        if policy.due(now, self.inputs.progress['lap'], state):
+            self.busy = True  # the policy's next re-plan is this one
+            self._work(self._replan, now, now, state)
 
     def _publish_current(self) -> None:
         if self.inputs is None:
@@ -261,14 +296,24 @@ class DeploymentPlanner(Node):
             self.current = limit
         self.health.publish(self.pub_limit, TORQUE_LIMIT.path, Float64(data=float(limit)))
 
+    @property
+    def replans(self) -> int:
+        """Re-plans made so far (the policy's)."""
+        return self.policy.replans if self.policy is not None else 0
+
     def _status(self) -> NodeStatus:
         plan = self.plan
+        policy = self.policy
+        drift = policy.drift if policy is not None else (math.nan, math.nan)
         values: dict[str, object] = {
             'strategy': self.strategy,
             'replans': self.replans,
             'replan_latency_s': self.latency_s,
-            'soc_drift': self.drift[0],
-            'temperature_drift_c': self.drift[1],
+            'replan_reason': policy.reason if policy is not None else '',
+            'soc_drift': drift[0],
+            'temperature_drift_c': drift[1],
+            'resistance_factor': policy.factors[0] if policy is not None else 1.0,
+            'heat_factor': policy.factors[1] if policy is not None else 1.0,
             'segments': len(self.limits.segments) if self.limits else 0,
         }
         if self.current is not None:

@@ -58,6 +58,7 @@ __all__ = [
     'outlook',
     'pack_state_of',
     'predicted',
+    'rebased',
     'rest_constraints',
     'span',
     'temperature_sigma',
@@ -197,6 +198,33 @@ def measured_vehicle(vehicle: Vehicle, resistance_factor: float, heat: float = 1
     return dataclasses.replace(vehicle, battery=battery)
 
 
+def rebased(base: Plan, vehicle: Vehicle) -> Plan:
+    """``base`` planned again, whole lap, for ``vehicle``'s pack (the bike as measured).
+
+    The strategy, energy target, cell limit, power cap, start state and search settings are
+    the base plan's. A re-plan only re-allocates the base's family over the straights ahead
+    (on ``combined``: power cuts over its speed limits, made for the nominal pack); with a
+    pack far from the file the whole plan is made again.
+    """
+    from motorace.strategy.strategies import make_plan
+
+    r = base.runner
+    return make_plan(
+        dataclasses.replace(r.vehicle, battery=vehicle.battery),
+        r.track,
+        base.strategy,
+        track_key=base.limits.track,
+        energy_kwh=base.constraints.energy_kwh,
+        max_cell_temp_c=r.max_cell_temp_c,
+        power_limit_w=r.power_limit_w,
+        initial_soc=r.initial_soc,
+        initial_cell_temp_c=r.initial_cell_temp_c,
+        workers=r.workers,
+        mode=r.mode,
+        settings=base.settings,
+    )
+
+
 @dataclass(frozen=True, kw_only=True)
 class Margins:
     """How far inside the limits the re-plan aims, and what re-plans.
@@ -214,14 +242,20 @@ class Margins:
         Factor on the tolerances for a binding limit left unused.
     resistance_change
         Change of ρ since the active plan (or 3σ of it, the larger) that re-plans.
+    rebase
+        Resistance or heat factor this far from the start-up plan's (and known to 3σ):
+        the whole lap is planned again for the pack as measured (:func:`rebased`), at most
+        ``max_rebases`` times.
     """
 
     k_sigma: float = 1.0
     slack_c: float = 0.2
     temperature_tolerance_c: float = 0.3
     soc_tolerance: float = 0.003
-    under_use: float = 4.0
+    under_use: float = 2.0
     resistance_change: float = 0.02
+    rebase: float = 0.05
+    max_rebases: int = 2
 
 
 @dataclass(frozen=True, kw_only=True)

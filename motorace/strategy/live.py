@@ -145,11 +145,15 @@ class ReplanPolicy:
     spans: tuple[Span, ...] = ()
     start: MidLapState | None = None
     factors: tuple[float, float] = (1.0, 1.0)
+    base_factors: tuple[float, float] = (1.0, 1.0)
+    rebases: int = 0
+    _nominal: Vehicle | None = field(default=None, repr=False)
     _runners: dict[tuple[float, float], LapRunner] = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
         if self.plan is None:
             self.plan = self.base
+        self._nominal = self.base.runner.vehicle
 
     def learn(self, learned: Learned) -> None:
         """The estimators' latest view of the pack (the battery EKF's ρ and 1σs)."""
@@ -186,6 +190,10 @@ class ReplanPolicy:
             return self.plan
         self._close(state)
         rho, (heat, heat_std), (use, _) = self._factors(state)
+        if self._rebase_due(rho, heat, heat_std):
+            active = _learned().rebased(self.base, self._measured(rho, heat))
+            self.base = self.plan = active
+            self.base_factors, self.rebases = (rho, heat), self.rebases + 1
         rise = self._outlook_of(active, state, heat, use).rise_ahead_c
         cons = self._targets(state, rise, heat_std, use)
         self.plan = replan(active, state, constraints=cons, runner=self._runner(rho, heat))
@@ -259,12 +267,25 @@ class ReplanPolicy:
         laps_after = self.race.laps - self.laps_started - 1
         return _learned().lap_soc_floor(self.race, laps_after, state.soc, share)
 
+    def _measured(self, rho: float, heat: float) -> Vehicle:
+        assert self._nominal is not None
+        return _learned().measured_vehicle(self._nominal, round(rho, 3), round(heat, 3))
+
     def _runner(self, rho: float, heat: float) -> LapRunner:
         key = (round(rho, 3), round(heat, 3))
         if key not in self._runners:
-            vehicle = _learned().measured_vehicle(self.base.runner.vehicle, *key)
-            self._runners = {key: self.base.runner.with_battery(vehicle)}  # keep one
+            self._runners = {key: self.base.runner.with_battery(self._measured(*key))}
         return self._runners[key]
+
+    def _rebase_due(self, rho: float, heat: float, heat_std: float) -> bool:
+        """The pack as measured is far (and surely so) from the start-up plan's."""
+        m, learned = self.margins, self.learned
+        if m is None or learned is None or self.rebases >= m.max_rebases:
+            return False
+        d_rho, d_heat = abs(rho - self.base_factors[0]), abs(heat - self.base_factors[1])
+        sure_rho = d_rho > m.rebase and d_rho > 3.0 * learned.resistance_factor_std
+        sure_heat = d_heat > m.rebase and d_heat > 3.0 * heat_std
+        return sure_rho or sure_heat
 
     def _outlook(self, state: MidLapState) -> str:
         """Why the outlook re-plans ('' if it does not): ρ moved, a limit crossed or unused."""
@@ -279,18 +300,18 @@ class ReplanPolicy:
         _, (heat, heat_std), (use, _) = self._factors(state)
         out = self._outlook_of(plan, state, heat, use)
         want = self._targets(state, out.rise_ahead_c, heat_std, 1.0)
-        planned = plan.constraints
-        if want.max_cell_temp_c is not None and planned.max_cell_temp_c is not None:
+        more = plan.x < plan.family.hi - 1e-9  # the plan could deploy more
+        temp_room = more
+        if want.max_cell_temp_c is not None:
             over = out.peak_c - want.max_cell_temp_c
-            binding = plan.result.max_cell_temp_c > planned.max_cell_temp_c - 0.5
-            if over > m.temperature_tolerance_c or (
-                binding and -over > m.under_use * m.temperature_tolerance_c
-            ):
+            if over > m.temperature_tolerance_c:
                 return 'temperature outlook'
+            temp_room = more and -over > m.under_use * m.temperature_tolerance_c
         short = want.min_soc - out.end_soc
-        binding = plan.result.final_soc < planned.min_soc + 0.005
-        if short > m.soc_tolerance or (binding and -short > m.under_use * m.soc_tolerance):
+        if short > m.soc_tolerance:
             return 'energy outlook'
+        if temp_room and -short > m.under_use * m.soc_tolerance:
+            return 'headroom'
         return ''
 
 

@@ -8,8 +8,8 @@ cell temperature — and the budget corrected by secant steps, at most ``max_lap
 If the steps end short of the constraint (all infeasible, or only the lower bound feasible), a
 bracketed search (at most five more partial laps) finds the largest deployment that meets it,
 rather than returning the lower bound, which on the TT parks the bike. When nothing meets the
-constraints, the least-violating deployment tried is kept (best effort; the lower bound is
-among the trials).
+constraints, the least-violating deployment that is not a parked bike is kept (best effort:
+the lower bound, no power on the straights ahead, would coast the bike to walking pace).
 
 The live re-plan passes the bike as measured (``runner``) and the rest-of-lap constraints with
 their margins (``constraints``): :mod:`motorace.strategy.learned`.
@@ -34,6 +34,7 @@ __all__ = ['replan']
 _TEMP_SCALE_C = 100.0
 _GLOBAL_STEP_MPS = 2.0
 _BRACKET_LAPS = 5  # partial laps of the bracketed search when the secant steps miss
+_PARKED = 1.25  # best effort: a rest of the lap slower than this × the fastest trial is parked
 
 
 def _bracket(run, seen: dict, lo: float, tol: float, budget: int) -> None:
@@ -68,6 +69,28 @@ def _bracket(run, seen: dict, lo: float, tol: float, budget: int) -> None:
         else:
             b, mb = x, m
             ma, side = (0.5 * ma if side == 1 else ma), 1
+
+
+def _best_effort(run, seen: dict, lo: float, laps: int = 4) -> float:
+    """The least-violating deployment that is not a parked bike.
+
+    Nothing meets the constraints: the lower bound (no power on the straights ahead) would
+    coast the bike to walking pace. A trial is *moving* if its rest of the lap takes at most
+    ``_PARKED`` times the fastest trial's; bisection (``laps`` partial laps) finds the least
+    deployment that still moves, and of the moving trials the least-violating one is kept.
+    """
+    run(lo)
+    a, b = lo, min((x for x in seen if _moving(seen, x)), default=lo)
+    for _ in range(laps if not _moving(seen, lo) else 0):
+        mid = run(0.5 * (a + b))
+        a, b = (a, mid) if _moving(seen, mid) else (mid, b)
+    return min((x for x in seen if _moving(seen, x)), key=lambda t: (seen[t][0], t))
+
+
+def _moving(seen: dict, x: float) -> bool:
+    """The trial at ``x`` rides the rest within ``_PARKED`` × the fastest trial's time."""
+    fastest = min(lap.lap_time_s for _, lap in seen.values())
+    return bool(seen[x][1].lap_time_s <= _PARKED * fastest)
 
 
 def replan(
@@ -180,13 +203,10 @@ def replan(
             break
         x = x_new
     _bracket(run, seen, fam.lo, tol, _BRACKET_LAPS)
-    feasible = [x for x, (m, _) in seen.items() if m <= 0.0]
+    # a parked bike is never a plan, even one that meets the constraints
+    feasible = [x for x, (m, _) in seen.items() if m <= 0.0 and _moving(seen, x)]
     ok = bool(feasible)
-    if ok:
-        x = max(feasible)
-    else:  # best effort: the least-violating trial (the lower bound is among them)
-        run(fam.lo)
-        x = min(seen, key=lambda t: (seen[t][0], t))
+    x = max(feasible) if ok else _best_effort(run, seen, fam.lo)
     lap = seen[x][1]
     limits = cons.stamp(limits_of(x), lap)
     notes = () if ok else (f'nothing meets the constraints: best effort x={x:.4g}',)

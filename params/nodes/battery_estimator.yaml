@@ -7,5 +7,6 @@ battery_estimator:
     initial_soc_std: 0.2
     power_horizon_s: 10.0      # available discharge/regen power over this horizon
     dropout_after_s: 0.5       # a longer gap between measurements is a current dropout
+    estimate_rate_hz: 5.0      # /battery/estimate (resistance factor, RC current, 1σs)
     diagnostics_rate_hz: 1.0
     stale_after_s: 2.0

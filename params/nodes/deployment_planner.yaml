@@ -13,6 +13,9 @@ deployment_planner:
     soc_tolerance: 0.01        # SOC drift from the plan that triggers a re-plan
     temperature_tolerance_c: 2.0
     min_replan_interval_s: 2.0
+    race_laps: 0               # > 0: the lap's SOC floor shares the race budget (reserve_soc)
+    reserve_soc: 0.0           # SOC to keep at the finish
+    k_sigma: 1.0               # plan to the limits minus k σ (estimator covariances)
     plan_file: ''              # persisted current plan (limits YAML): a restart republishes it
     diagnostics_rate_hz: 1.0
     stale_after_s: 3.0

@@ -28,8 +28,7 @@ from motorace.nodes._msgs import labelled_in, labelled_msg, stamp_ns, straights_
 from motorace.resources import params_dir
 from motorace.strategy.laps import MidLapState
 from motorace.strategy.limits import Segment
-from motorace.strategy.live import plan_drift
-from motorace.strategy.replan import replan
+from motorace.strategy.live import ReplanPolicy, plan_drift
 from motorace.strategy.strategies import make_plan
 
 FIELDS = ('current', 'voltage', 'temperature')
@@ -290,7 +289,10 @@ def test_planner_publishes_the_offline_plan_and_replans_on_drift(tmp_path):
     node.inputs._battery(_battery(50.1, state.soc, state.cell_temp_c))
     assert _wait(lambda: node.replans == 1 and not node.busy, 5.0)
     assert node.latency_s < 1.0
-    expect = replan(offline, state)
+    policy = ReplanPolicy(base=offline)  # the node's re-plan is the policy's
+    assert policy.due(0.0, 0.0, state)
+    assert policy.reason == 'drift'
+    expect = policy.replan(0.0, state)
     got = straights_in(limits[-1])
     want = [(g.start_m, g.end_m, g.torque_limit_nm) for g in expect.limits.segments]
     np.testing.assert_allclose(got, want, atol=0.05)

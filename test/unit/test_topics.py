@@ -101,7 +101,7 @@ def test_contract_imports_nothing_of_motorace_but_errors():
 
 def test_every_topic_once_with_a_type_a_qos_class_and_a_description():
     every = list(topics.REGISTRY.values())
-    assert len({t.name for t in every}) == len(every) == 20
+    assert len({t.name for t in every}) == len(every) == 21
     for t in every:
         assert re.fullmatch(r'[a-z_]+/msg/[A-Z][A-Za-z0-9]+', t.msgtype), t
         assert t.qos in QOS_CLASSES, t
@@ -130,7 +130,11 @@ def test_the_derived_maps_are_the_topics_of_today():
         '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
     }
     assert outputs == DASHBOARD_TOPICS
-    assert {**outputs, '/imu/cog': 'sensor_msgs/msg/Imu'} == LIVE_TOPICS
+    assert {
+        **outputs,
+        '/imu/cog': 'sensor_msgs/msg/Imu',
+        '/battery/estimate': 'std_msgs/msg/Float64MultiArray',
+    } == LIVE_TOPICS
 
 
 def test_qos_classes_of_the_topics():

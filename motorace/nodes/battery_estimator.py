@@ -70,7 +70,10 @@ class BatteryEstimator(Node):
         self.estimate_period_ns = round(
             1e9
             / declare_positive(
-                self, 'estimate_rate_hz', 1.0 / ESTIMATE_PERIOD_S, 'rate of the estimate topic [Hz]'
+                self,
+                'estimate_rate_hz',
+                1.0 / ESTIMATE_PERIOD_S,
+                'rate of the estimate topic [Hz]',
             )
         )
         self.last_estimate_ns = -(2**62)

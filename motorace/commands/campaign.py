@@ -47,7 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action='append',
         type=parse_setting,
         metavar='TRACK[:LAPS[:SOC[:CELL_C]]]',
-        help='course and start (repeat; default assen:2:0.15 (energy-bound) and jerez:1:1:45)',
+        help='course and start (repeat; default assen:2:0.15 (energy-bound) and jerez:1:1:64 (heat-bound))',
     )
     parser.add_argument('--seed', type=integer(ge=0), default=0, help='campaign seed')
     parser.add_argument('--workers', type=integer(ge=1, le=256), help='local processes')
@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from motorace.sweep.executors import DaskExecutor, LocalExecutor, run_points
 
     atomic.check_outputs({'--out': args.out, '--plot': args.plot})
-    settings = args.setting or [parse_setting('assen:2:0.15'), parse_setting('jerez:1:1:45')]
+    settings = args.setting or [parse_setting('assen:2:0.15'), parse_setting('jerez:1:1:64')]
     runs = draw_runs(args.runs, settings, seed=args.seed)
     executor: Any = (
         DaskExecutor(args.scheduler)

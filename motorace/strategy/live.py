@@ -247,16 +247,20 @@ class ReplanPolicy:
         L = _learned()
         assert self.margins is not None
         learned = self.learned or L.Learned()
-        sigma = (L.temperature_sigma(learned, heat_std, rise), learned.soc_std)
+        # over a race the SOC margin is kept back with the reserve (it matters at the end)
+        k_soc = self.margins.k_sigma * learned.soc_std
+        floor = self._floor(state, k_soc)
+        sigma_soc = 0.0 if self.race else learned.soc_std
+        sigma = (L.temperature_sigma(learned, heat_std, rise), sigma_soc)
         limit = self.base.constraints.max_cell_temp_c
-        cons = L.rest_constraints(limit, self._floor(state), state, sigma, self.margins, use)
+        cons = L.rest_constraints(limit, floor, state, sigma, self.margins, use)
         target = self._active().constraints.energy_kwh
         if self.race is None and target is not None:  # the plan's energy target per lap
             used = _learned().predicted(self._active(), state.distance_m)[0]
             cons = dataclasses.replace(cons, energy_kwh=max(target - used, 1e-6))
         return cons
 
-    def _floor(self, state: MidLapState) -> float:
+    def _floor(self, state: MidLapState, margin_soc: float) -> float:
         """SOC floor at the end of this lap: the plan's, or the race budget's share."""
         if self.race is None:
             return self.base.constraints.min_soc
@@ -265,7 +269,7 @@ class ReplanPolicy:
         lap_use = max(float(r.soc[0]) - r.final_soc, 1e-9)
         share = min(max((soc_b - r.final_soc) / lap_use, 0.0), 1.0)
         laps_after = self.race.laps - self.laps_started - 1
-        return _learned().lap_soc_floor(self.race, laps_after, state.soc, share)
+        return _learned().lap_soc_floor(self.race, laps_after, state.soc, share, margin_soc)
 
     def _measured(self, rho: float, heat: float) -> Vehicle:
         assert self._nominal is not None

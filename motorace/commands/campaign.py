@@ -47,7 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action='append',
         type=parse_setting,
         metavar='TRACK[:LAPS[:SOC[:CELL_C]]]',
-        help='course and start (repeat; default assen:2:0.15 (energy-bound) and jerez:1:1:64 (heat-bound))',
+        help='course and start (repeat; default assen:2:0.15, energy-bound; jerez:1:1:64, hot)',
     )
     parser.add_argument('--seed', type=integer(ge=0), default=0, help='campaign seed')
     parser.add_argument('--workers', type=integer(ge=1, le=256), help='local processes')

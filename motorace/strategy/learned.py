@@ -242,6 +242,9 @@ class Margins:
         Factor on the tolerances for a binding limit left unused.
     resistance_change
         Change of ρ since the active plan (or 3σ of it, the larger) that re-plans.
+    outlook_interval_s
+        Shortest time between re-plans the outlook triggers (drift, a new lap and ρ keep
+        ``min_interval_s``): the fitted factors move a little with every measurement.
     rebase
         Resistance or heat factor this far from the start-up plan's (and known to 3σ):
         the whole lap is planned again for the pack as measured (:func:`rebased`), at most
@@ -254,6 +257,7 @@ class Margins:
     soc_tolerance: float = 0.003
     under_use: float = 2.0
     resistance_change: float = 0.02
+    outlook_interval_s: float = 20.0
     rebase: float = 0.05
     max_rebases: int = 2
 

@@ -175,8 +175,11 @@ class ReplanPolicy:
             abs(self.drift[0]) > self.soc_tolerance
             or abs(self.drift[1]) > self.temperature_tolerance_c
         )
+        since = now_s - self.last_s
         self.reason = 'new lap' if new_lap else 'drift' if drifted else self._outlook(state)
-        return bool(self.reason) and now_s - self.last_s >= self.min_interval_s
+        if self.reason.endswith(('outlook', 'headroom')) and self.margins is not None:
+            return since >= max(self.margins.outlook_interval_s, self.min_interval_s)
+        return bool(self.reason) and since >= self.min_interval_s
 
     def replan(self, now_s: float, state: MidLapState) -> Plan:
         """Re-plan the rest of the lap from ``state`` (warm-started); the new active plan."""

@@ -242,6 +242,9 @@ class Margins:
         Factor on the tolerances for a binding limit left unused.
     resistance_change
         Change of ρ since the active plan (or 3σ of it, the larger) that re-plans.
+    min_soc_std
+        Floor on the SOC 1σ of the margin: the EKF's own σ shrinks to 0.0002 while a pack
+        hysteresis unlike the file's biases its SOC by up to 0.002.
     outlook_interval_s
         Shortest time between re-plans the outlook triggers (drift, a new lap and ρ keep
         ``min_interval_s``): the fitted factors move a little with every measurement.
@@ -257,6 +260,7 @@ class Margins:
     soc_tolerance: float = 0.003
     under_use: float = 2.0
     resistance_change: float = 0.02
+    min_soc_std: float = 0.002
     outlook_interval_s: float = 20.0
     rebase: float = 0.05
     max_rebases: int = 2

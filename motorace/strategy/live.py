@@ -251,9 +251,9 @@ class ReplanPolicy:
         assert self.margins is not None
         learned = self.learned or L.Learned()
         # over a race the SOC margin is kept back with the reserve (it matters at the end)
-        k_soc = self.margins.k_sigma * learned.soc_std
-        floor = self._floor(state, k_soc)
-        sigma_soc = 0.0 if self.race else learned.soc_std
+        soc_std = max(learned.soc_std, self.margins.min_soc_std)
+        floor = self._floor(state, self.margins.k_sigma * soc_std)
+        sigma_soc = 0.0 if self.race else soc_std
         sigma = (L.temperature_sigma(learned, heat_std, rise), sigma_soc)
         limit = self.base.constraints.max_cell_temp_c
         cons = L.rest_constraints(limit, floor, state, sigma, self.margins, use)

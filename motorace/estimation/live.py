@@ -33,7 +33,16 @@ from typing import Any
 
 import numpy as np
 
-from motorace.estimation.battery_ekf import SOC, STATE_BOX, TEMP, BatteryEKF, BatteryEstimate
+from motorace.estimation.battery_ekf import (
+    HYS,
+    IRC,
+    RHO,
+    SOC,
+    STATE_BOX,
+    TEMP,
+    BatteryEKF,
+    BatteryEstimate,
+)
 from motorace.estimation.gates import InputGates
 from motorace.estimation.imu import ImuToCog
 from motorace.estimation.kalman import StateBox
@@ -48,6 +57,8 @@ from motorace.units import NS_PER_S
 
 __all__ = [
     'BACKWARDS_S',
+    'ESTIMATE_FIELDS',
+    'ESTIMATE_PERIOD_S',
     'NUMERIC_FAILURES',
     'PREDICTION_FIELDS',
     'PROGRESS_FIELDS',
@@ -60,6 +71,19 @@ __all__ = [
     'finite_values',
 ]
 
+ESTIMATE_FIELDS = (
+    'soc',
+    'soc_std',
+    'cell_temp_c',
+    'cell_temp_std_c',
+    'resistance_factor',
+    'resistance_factor_std',
+    'rc_current_a',
+    'hysteresis',
+)
+"""The ``/battery/estimate`` fields (of :meth:`BatteryCore.measured`; then ``stamp_s``)."""
+#: Sim time between two ``/battery/estimate`` messages [s] (the planner's learning).
+ESTIMATE_PERIOD_S = 0.2
 PROGRESS_FIELDS = (
     'lap',
     'distance_m',
@@ -457,8 +481,10 @@ class BatteryCore:
 
         Returns SOC (clipped to [0, 1], the ``BatteryState.percentage`` range: the filter's
         own state may stray past a full pack by its noise) and cell temperature with their
-        1σ, energy remaining ± 1σ [Wh]; None when the filter had to re-initialise (from the
-        next measurement's voltage). Gated (NaN temperature: not measured):
+        1σ, energy remaining ± 1σ [Wh], the resistance factor ρ ± 1σ, the cells' RC current
+        and hysteresis (what the planner re-plans with); None when the filter had to
+        re-initialise (from the next measurement's voltage). Gated (NaN temperature: not
+        measured):
         :class:`RejectedError`.
         """
         g = self.gates
@@ -518,6 +544,10 @@ class BatteryCore:
             'cell_temp_std_c': float(math.sqrt(P[TEMP, TEMP])),
             'energy_remaining_wh': energy,
             'energy_remaining_std_wh': energy_std,
+            'resistance_factor': float(x[RHO]),
+            'resistance_factor_std': float(math.sqrt(P[RHO, RHO])),
+            'rc_current_a': float(x[IRC]),
+            'hysteresis': float(x[HYS]),
         }
 
     def _reset(self, why: str) -> None:

@@ -29,8 +29,7 @@ from motorace.nodes._msgs import labelled_in, labelled_msg, stamp_ns, straights_
 from motorace.resources import params_dir
 from motorace.strategy.laps import MidLapState
 from motorace.strategy.limits import Segment, write_limits
-from motorace.strategy.live import plan_drift
-from motorace.strategy.replan import replan
+from motorace.strategy.live import ReplanPolicy, plan_drift
 from motorace.strategy.strategies import PlanSettings, make_plan
 
 FIELDS = ('current', 'voltage', 'temperature')
@@ -294,7 +293,10 @@ def test_planner_publishes_the_offline_plan_and_replans_on_drift(tmp_path):
     assert _wait(lambda: node.replans == 1 and not node.busy, 5.0)
     assert math.isfinite(node.latency_s)  # measured for /diagnostics
     assert node.latency_s > 0.0
-    expect = replan(offline, state)
+    policy = ReplanPolicy(base=offline)  # the node's re-plan is the policy's
+    assert policy.due(0.0, 0.0, state)
+    assert policy.reason == 'drift'
+    expect = policy.replan(0.0, state)
     got = straights_in(limits[-1])
     want = [(g.start_m, g.end_m, g.torque_limit_nm) for g in expect.limits.segments]
     np.testing.assert_allclose(got, want, atol=0.05)

@@ -140,6 +140,7 @@ def test_unmapped_hill_is_unexplained_acceleration_never_another_cause(tt, assen
     assert 'worst_lap_span_m' in entry['where']
 
 
+@pytest.mark.acceptance
 @pytest.mark.slow
 def test_unmapped_hill_over_seeds(tt, assen):
     """Unexplained on the acceleration channel and no cause named, in >= 90 % of 5 seeds."""

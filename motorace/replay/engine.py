@@ -26,10 +26,9 @@ from motorace.replay.windows import (
 )
 from motorace.replay.worker import Remote, RemoteStage
 from motorace.topics import GPS_FIX
+from motorace.units import NS_PER_S
 
 __all__ = ['replay']
-
-_NS = 1_000_000_000
 
 
 def _progress(total: int, enabled: bool) -> Any:
@@ -84,7 +83,7 @@ def replay(
     if window_s <= 0:
         raise UsageError(f'window must be > 0 s, got {window_s}')
     stage_list = list(stages) if stages is not None else make_stages()
-    window_ns = round(window_s * _NS)
+    window_ns = round(window_s * NS_PER_S)
     derived: dict[str, int] = {}
     decoder = Decoder({t for s in stage_list for t in s.topics}, window_ns)
     with bags.BagReader(log) as reader, contextlib.ExitStack() as outputs:
@@ -141,7 +140,7 @@ def replay(
             'log': str(log),
             'context': context or {},
             'messages_read': n,
-            'duration_s': (reader.end_ns - reader.start_ns) / _NS if n else 0.0,
+            'duration_s': (reader.end_ns - reader.start_ns) / NS_PER_S if n else 0.0,
             'damage': reader.damage,
             'bad_messages': {
                 'undecodable': decoder.undecodable,

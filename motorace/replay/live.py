@@ -19,10 +19,10 @@ from motorace.replay.engine import replay
 from motorace.replay.stages import ReplaySetup, make_stages
 from motorace.replay.windows import Stage
 from motorace.topics import IMU_RAW, LIVE, type_map
+from motorace.units import NS_PER_S
 
 __all__ = ['LIVE_TOPICS', 'replay_live']
 
-_NS = 1_000_000_000
 LIVE_TOPICS = type_map(LIVE)
 """What the node suite publishes, recorded by :func:`replay_live`."""
 
@@ -76,7 +76,7 @@ def replay_live(
         raise UsageError(f'rate must be > 0 for a live replay, got {rate}')
     log = Path(log)
     with bags.BagReader(log) as reader:
-        duration_s = (reader.end_ns - reader.start_ns) / _NS
+        duration_s = (reader.end_ns - reader.start_ns) / NS_PER_S
         imu = [m.log_time_ns for m in reader.raw_messages([IMU_RAW.path])][:2000]
     imu_hz = bags.timing_stats(np.array(imu)).get('rate_hz') or 400.0
     if out is not None and Path(out).exists() and not overwrite:

@@ -24,10 +24,10 @@ from motorace.replay.stages.lap import (
 from motorace.replay.stages.limits import LimitCheck, LimitLine, check_limit
 from motorace.replay.stages.messages import state_cdr
 from motorace.topics import BATTERY_MEASURED, BATTERY_STATE
+from motorace.units import NS_PER_S
 
 __all__ = ['BatteryStateStage']
 
-_NS = 1_000_000_000
 BAT, STATE = BATTERY_MEASURED.path, BATTERY_STATE.path
 
 
@@ -57,7 +57,7 @@ class BatteryStateStage(LapStage):
 
     def _accumulate_energy(self, s: bags.BatterySeries) -> None:
         ok = s.valid
-        t = s.log_time_ns[ok] / _NS
+        t = s.log_time_ns[ok] / NS_PER_S
         p = s.discharge_power_w[ok]
         self._valid_t.append(t)
         if self._last_p is not None:
@@ -70,7 +70,7 @@ class BatteryStateStage(LapStage):
             self._e_total = float(e[-1])
         if len(t):
             self._last_p = (float(t[-1]), float(p[-1]))
-        self._measured_temp.append(np.column_stack([s.log_time_ns / _NS, s.temperature_c]))
+        self._measured_temp.append(np.column_stack([s.log_time_ns / NS_PER_S, s.temperature_c]))
 
     def process(self, window: Any, emit: Callable) -> None:
         """The measured energy in both modes, then the recorded or computed pack state."""

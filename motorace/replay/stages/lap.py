@@ -15,6 +15,7 @@ from motorace.io import bags
 from motorace.model.track import Track
 from motorace.model.vehicle import Vehicle
 from motorace.replay.stages.limits import draw_limit
+from motorace.units import NS_PER_S
 
 __all__ = [
     'GAP_MIN_S',
@@ -29,7 +30,6 @@ __all__ = [
     'record_columns',
 ]
 
-_NS = 1_000_000_000
 GAP_PERIODS, GAP_MIN_S = 5.0, 2.0
 """An interval of an input longer than 5 nominal periods (its median interval) and 2 s is a gap
 (the GPS dropout of the input statistics; the measured energy does not bridge it)."""
@@ -140,7 +140,7 @@ class Decimator:
     """Means of samples over fixed time bins; the last (open) bin waits for more samples."""
 
     def __init__(self, rate_hz: float) -> None:
-        self.bin_ns = round(_NS / rate_hz)
+        self.bin_ns = round(NS_PER_S / rate_hz)
         self._held: tuple[np.ndarray, ...] | None = None
 
     def push(self, t_ns: np.ndarray, *columns: np.ndarray, final: bool = False) -> tuple:
@@ -216,7 +216,7 @@ def plot(path: Path, title: str, xlabel: str, panels: Sequence[tuple]) -> None:
 
 def record_columns(records: list[tuple[int, dict]], *keys: str) -> tuple[np.ndarray, ...]:
     """Columns ``(t_s, key1, ...)`` of bus records."""
-    t = np.array([r[0] for r in records], dtype=float) / _NS
+    t = np.array([r[0] for r in records], dtype=float) / NS_PER_S
     return (t, *(np.array([r[1].get(k, math.nan) for r in records], dtype=float) for k in keys))
 
 

@@ -11,10 +11,10 @@ from motorace.replay.stages.battery import BatteryStateStage
 from motorace.replay.stages.lap import GAP_MIN_S, GAP_PERIODS, record_columns
 from motorace.replay.stages.telemetry import TelemetryStage
 from motorace.topics import BATTERY_MEASURED, GPS_FIX
+from motorace.units import NS_PER_S
 
 __all__ = ['lap_table']
 
-_NS = 1_000_000_000
 FIX, BAT = GPS_FIX.path, BATTERY_MEASURED.path
 
 
@@ -49,7 +49,7 @@ def lap_table(stages: Sequence[Any]) -> list[dict[str, Any]]:
         return []
     est = bat.bus.all('battery') if bat is not None and bat.bus is not None else []
     t_est, temp = record_columns(est, 'cell_temp_c') if est else (np.empty(0), np.empty(0))
-    t_fix = np.array([r[0] for r in tel.bus.all('progress')]) / _NS
+    t_fix = np.array([r[0] for r in tel.bus.all('progress')]) / NS_PER_S
     t_bat = bat.measured_times_s() if bat is not None else None
     out = []
     for row in tel.lap_rows():

@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ['LimitCheck', 'LimitLine', 'Point', 'check_limit', 'draw_limit', 'place']
+from motorace.units import NS_PER_S
 
-_NS = 1_000_000_000
+__all__ = ['LimitCheck', 'LimitLine', 'Point', 'check_limit', 'draw_limit', 'place']
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -109,7 +109,7 @@ def place(progress: list[tuple[int, dict]], t_s: float) -> tuple[int | None, flo
     """
     if not progress:
         return None, None
-    t = np.array([r[0] for r in progress], dtype=float) / _NS
+    t = np.array([r[0] for r in progress], dtype=float) / NS_PER_S
     k = int(np.searchsorted(t, t_s, side='right')) - 1
     if k < 0:
         return None, None

@@ -18,10 +18,10 @@ from motorace.topics import (
     REPLAY_BATTERY_POWER,
     REPLAY_SPEED,
 )
+from motorace.units import NS_PER_S
 
 __all__ = ['BatteryStage', 'GpsSpeedStage', 'InputStatsStage', 'MotorStage']
 
-_NS = 1_000_000_000
 _RATE_POINTS = 3000  # points per topic in input_rates.png
 
 
@@ -75,7 +75,7 @@ def _integrate(t_ns: np.ndarray, y: np.ndarray, max_gap_s: float) -> float:
     """Trapezoidal time integral of ``y`` [unit·s], not bridging gaps over ``max_gap_s``."""
     if len(t_ns) < 2:
         return 0.0
-    dt = np.diff(t_ns) / _NS
+    dt = np.diff(t_ns) / NS_PER_S
     mean = 0.5 * (y[1:] + y[:-1])
     keep = (dt <= max_gap_s) & np.isfinite(mean)
     return float(np.sum(mean[keep] * dt[keep]))
@@ -123,7 +123,7 @@ class InputStatsStage:
                 'stamp_backwards': self._backwards[topic],
             }
             if topic == GPS_FIX.path and len(log) > 1:
-                dt = np.diff(np.sort(log)) / _NS
+                dt = np.diff(np.sort(log)) / NS_PER_S
                 drops = dt[dt > max(self.dropout_s, 5 * float(np.median(dt)))]
                 stats |= {
                     'dropouts': len(drops),
@@ -142,14 +142,14 @@ class InputStatsStage:
         panels = []
         for topic, log in present:
             t = np.sort(log)
-            dt = np.maximum(np.diff(t) / _NS, 1e-9)
+            dt = np.maximum(np.diff(t) / NS_PER_S, 1e-9)
             m = max(len(dt) // _RATE_POINTS, 1)  # longest interval of each run of m
             n = len(dt) // m * m
             if m > 1 and n:
                 t, dt = t[1 : n + 1 : m], dt[:n].reshape(-1, m).max(axis=1)
             else:
                 t = t[1:]
-            panels.append((f'{topic}\n[Hz]', [(t / _NS, 1 / dt, '')]))
+            panels.append((f'{topic}\n[Hz]', [(t / NS_PER_S, 1 / dt, '')]))
         _plot(
             directory / 'input_rates.png',
             'Input message rates (1/interval; the longest of each plotted run)',
@@ -197,7 +197,7 @@ class GpsSpeedStage:
         _plot(
             directory / 'speed.png',
             'Speed over ground (GPS)',
-            [('speed [m/s]', [(t / _NS, v, '')])],
+            [('speed [m/s]', [(t / NS_PER_S, v, '')])],
         )
         return ['speed.png']
 
@@ -263,7 +263,7 @@ class BatteryStage:
     def figures(self, directory: Path) -> list[str]:
         """Write the PNGs."""
         c = self._cols
-        t = c['t'] / _NS
+        t = c['t'] / NS_PER_S
         if not len(t):
             return []
         _plot(
@@ -308,7 +308,7 @@ class MotorStage:
 
     def figures(self, directory: Path) -> list[str]:
         """Write the PNGs."""
-        t = self._cols['t'] / _NS
+        t = self._cols['t'] / NS_PER_S
         if not len(t):
             return []
         _plot(

@@ -11,10 +11,10 @@ from motorace.estimation.live import PROGRESS_FIELDS
 from motorace.frames import quaternion_rpy
 from motorace.io import bags
 from motorace.topics import BATTERY_STATE, IMU_COG, LAP_PROGRESS, VEHICLE_ODOM
+from motorace.units import NS_PER_S
 
 __all__ = ['cog_cdr', 'encoder', 'odometry_cdr', 'state_cdr']
 
-_NS = 1_000_000_000
 COG, ODOM, PROGRESS = IMU_COG.path, VEHICLE_ODOM.path, LAP_PROGRESS.path
 STATE = BATTERY_STATE.path
 _UNKNOWN_VAR = 1e6  # variance of an angle that is not estimated (yaw of /imu/cog)
@@ -92,7 +92,7 @@ def odometry_cdr(o: dict[str, float]) -> bags.Cdr:
     q = quaternion_rpy(o['roll_rad'], o['pitch_rad'], o['yaw_rad'])
     stamp = o['t_ns']
     return encoder(ODOM).encode(
-        stamp // _NS, stamp % _NS, o['east_m'], o['north_m'], 0.0, *q, pose_cov,
+        stamp // NS_PER_S, stamp % NS_PER_S, o['east_m'], o['north_m'], 0.0, *q, pose_cov,
         o['speed_mps'], 0.0, 0.0, 0.0, 0.0, o['yaw_rate_radps'], twist_cov,
     )  # fmt: skip
 
@@ -104,7 +104,7 @@ def cog_cdr(c: dict[str, Any]) -> bags.Cdr:
     cov[2, 2] = _UNKNOWN_VAR
     stamp = c['t_ns']
     return encoder(COG).encode(
-        stamp // _NS, stamp % _NS, *quaternion_rpy(c['roll_rad'], c['pitch_rad'], 0.0),
+        *divmod(stamp, NS_PER_S), *quaternion_rpy(c['roll_rad'], c['pitch_rad'], 0.0),
         cov.ravel(), *c['gyro_radps'], (np.eye(3) * c['gyro_std_radps'] ** 2).ravel(),
         *c['accel_mps2'], np.diag(np.asarray(c['accel_std_mps2']) ** 2).ravel(),
     )  # fmt: skip
@@ -115,6 +115,6 @@ def state_cdr(t_ns: int, voltage_v: float, current_a: float, est: dict, capacity
     soc = min(max(est['soc'], 0.0), 1.0)
     status = 2 if current_a < 0 else (1 if current_a > 0 else 0)  # as bags.battery_msg
     return encoder(STATE).encode(
-        t_ns // _NS, t_ns % _NS, voltage_v, est['cell_temp_c'], current_a, soc * capacity_ah,
+        *divmod(t_ns, NS_PER_S), voltage_v, est['cell_temp_c'], current_a, soc * capacity_ah,
         capacity_ah, capacity_ah, soc, status,
     )  # fmt: skip

@@ -27,10 +27,10 @@ from motorace.replay.stages.lap import (
     record_columns,
 )
 from motorace.topics import LAP_PREDICTION, TORQUE_LIMIT, TORQUE_LIMITS
+from motorace.units import NS_PER_S
 
 __all__ = ['PlannerStage', 'PredictionStage']
 
-_NS = 1_000_000_000
 PREDICTION, LIMITS, LIMIT = LAP_PREDICTION.path, TORQUE_LIMITS.path, TORQUE_LIMIT.path
 
 
@@ -136,7 +136,7 @@ class PlannerStage(LapStage):
                 cell_temp_c=st['cell_temp_c'],
             )
             first = self.policy.replans == 0 and self.policy.lap is None
-            now = t_ns / _NS
+            now = t_ns / NS_PER_S
             if first:  # as the node: the start-up plan is re-planned from the first live state
                 self.policy.due(now, st['lap'], state)
                 plan = self.policy.replan(now, state)
@@ -382,7 +382,7 @@ class PredictionStage(LapStage):
             if 'lap' in f:
                 n = int(f['lap']) + 1
             else:  # recorded: the lap whose span holds the stamp
-                t = f.get('stamp_s', t_ns / _NS)
+                t = f.get('stamp_s', t_ns / NS_PER_S)
                 n = next(
                     (r['lap'] for r in laps if t < r['end_s']), laps[-1]['lap'] if laps else 1
                 )

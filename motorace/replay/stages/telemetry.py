@@ -33,10 +33,10 @@ from motorace.topics import (
     MOTOR_STATE,
     VEHICLE_ODOM,
 )
+from motorace.units import NS_PER_S
 
 __all__ = ['TelemetryStage']
 
-_NS = 1_000_000_000
 IMU, FIX, VEL, MOTOR = IMU_RAW.path, GPS_FIX.path, GPS_VEL.path, MOTOR_STATE.path
 COG, ODOM, PROGRESS = IMU_COG.path, VEHICLE_ODOM.path, LAP_PROGRESS.path
 _COMPLETE = 0.98  # share of the lap length that makes a log part a complete lap
@@ -71,7 +71,7 @@ class TelemetryStage(LapStage):
 
     def _make_core(self, imu: bags.ImuSeries) -> TelemetryCore:
         s = self.setup
-        dt = np.diff(imu.stamp_ns) / _NS
+        dt = np.diff(imu.stamp_ns) / NS_PER_S
         dt = dt[dt > 0]
         log_hz = 1.0 / float(np.median(dt)) if len(dt) else s.roll_rate_hz
         k = max(1.0, log_hz / s.roll_rate_hz)
@@ -100,9 +100,9 @@ class TelemetryStage(LapStage):
             )
         if self.core is not None:
             t, g, a = self._imu.push(*cols, final=final)
-            t, g, a, std = self._cog.push(t / _NS, g, a, final)
+            t, g, a, std = self._cog.push(t / NS_PER_S, g, a, final)
             ev += [
-                (round(ti * _NS), 0, ti, gi, ai, si)
+                (round(ti * NS_PER_S), 0, ti, gi, ai, si)
                 for ti, gi, ai, si in zip(t.tolist(), g, a, std, strict=True)
             ]
         if window is None:
@@ -177,7 +177,7 @@ class TelemetryStage(LapStage):
                     self.emitted += 3
                     self.bus.publish('progress', t_ns, progress)
                     for c in core.crossings_s[self._crossings :]:
-                        self.bus.publish('crossings', round(c * _NS), c)
+                        self.bus.publish('crossings', round(c * NS_PER_S), c)
                     self._crossings = len(core.crossings_s)
             except MotoraceError as exc:  # the node counts an estimator refusal, goes on
                 self._error(getattr(exc, 'reason', type(exc).__name__))
@@ -188,12 +188,12 @@ class TelemetryStage(LapStage):
             if fields is None or not math.isfinite(fields.get('lap', math.nan)):
                 self._error('bad_progress')
                 continue
-            t_ns = round(fields.get('stamp_s', raw.log_time_ns / _NS) * _NS)
+            t_ns = round(fields.get('stamp_s', raw.log_time_ns / NS_PER_S) * NS_PER_S)
             prev = self.bus.all('progress')
             if prev and fields['lap'] > prev[-1][1]['lap']:
                 c = fields['stamp_s'] - fields['lap_time_s']
                 if math.isfinite(c):
-                    self.bus.publish('crossings', round(c * _NS), c)
+                    self.bus.publish('crossings', round(c * NS_PER_S), c)
             self.bus.publish('progress', t_ns, fields)
         raws = window.raw.get(COG, [])
         if raws:
@@ -226,7 +226,7 @@ class TelemetryStage(LapStage):
         if not progress:
             return []
         length = self._lap_length(progress)
-        t = np.array([r[0] for r in progress]) / _NS
+        t = np.array([r[0] for r in progress]) / NS_PER_S
         step = np.diff([r[1]['distance_m'] for r in progress])
         run = np.r_[0.0, np.cumsum((step + 0.5 * length) % length - 0.5 * length)]
         edges = [t[0], *self.crossings_s().tolist(), t[-1]]
@@ -283,7 +283,7 @@ class TelemetryStage(LapStage):
         roll = self.bus.all('roll')
         if not roll:
             return []
-        t = np.array([r[0] for r in roll]) / _NS
+        t = np.array([r[0] for r in roll]) / NS_PER_S
         r = np.degrees([v[0] for _, v in roll])
         s = np.degrees([v[1] for _, v in roll])
         lines = [(t, r, 'roll estimate (right down +)', (r - 2 * s, r + 2 * s))]

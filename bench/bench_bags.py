@@ -54,12 +54,14 @@ def _tt_figures(tmp: Path) -> list[Figure]:
     def run(name: str, parallel: bool = True):
         return replay.replay(
             log,
-            out=tmp / f'{name}.mcap',
-            report=tmp / name,
-            stages=replay.make_stages(setup=setup),
-            progress=False,
-            overwrite=True,
-            parallel=parallel,
+            replay.ReplayOptions(
+                out=tmp / f'{name}.mcap',
+                report=tmp / name,
+                stages=replay.make_stages(setup=setup),
+                progress=False,
+                overwrite=True,
+                parallel=parallel,
+            ),
         )
 
     _, cold_s, cold_cpu = _timed(lambda: run('cold'))
@@ -113,7 +115,10 @@ def run() -> list[Figure]:
         basic = replay.make_stages(['inputs', 'gps_speed', 'battery', 'motor'])
         _, replay_s, replay_cpu = _timed(
             lambda: replay.replay(
-                log, out=tmp / 'derived.mcap', report=tmp / 'report', stages=basic, progress=False
+                log,
+                replay.ReplayOptions(
+                    out=tmp / 'derived.mcap', report=tmp / 'report', stages=basic, progress=False
+                ),
             )
         )
         figures = [

@@ -360,7 +360,7 @@ def _report(
     import html
 
     from motorace import atomic
-    from motorace.replay import ReplaySetup, make_stages, replay
+    from motorace.replay import ReplayOptions, ReplaySetup, make_stages, replay
 
     setup = ReplaySetup(
         vehicle=vehicle,
@@ -382,13 +382,10 @@ def _report(
         'violations': violations,
     }
     with atomic.replacing(args.report, directory=True, marker='index.html') as building:
-        summary = replay(
-            args.bag,
-            report=building,
-            stages=make_stages(setup=setup),
-            progress=False,
-            context=context,
+        options = ReplayOptions(
+            report=building, stages=make_stages(setup=setup), progress=False, context=context
         )
+        summary = replay(args.bag, options)
         if violations:
             index = building / 'index.html'
             banner = ''.join(f'<br>{html.escape(v)}' for v in violations)

@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
     from motorace.config import resolve
     from motorace.errors import UsageError
-    from motorace.replay import ReplaySetup, make_stages, replay, replay_live
+    from motorace.replay import ReplayOptions, ReplaySetup, make_stages, replay, replay_live
 
     if not Path(args.log).exists():
         raise UsageError(f'{args.log}: no such file or directory')
@@ -94,17 +94,18 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         'rate': args.rate,
         'stages': [s.name for s in stages],
     }
-    common = {
-        'report': args.report,
-        'stages': stages,
-        'window_s': args.window,
-        'overwrite': args.force,
-        'progress': not args.no_progress,
-        'context': context,
-    }
+    options = ReplayOptions(
+        out=args.out,
+        report=args.report,
+        stages=stages,
+        window_s=args.window,
+        overwrite=args.force,
+        progress=not args.no_progress,
+        context=context,
+    )
     if args.rate > 0:
-        return replay_live(args.log, setup, rate=args.rate, out=args.out, **common)
-    return replay(args.log, out=args.out, **common)
+        return replay_live(args.log, setup, args.rate, options)
+    return replay(args.log, options)
 
 
 def render(result: dict[str, Any]) -> str:

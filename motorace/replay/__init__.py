@@ -31,7 +31,7 @@ one module that touches ROS, when called). The rest is a no-ROS layer.
 
 from __future__ import annotations
 
-from motorace.replay.engine import replay
+from motorace.replay.engine import ReplayOptions, replay
 from motorace.replay.live import LIVE_TOPICS, replay_live
 from motorace.replay.report import write_report
 from motorace.replay.stages import (
@@ -69,6 +69,7 @@ __all__ = [
     'MotorStage',
     'PlannerStage',
     'PredictionStage',
+    'ReplayOptions',
     'ReplaySetup',
     'Stage',
     'TelemetryStage',

@@ -5,7 +5,8 @@ from __future__ import annotations
 import contextlib
 import itertools
 import sys
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +29,7 @@ from motorace.replay.worker import Remote, RemoteStage
 from motorace.topics import GPS_FIX
 from motorace.units import NS_PER_S
 
-__all__ = ['replay']
+__all__ = ['ReplayOptions', 'replay']
 
 
 def _progress(total: int, enabled: bool) -> Any:
@@ -47,24 +48,12 @@ def _progress(total: int, enabled: bool) -> Any:
     )
 
 
-def replay(
-    log: str | Path,
-    *,
-    out: str | Path | None = None,
-    report: str | Path | None = None,
-    stages: Iterable[Stage] | None = None,
-    window_s: float = 1.0,
-    overwrite: bool = False,
-    progress: bool = True,
-    context: dict[str, Any] | None = None,
-    parallel: bool = True,
-) -> dict[str, Any]:
-    """Run ``stages`` over a bag; write the output bag and report; return the summary.
+@dataclass(frozen=True, kw_only=True)
+class ReplayOptions:
+    """What a replay writes and how it runs (:func:`replay`, :func:`~.live.replay_live`).
 
-    Parameters
+    Attributes
     ----------
-    log
-        Input rosbag2 (directory, ``.mcap`` or ``.db3``); may be damaged.
     out
         Output bag with the input messages and the derived topics (``None``: none).
     report
@@ -73,6 +62,10 @@ def replay(
         Stage instances; default :func:`make_stages` without a setup.
     window_s
         Log-time window handed to the stages at once.
+    overwrite
+        Replace an existing ``out`` (never the input: refused).
+    progress
+        A progress bar on a terminal.
     context
         Extra entries for the summary (vehicle, track, ...).
     parallel
@@ -80,99 +73,144 @@ def replay(
         (:class:`Remote`) and draw the report with one process per core; the bag, summary
         and report are the same either way.
     """
-    if window_s <= 0:
-        raise UsageError(f'window must be > 0 s, got {window_s}')
-    stage_list = list(stages) if stages is not None else make_stages()
-    window_ns = round(window_s * NS_PER_S)
-    derived: dict[str, int] = {}
+
+    out: str | Path | None = None
+    report: str | Path | None = None
+    stages: Sequence[Stage] | None = None
+    window_s: float = 1.0
+    overwrite: bool = False
+    progress: bool = True
+    context: Mapping[str, Any] = field(default_factory=dict)
+    parallel: bool = True
+
+
+@dataclass
+class _Run:
+    """The state of one replay: stages, decoder, output writer, fork worker, counts."""
+
+    stages: list[Stage]
+    decoder: Decoder
+    writer: bags.BagWriter | None
+    remote: Remote | None
+    derived: dict[str, int] = field(default_factory=dict)
+    read: int = 0
+
+    def step(self, start: int | None, call: Callable[[Stage, Emit], None]) -> None:
+        """One window (or the finish) through every stage; write its derived messages."""
+        emitted: list[Emitted] = [[] for _ in self.stages]
+        got = None
+        for i, stage in enumerate(self.stages):
+            if self.remote is not None and i in self.remote.remote:
+                got = self.remote.step(start) if got is None else got
+                emitted[i] = got[i]
+            else:
+                call(stage, collect(emitted[i]))
+        for topic, _, _ in itertools.chain(*emitted):
+            self.derived[topic] = self.derived.get(topic, 0) + 1
+        pending = sorted(itertools.chain(*emitted), key=lambda e: e[2])
+        if self.writer is not None:
+            self.writer.write_many(bags.serialized(*e) for e in pending)
+
+    def run(self, reader: bags.BagReader, window_ns: int, progress: bool) -> None:
+        """Every window in log order, then the finish; the output bag closed (or aborted)."""
+        try:
+            bar = _progress(reader.message_count, progress)
+            for start, raw, batch in iter_windows(reader, window_ns):
+                if self.writer is not None:  # the inputs first, then the derived topics
+                    self.writer.write_many(batch)
+                self.step(start, processor(self.decoder.window(start, raw)))
+                self.read += len(batch)
+                bar.update(len(batch))
+            self.step(None, finish_stage)
+            bar.close()
+            if self.remote is not None:
+                self.remote.results()
+            if self.writer is not None:
+                self.writer.close()
+        except BaseException:
+            if self.writer is not None:
+                self.writer.abort()
+            if self.remote is not None:
+                self.remote.close()
+            raise
+
+    def shown(self) -> list[Any]:
+        """The stages as the summary and report see them (remote ones by proxy)."""
+        shown: list[Any] = list(self.stages)
+        if self.remote is not None:
+            for i in self.remote.remote:
+                shown[i] = RemoteStage(self.stages[i], i, self.remote)
+        return shown
+
+
+def replay(log: str | Path, options: ReplayOptions = ReplayOptions()) -> dict[str, Any]:
+    """Run the stages of ``options`` over a bag; write its output bag and report; summary.
+
+    ``log`` is a rosbag2 (directory, ``.mcap`` or ``.db3``) and may be damaged.
+    """
+    o = options
+    if o.window_s <= 0:
+        raise UsageError(f'window must be > 0 s, got {o.window_s}')
+    stage_list = list(o.stages) if o.stages is not None else make_stages()
+    window_ns = round(o.window_s * NS_PER_S)
     decoder = Decoder({t for s in stage_list for t in s.topics}, window_ns)
     with bags.BagReader(log) as reader, contextlib.ExitStack() as outputs:
         _require_messages(reader, decoder.wanted)
         building = None
-        if report is not None:  # built in a hidden sibling, renamed when complete
-            replacing = atomic.replacing(report, directory=True, marker='index.html')
+        if o.report is not None:  # built in a hidden sibling, renamed when complete
+            replacing = atomic.replacing(o.report, directory=True, marker='index.html')
             building = outputs.enter_context(replacing)
         bus = Bus()
         for stage in stage_list:
             if hasattr(stage, 'start'):
                 stage.start(dict(reader.topics), bus)
-        remote = Remote.split(stage_list, Path(log), window_ns, building) if parallel else None
-        writer = bags.BagWriter(out, overwrite=overwrite) if out is not None else None
-
-        def run(start: int | None, call: Callable[[Stage, Emit], None]) -> None:
-            """One window (or the finish) through every stage; write its derived messages."""
-            emitted: list[Emitted] = [[] for _ in stage_list]
-            got = None
-            for i, stage in enumerate(stage_list):
-                if remote is not None and i in remote.remote:
-                    got = remote.step(start) if got is None else got
-                    emitted[i] = got[i]
-                else:
-                    call(stage, collect(emitted[i]))
-            for topic, _, _ in itertools.chain(*emitted):
-                derived[topic] = derived.get(topic, 0) + 1
-            pending = sorted(itertools.chain(*emitted), key=lambda e: e[2])
-            if writer is not None:
-                writer.write_many(bags.serialized(*e) for e in pending)
-
-        n = 0
+        remote = Remote.split(stage_list, Path(log), window_ns, building) if o.parallel else None
+        writer = bags.BagWriter(o.out, overwrite=o.overwrite) if o.out is not None else None
+        run = _Run(stage_list, decoder, writer, remote)
+        run.run(reader, window_ns, o.progress)
         try:
-            bar = _progress(reader.message_count, progress)
-            for start, raw, batch in iter_windows(reader, window_ns):
-                if writer is not None:  # the inputs first, then the window's derived topics
-                    writer.write_many(batch)
-                run(start, processor(decoder.window(start, raw)))
-                n += len(batch)
-                bar.update(len(batch))
-            run(None, finish_stage)
-            bar.close()
-            if remote is not None:
-                remote.results()
-            if writer is not None:
-                writer.close()
-        except BaseException:
-            if writer is not None:
-                writer.abort()
-            if remote is not None:
-                remote.close()
-            raise
-        summary: dict[str, Any] = {
-            'log': str(log),
-            'context': context or {},
-            'messages_read': n,
-            'duration_s': (reader.end_ns - reader.start_ns) / NS_PER_S if n else 0.0,
-            'damage': reader.damage,
-            'bad_messages': {
-                'undecodable': decoder.undecodable,
-                'wrong_type': decoder.wrong_type,
-            },
-            'unknown_topics': sorted(decoder.unknown),
-            'derived_topics': derived,
-            'out': str(out) if out is not None else None,
-        }
-        shown = list(stage_list)
-        if remote is not None:
-            for i in remote.remote:
-                shown[i] = RemoteStage(stage_list[i], i, remote)
-        try:
-            for stage in shown:
-                summary[stage.name] = stage.summary()
-            summary['laps'] = lap_table(stage_list)  # from the bus records: the same in both
-            inputs = summary.get('inputs', {})
-            summary['bad_messages'] |= {
-                'nan_or_invalid': {
-                    t: s['nan_or_invalid'] for t, s in inputs.items() if isinstance(s, dict)
-                },
-                'gps_dropouts': inputs.get(GPS_FIX.path, {}).get('dropouts', 0),
-            }
-            summary |= _verdict(summary)
-            summary = plain(summary)
+            summary = _summary(log, o, reader, run)
             if building is not None:
-                write_report(building, summary, shown, parallel=parallel, shown_as=report)
+                write_report(
+                    building, summary, run.shown(), parallel=o.parallel, shown_as=o.report
+                )
         finally:
             if remote is not None:
                 remote.close()
     return summary
+
+
+def _summary(
+    log: str | Path, options: ReplayOptions, reader: bags.BagReader, run: _Run
+) -> dict[str, Any]:
+    """The replay's summary: counts, damage, every stage's section, laps and verdict."""
+    n, decoder = run.read, run.decoder
+    summary: dict[str, Any] = {
+        'log': str(log),
+        'context': dict(options.context),
+        'messages_read': n,
+        'duration_s': (reader.end_ns - reader.start_ns) / NS_PER_S if n else 0.0,
+        'damage': reader.damage,
+        'bad_messages': {
+            'undecodable': decoder.undecodable,
+            'wrong_type': decoder.wrong_type,
+        },
+        'unknown_topics': sorted(decoder.unknown),
+        'derived_topics': run.derived,
+        'out': str(options.out) if options.out is not None else None,
+    }
+    for stage in run.shown():
+        summary[stage.name] = stage.summary()
+    summary['laps'] = lap_table(run.stages)  # from the bus records: the same in both
+    inputs = summary.get('inputs', {})
+    summary['bad_messages'] |= {
+        'nan_or_invalid': {
+            t: s['nan_or_invalid'] for t, s in inputs.items() if isinstance(s, dict)
+        },
+        'gps_dropouts': inputs.get(GPS_FIX.path, {}).get('dropouts', 0),
+    }
+    summary |= _verdict(summary)
+    return plain(summary)
 
 
 def _verdict(summary: dict[str, Any]) -> dict[str, Any]:

@@ -51,7 +51,7 @@ def test_damaged_log_replays_and_the_report_counts_the_damage(tmp_path):
     assert 0.7 * len(original) < len(intact) < 0.9 * len(original)
     assert before(intact) == before(original)  # the intact part is complete
     out, report = tmp_path / 'derived.mcap', tmp_path / 'report'
-    summary = replay.replay(cut, out=out, report=report, progress=False)
+    summary = replay.replay(cut, replay.ReplayOptions(out=out, report=report, progress=False))
 
     assert str(cut) in summary['damage']
     assert summary['messages_read'] == len(intact)
@@ -89,7 +89,7 @@ def test_battery_energy_is_the_integral_of_power(tmp_path):
         for ti in t
     ]
     bags.write_bag(path, items)
-    summary = replay.replay(path, progress=False)
+    summary = replay.replay(path, replay.ReplayOptions(progress=False))
     assert summary['battery']['energy_wh'] == pytest.approx(3600 * 10 / 3600)  # 3.6 kW, 10 s
     assert summary['battery']['peak_power_w'] == pytest.approx(3600)
     assert summary['inputs']['missing'] == [
@@ -108,7 +108,9 @@ def test_a_replay_leaves_no_thread_behind(tmp_path):
     bags.write_bag(path, [('/gps/vel', bags.twist_msg(0, linear_m_s=(1, 0, 0)), 0)])
     before = threading.active_count()
     for progress in (False, True):
-        replay.replay(path, report=tmp_path / 'r', progress=progress, overwrite=True)
+        replay.replay(
+            path, replay.ReplayOptions(report=tmp_path / 'r', progress=progress, overwrite=True)
+        )
     assert threading.active_count() == before
 
 
@@ -117,7 +119,7 @@ def test_input_topic_with_another_type_is_reported(tmp_path):
     bags.write_bag(
         path, [('/gps/fix', bags.float64_msg(1.0), 0), ('/x', bags.float64_msg(2.0), 1)]
     )
-    summary = replay.replay(path, progress=False)
+    summary = replay.replay(path, replay.ReplayOptions(progress=False))
     assert summary['bad_messages']['wrong_type'] == {'/gps/fix': 'std_msgs/msg/Float64'}
     assert summary['unknown_topics'] == ['/x']
 
@@ -154,7 +156,9 @@ def test_pluggable_stage_sees_every_window_in_time_order(tmp_path):
             writer.write_raw(m)
     stage = _Recorder()
     out = tmp_path / 'd.db3'
-    summary = replay.replay(path, out=out, stages=[stage], window_s=0.5, progress=False)
+    summary = replay.replay(
+        path, replay.ReplayOptions(out=out, stages=[stage], window_s=0.5, progress=False)
+    )
     assert summary['recorder'] == {'windows': 10, 'imu': 2000}
     assert stage.starts == sorted(stage.starts)
     with bags.BagReader(out) as reader:

@@ -81,7 +81,9 @@ def lap(tmp_path_factory):
     )
     out, report = tmp / 'derived.mcap', tmp / 'report'
     stages = replay.make_stages(['telemetry', 'battery_state'], setup=setup)
-    summary = replay.replay(log, out=out, report=report, stages=stages, progress=False)
+    summary = replay.replay(
+        log, replay.ReplayOptions(out=out, report=report, stages=stages, progress=False)
+    )
     with bags.BagReader(out) as reader:
         state = bags.decode_series(bags.BATTERY, list(reader.raw_messages(['/battery/state'])))[0]
         progress = [m.decode() for m in reader.raw_messages(['/lap/progress'])]
@@ -134,7 +136,9 @@ def test_a_replay_within_the_limits_crosses_nothing(lap):
     """The same lap against the tt2018's own 73 °C and an empty-pack reserve."""
     setup = replay.ReplaySetup.load('tt2018', 'assen', derived='recorded')
     stages = replay.make_stages(['telemetry', 'battery_state'], setup=setup)
-    again = replay.replay(lap['summary']['out'], stages=stages, progress=False)
+    again = replay.replay(
+        lap['summary']['out'], replay.ReplayOptions(stages=stages, progress=False)
+    )
     limits = again['battery_state']['limits']
     assert (limits['cell_temp_c']['limit'], limits['cell_temp_c']['crossed']) == (73.0, False)
     assert (limits['soc']['limit'], limits['soc']['crossed']) == (0.0, False)

@@ -49,7 +49,10 @@ def assen(tmp_path_factory):
     )
     out, report = tmp / 'derived.mcap', tmp / 'report'
     summary = replay.replay(
-        log, out=out, report=report, stages=replay.make_stages(setup=setup), progress=False
+        log,
+        replay.ReplayOptions(
+            out=out, report=report, stages=replay.make_stages(setup=setup), progress=False
+        ),
     )
     return {
         'tmp': tmp,
@@ -157,7 +160,9 @@ def test_report_has_every_lap_figure(assen):
 def test_recorded_derived_topics_give_the_same_report(assen, tmp_path):
     """The derived bag replayed again: the stages report what it holds (no recompute)."""
     setup = assen['setup']
-    again = replay.replay(assen['out'], stages=replay.make_stages(setup=setup), progress=False)
+    again = replay.replay(
+        assen['out'], replay.ReplayOptions(stages=replay.make_stages(setup=setup), progress=False)
+    )
     s = assen['summary']
     for name in ('telemetry', 'battery_state', 'planner', 'prediction'):
         assert again[name]['source'] == 'recorded'
@@ -178,7 +183,10 @@ def test_one_process_gives_the_same_bag_and_report(assen, tmp_path):
     out, report = tmp_path / 'serial.mcap', tmp_path / 'serial'
     stages = replay.make_stages(setup=assen['setup'])
     serial = replay.replay(
-        assen['log'], out=out, report=report, stages=stages, progress=False, parallel=False
+        assen['log'],
+        replay.ReplayOptions(
+            out=out, report=report, stages=stages, progress=False, parallel=False
+        ),
     )
 
     def plain(summary):
@@ -208,7 +216,10 @@ def test_a_failing_estimator_in_the_worker_is_raised(assen, tmp_path, monkeypatc
     monkeypatch.setattr(TelemetryStage, 'process', broken)
     stages = replay.make_stages(['inputs', 'telemetry'], setup=assen['setup'])
     with pytest.raises(ModelError, match='lean filter exploded') as err:
-        replay.replay(assen['log'], out=tmp_path / 'o.mcap', stages=stages, progress=False)
+        replay.replay(
+            assen['log'],
+            replay.ReplayOptions(out=tmp_path / 'o.mcap', stages=stages, progress=False),
+        )
     # raised in the worker, unless this test process cannot fork (ROS loaded by other tests)
     assert (str(os.getpid()) in str(err.value)) != can_fork()
 

@@ -167,7 +167,9 @@ def one_lap(tmp_path_factory):
 def _replay(log, track='assen'):
     setup = replay.ReplaySetup.load('tt2018', track)
     stages = replay.make_stages(['inputs', 'telemetry', 'battery_state'], setup)
-    return replay.replay(log, stages=stages, progress=False, context={'track': track})
+    return replay.replay(
+        log, replay.ReplayOptions(stages=stages, progress=False, context={'track': track})
+    )
 
 
 def test_a_lap_with_a_battery_gap_is_not_complete(one_lap):

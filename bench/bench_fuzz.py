@@ -29,7 +29,7 @@ RUNS = (  # (test file, -k, examples, longest burst): each topic >= 10,000 with 
     (NODES, 'telemetry', 400, 50),  # the node tests allow 3x the burst: 120-150 messages
     (NODES, 'battery_estimator', 200, 50),
     (NODES, 'lap_predictor', 300, 50),
-    (NODES, 'deployment_planner', 200, 50),
+    (NODES, 'deployment_planner', 300, 50),  # three topics
     (NODES, 'virtual_bike', 200, 50),
     (NODES, 'dashboard', 700, 50),
     (CORES, 'never_breaks or rejects_or_predicts', 400, 150),
@@ -74,7 +74,7 @@ def run() -> list[Figure]:
     return [
         Figure('fuzz messages per topic (fewest)', min(messages.values(), default=0), 'msgs',
                f'>= {GOAL}'),
-        Figure('fuzz topics fuzzed', len(messages), 'topics', '26 (20 of 6 nodes, 6 of 3 cores)'),
+        Figure('fuzz topics fuzzed', len(messages), 'topics', '27 (21 of 6 nodes, 6 of 3 cores)'),
         Figure('fuzz callback exceptions', total('crashes'), 'count', '0'),
         Figure('fuzz non-finite publishes', total('nonfinite'), 'count', '0'),
         Figure('fuzz failed tests', failed, 'tests', '0'),

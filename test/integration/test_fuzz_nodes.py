@@ -39,7 +39,7 @@ from fuzz_inputs import (
     write_report,
 )
 
-from motorace.estimation.live import PROGRESS_FIELDS
+from motorace.estimation.live import ESTIMATE_FIELDS, PROGRESS_FIELDS
 from motorace.io.tracks import load_track
 from motorace.nodes._msgs import nonfinite_field, time_msg
 
@@ -291,6 +291,28 @@ PROGRESS = st.tuples(
 STATE = st.tuples(
     st.just('/battery/state'), stamp_offset_ns(), st.tuples(value(0.0, 1.0), value(10.0, 70.0))
 )
+_ESTIMATE_RANGES = {  # plausible ranges of the /battery/estimate fields (ESTIMATE_FIELDS)
+    'soc': (0.0, 1.0),
+    'soc_std': (0.001, 0.2),
+    'cell_temp_c': (10.0, 70.0),
+    'cell_temp_std_c': (0.01, 3.0),
+    'resistance_factor': (0.6, 1.8),
+    'resistance_factor_std': (0.001, 0.3),
+    'rc_current_a': (-100.0, 100.0),
+    'hysteresis': (-1.0, 1.0),
+}
+ESTIMATE = st.tuples(  # what the planner learns: each field plausible half the time
+    st.just('/battery/estimate'),
+    stamp_offset_ns(),
+    st.tuples(
+        st.one_of(
+            st.just([*ESTIMATE_FIELDS, 'stamp_s']),
+            st.just([*ESTIMATE_FIELDS, 'stamp_s']),
+            st.lists(st.sampled_from([*ESTIMATE_FIELDS, 'stamp_s', 'x']), max_size=11),
+        ),
+        st.tuples(*(value(*_ESTIMATE_RANGES[k]) for k in ESTIMATE_FIELDS), value(0.0, 1e4)),
+    ),
+)
 PLAN = st.tuples(
     st.just('/strategy/torque_limits'),
     st.just(0),
@@ -304,8 +326,8 @@ def _race_msg(topic: str, t_ns: int, x):
     if topic == '/strategy/torque_limits':
         labels = [f'S{k}:{a:.1f}-{b:.1f}' for k, (a, b, _) in enumerate(x, start=1)]
         return _labelled(labels, [c for _, _, c in x])
-    labels, values = x
-    if labels == list(PROGRESS_FIELDS) and len(values) == len(labels):
+    labels, values = x[0], list(x[1])
+    if labels[-1:] == ['stamp_s'] and len(values) == len(labels):
         values = [*values[:-1], t_ns * 1e-9]  # stamp_s: the generated stamp
     return _labelled(labels, values)
 
@@ -372,7 +394,7 @@ def planner_node(tmp_path_factory):
 
 
 @FUZZ
-@given(burst=st.lists(st.one_of(PROGRESS, STATE), **SIZES))
+@given(burst=st.lists(st.one_of(PROGRESS, STATE, ESTIMATE), **SIZES))
 def test_deployment_planner_handlers(planner_node, burst):
     node, tap, clock = planner_node
     for topic, offset, x in burst:
@@ -383,6 +405,7 @@ def test_deployment_planner_handlers(planner_node, burst):
         _good_race(tap, clock[0], 1000.0 + 10.0 * j)
     assert node.current is not None
     assert math.isfinite(node.current)
+    assert all(math.isfinite(f) and f > 0 for f in node.policy.factors)  # learned: finite
     assert all(c['exception'] == 0 for c in node.health.counts.values())
 
 

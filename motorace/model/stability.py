@@ -17,8 +17,10 @@ Axes are SAE (x forward, y right, z down); origin at the rear contact point.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -328,6 +330,125 @@ def _pad(w: np.ndarray) -> np.ndarray:
     return np.concatenate(([0.0], w))  # qfull = (x, ...) with x = 0 in the pose
 
 
+class _Lagrangian:
+    """Kinetic and potential energy, contact slip and camber of a model at (q, q̇, speed).
+
+    ``q4``/``w4`` are the lateral coordinates and their rates (yaw, roll, steer, ...), the
+    forward speed enters as the rate of the path coordinate; velocities come from a
+    complex step of the exact kinematics at the pitch solved from the front contact.
+    """
+
+    def __init__(self, model: TwoFrameModel) -> None:
+        self.model = model
+        self.kin = _Kinematics(model)
+        self.wheels = ((model.front, True), (model.rear, False))
+
+    def state(self, q4: np.ndarray) -> tuple[np.ndarray, float]:
+        qf = _pad(q4)
+        return qf, self.kin.pitch(qf)
+
+    def velocity_terms(self, q4: np.ndarray, w4: np.ndarray, speed: float):
+        """Body velocities, angular velocities (complex step) at fixed pitch."""
+        qf, theta = self.state(q4)
+        dq = np.concatenate(([speed], w4))
+        qc = qf + 1j * _H_CS * dq
+        _, rr, rf = self.kin.frames(qf, theta)
+        _, rrc, rfc = self.kin.frames(qc, theta)
+        omega = {}
+        for front, r0, rc in ((False, rr, rrc), (True, rf, rfc)):
+            wx = (rc.imag / _H_CS) @ r0.T
+            omega[front] = np.array([wx[2, 1], wx[0, 2], wx[1, 0]])
+        return qf, qc, theta, omega
+
+    def kinetic(self, q4: np.ndarray, w4: np.ndarray, speed: float) -> float:
+        kin = self.kin
+        qf, qc, theta, omega = self.velocity_terms(q4, w4, speed)
+        _, rr, rf = kin.frames(qf, theta)
+        energy = 0.0
+        for body in self.model.bodies:
+            p0 = np.asarray(body.com_m, dtype=float)
+            vel = kin.point(qc, theta, p0, body.front).imag / _H_CS
+            rot = rf if body.front else rr
+            inertia = rot @ np.asarray(body.inertia_kgm2) @ rot.T
+            om = omega[body.front]
+            energy += 0.5 * body.mass_kg * vel @ vel + 0.5 * om @ inertia @ om
+        for wheel, front in self.wheels:
+            axle = (rf if front else rr) @ _EY
+            spin = -speed / wheel.radius_m  # forward rolling spins about −y (SAE)
+            energy += wheel.spin_inertia_kgm2 * spin * (axle @ omega[front])
+        return float(energy)
+
+    def potential(self, q4: np.ndarray) -> float:
+        qf, theta = self.state(q4)
+        height = sum(
+            -body.mass_kg * self.kin.point(qf, theta, np.asarray(body.com_m), body.front)[2]
+            for body in self.model.bodies
+        )
+        return self.model.gravity_mps2 * float(height)
+
+    def slip(self, q4: np.ndarray, w4: np.ndarray, speed: float) -> np.ndarray:
+        """Lateral velocity of each tyre's contact material point (front, rear)."""
+        kin = self.kin
+        qf, qc, theta, omega = self.velocity_terms(q4, w4, speed)
+        out = []
+        for wheel, front in self.wheels:
+            centre, axle, point = kin.contact(qf, theta, wheel, front)
+            v_c = kin.point(qc, theta, np.asarray(wheel.centre_m, dtype=float), front).imag / _H_CS
+            spin = omega[front] - (speed / wheel.radius_m) * axle
+            v_p = v_c + np.cross(spin, point - centre)
+            heading = np.cross(axle, _EZ)
+            side = np.cross(_EZ, heading / np.linalg.norm(heading))
+            out.append(side @ v_p)
+        return np.array(out)
+
+    def camber(self, q4: np.ndarray) -> np.ndarray:
+        qf, theta = self.state(q4)
+        return np.array(
+            [np.arcsin(self.kin.contact(qf, theta, w, f)[1] @ _EZ) for w, f in self.wheels],
+            dtype=float,
+        )
+
+
+_N = 4  # lateral coordinates of the linear model
+_EYE = np.eye(_N)
+_ZERO = np.zeros(_N)
+
+
+def _d_dq(func: Callable[[np.ndarray], Any]) -> np.ndarray:
+    """Central finite-difference Jacobian of ``func`` at q = 0 (last axis: q)."""
+    cols = [(func(_H_FD * _EYE[j]) - func(-_H_FD * _EYE[j])) / (2 * _H_FD) for j in range(_N)]
+    return np.stack(cols, axis=-1)
+
+
+def _energy_matrices(lag: _Lagrangian) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """M = ∂²T/∂q̇², G = ∂²T/∂q̇∂q − transpose (unit speed), K = ∂²V/∂q² of (3.3)."""
+    kinetic = lag.kinetic
+    mass = (
+        np.array(
+            [
+                [
+                    kinetic(_ZERO, _EYE[i] + _EYE[j], 0.0) - kinetic(_ZERO, _EYE[i] - _EYE[j], 0.0)
+                    for j in range(_N)
+                ]
+                for i in range(_N)
+            ]
+        )
+        / 2.0
+    )  # polarisation of the quadratic form: T(a+b) − T(a−b) = 2 aᵀMb
+
+    def momentum(q4: np.ndarray) -> np.ndarray:  # ∂T/∂q̇ at q̇ = 0, unit speed
+        return np.array(
+            [(kinetic(q4, _EYE[i], 1.0) - kinetic(q4, -_EYE[i], 1.0)) / 2.0 for i in range(_N)]
+        )
+
+    g_part = _d_dq(momentum)
+    stiffness = _d_dq(lambda q: _d_dq(lambda q2: lag.potential(q + q2)))
+    t_hess = _d_dq(lambda q: _d_dq(lambda q2: kinetic(q + q2, _ZERO, 1.0)))
+    if np.abs(t_hess).max() > 1e-6 * max(1.0, np.abs(mass).max()):
+        raise ModelError('unexpected speed-squared stiffness in the kinetic energy')
+    return mass, g_part - g_part.T, 0.5 * (stiffness + stiffness.T)
+
+
 @lru_cache(maxsize=32)
 def linearise(model: TwoFrameModel) -> LinearModel:
     """Derive the linear matrices of (3.4) numerically from the exact kinematics (cached).
@@ -338,107 +459,9 @@ def linearise(model: TwoFrameModel) -> LinearModel:
     contact, so J gives their generalised forces and the slip velocity. The returned arrays
     are read-only (the result is shared through the cache).
     """
-    kin = _Kinematics(model)
-    n = 4
-    wheels = ((model.front, True), (model.rear, False))
-
-    def state(q4: np.ndarray) -> tuple[np.ndarray, float]:
-        qf = _pad(q4)
-        return qf, kin.pitch(qf)
-
-    def velocity_terms(q4: np.ndarray, w4: np.ndarray, speed: float):
-        """Body velocities, angular velocities (complex step) at fixed pitch."""
-        qf, theta = state(q4)
-        dq = np.concatenate(([speed], w4))
-        qc = qf + 1j * _H_CS * dq
-        _, rr, rf = kin.frames(qf, theta)
-        _, rrc, rfc = kin.frames(qc, theta)
-        omega = {}
-        for front, r0, rc in ((False, rr, rrc), (True, rf, rfc)):
-            wx = (rc.imag / _H_CS) @ r0.T
-            omega[front] = np.array([wx[2, 1], wx[0, 2], wx[1, 0]])
-        return qf, qc, theta, omega
-
-    def kinetic(q4: np.ndarray, w4: np.ndarray, speed: float) -> float:
-        qf, qc, theta, omega = velocity_terms(q4, w4, speed)
-        _, rr, rf = kin.frames(qf, theta)
-        energy = 0.0
-        for body in model.bodies:
-            p0 = np.asarray(body.com_m, dtype=float)
-            vel = kin.point(qc, theta, p0, body.front).imag / _H_CS
-            rot = rf if body.front else rr
-            inertia = rot @ np.asarray(body.inertia_kgm2) @ rot.T
-            om = omega[body.front]
-            energy += 0.5 * body.mass_kg * vel @ vel + 0.5 * om @ inertia @ om
-        for wheel, front in wheels:
-            axle = (rf if front else rr) @ _EY
-            spin = -speed / wheel.radius_m  # forward rolling spins about −y (SAE)
-            energy += wheel.spin_inertia_kgm2 * spin * (axle @ omega[front])
-        return float(energy)
-
-    def potential(q4: np.ndarray) -> float:
-        qf, theta = state(q4)
-        height = sum(
-            -body.mass_kg * kin.point(qf, theta, np.asarray(body.com_m), body.front)[2]
-            for body in model.bodies
-        )
-        return model.gravity_mps2 * float(height)
-
-    def slip(q4: np.ndarray, w4: np.ndarray, speed: float) -> np.ndarray:
-        """Lateral velocity of each tyre's contact material point (front, rear)."""
-        qf, qc, theta, omega = velocity_terms(q4, w4, speed)
-        out = []
-        for wheel, front in wheels:
-            centre, axle, point = kin.contact(qf, theta, wheel, front)
-            v_c = kin.point(qc, theta, np.asarray(wheel.centre_m, dtype=float), front).imag / _H_CS
-            spin = omega[front] - (speed / wheel.radius_m) * axle
-            v_p = v_c + np.cross(spin, point - centre)
-            heading = np.cross(axle, _EZ)
-            side = np.cross(_EZ, heading / np.linalg.norm(heading))
-            out.append(side @ v_p)
-        return np.array(out)
-
-    def camber(q4: np.ndarray) -> np.ndarray:
-        qf, theta = state(q4)
-        return np.array(
-            [np.arcsin(kin.contact(qf, theta, w, f)[1] @ _EZ) for w, f in wheels], dtype=float
-        )
-
-    eye = np.eye(n)
-    zero = np.zeros(n)
-    mass = (
-        np.array(
-            [
-                [
-                    kinetic(zero, eye[i] + eye[j], 0.0) - kinetic(zero, eye[i] - eye[j], 0.0)
-                    for j in range(n)
-                ]
-                for i in range(n)
-            ]
-        )
-        / 2.0
-    )  # polarisation of the quadratic form: T(a+b) − T(a−b) = 2 aᵀMb
-
-    def momentum(q4: np.ndarray) -> np.ndarray:  # ∂T/∂q̇ at q̇ = 0, unit speed
-        return np.array(
-            [(kinetic(q4, eye[i], 1.0) - kinetic(q4, -eye[i], 1.0)) / 2.0 for i in range(n)]
-        )
-
-    def d_dq(func):
-        cols = [(func(_H_FD * eye[j]) - func(-_H_FD * eye[j])) / (2 * _H_FD) for j in range(n)]
-        return np.stack(cols, axis=-1)
-
-    g_part = d_dq(momentum)
-    gyro = g_part - g_part.T
-    stiffness = d_dq(lambda q: d_dq(lambda q2: potential(q + q2)))
-    stiffness = 0.5 * (stiffness + stiffness.T)
-    t_hess = d_dq(lambda q: d_dq(lambda q2: kinetic(q + q2, zero, 1.0)))
-    if np.abs(t_hess).max() > 1e-6 * max(1.0, np.abs(mass).max()):
-        raise ModelError('unexpected speed-squared stiffness in the kinetic energy')
-    contact_jac = np.stack([slip(zero, eye[k], 0.0) for k in range(n)], axis=-1)
-    slip_shift = d_dq(lambda q: slip(q, zero, 1.0))
-    camber_jac = d_dq(camber)
-    damping = np.zeros((n, n))
+    lag = _Lagrangian(model)
+    mass, gyro, stiffness = _energy_matrices(lag)
+    damping = np.zeros((_N, _N))
     damping[3, 3] = model.steer_damping_nmsprad
     front_x = model.front.centre_m[0]
     front_load = model.gravity_mps2 * sum(b.mass_kg * b.com_m[0] for b in model.bodies) / front_x
@@ -447,9 +470,9 @@ def linearise(model: TwoFrameModel) -> LinearModel:
         gyro=gyro,
         damping=damping,
         stiffness=stiffness,
-        contact_jac=contact_jac,
-        slip_shift=slip_shift,
-        camber=camber_jac,
+        contact_jac=np.stack([lag.slip(_ZERO, _EYE[k], 0.0) for k in range(_N)], axis=-1),
+        slip_shift=_d_dq(lambda q: lag.slip(q, _ZERO, 1.0)),
+        camber=_d_dq(lag.camber),
         cornering_npr=np.array([model.front.cornering_npr, model.rear.cornering_npr]),
         camber_npr=np.array([model.front.camber_npr, model.rear.camber_npr]),
         relaxation_m=np.array([model.front.relaxation_m, model.rear.relaxation_m]),

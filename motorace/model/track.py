@@ -392,12 +392,6 @@ def process_track(trace: GpsTrace, options: TrackOptions | None = None) -> Track
     lat0 = 0.5 * (lat.min() + lat.max())
     lon0 = 0.5 * (lon.min() + lon.max())
     east, north = azimuthal_equidistant(lat, lon, lat0, lon0)
-    pts = np.column_stack([east, north])
-    if closed:
-        pts = np.vstack([pts, pts[:1]])
-        elev_raw = None if elev is None else np.append(elev, elev[0])
-    else:
-        elev_raw = elev
     noise = estimate_noise(east, north) if opts.gps_noise_m is None else opts.gps_noise_m
     window = max(opts.smooth_window_m, 100.0 * noise)
     cutoff = max(opts.curvature_cutoff_m, 80.0 * noise)
@@ -407,61 +401,21 @@ def process_track(trace: GpsTrace, options: TrackOptions | None = None) -> Track
             f'GPS noise σ ≈ {noise:.2f} m: smoothing window {window:.0f} m, curvature '
             f'cut-off {cutoff:.0f} m'
         )
-    chord_s = _cumulative(np.linalg.norm(np.diff(pts, axis=0), axis=1))
-    raw_len = float(chord_s[-1])
-    if raw_len < 10.0 * opts.step_m:
-        raise TrackError(f'{trace.source}: course is only {raw_len:.1f} m long')
-    # uniform fine resampling (drop the duplicate end point of a loop)
-    n_fine = max(round(raw_len / opts.fine_step_m), 8)
-    s_fine = np.linspace(0.0, raw_len, n_fine + 1)
-    h_fine = raw_len / n_fine
-    if closed:
-        s_fine = s_fine[:-1]
-    if noisy:  # a spline would follow the noise: linear, the smoothing does the rest
-        fine = np.column_stack([_resample(chord_s, pts[:, k], s_fine) for k in range(2)])
-    else:  # clean, sparse centre-line points: a curve through them, not chords
-        bc = 'periodic' if closed else 'not-a-knot'
-        from scipy.interpolate import CubicSpline
-
-        fine = CubicSpline(chord_s, pts, bc_type=bc)(s_fine)
-    fine_e = _savgol(fine[:, 0], window, h_fine, 3, closed)
-    fine_n = _savgol(fine[:, 1], window, h_fine, 3, closed)
-    if elev_raw is None:
-        fine_z = np.zeros_like(s_fine)
-    else:
-        fine_z = _resample(chord_s, elev_raw, s_fine)
-        if opts.elevation_window_m > 0.0:
-            sigma = 0.25 * opts.elevation_window_m / h_fine
-            from scipy.ndimage import gaussian_filter1d
-
-            fine_z = gaussian_filter1d(fine_z, sigma, mode='wrap' if closed else 'nearest')
-    seg = arc_segment_lengths(np.column_stack([fine_e, fine_n, fine_z]), closed=closed)
-    s_arc = _cumulative(seg)
-    length = float(s_arc[-1])
-    n_out = max(int(np.ceil(length / opts.step_m - 1e-9)), 8)  # spacing <= step_m
-    s_out = np.linspace(0.0, length, n_out + 1)
-    if closed:
-        s_out = s_out[:-1]
-        ext = (np.append(fine_e, fine_e[0]), np.append(fine_n, fine_n[0]))
-        ext_z = np.append(fine_z, fine_z[0])
-    else:
-        ext, ext_z = (fine_e, fine_n), fine_z
-    east_o = _resample(s_arc, ext[0], s_out)
-    north_o = _resample(s_arc, ext[1], s_out)
-    z_o = _resample(s_arc, ext_z, s_out)
+    fine = _fine_path(trace, (east, north, elev), closed, opts, window if noisy else None)
+    s_out, length, (east_o, north_o, z_o) = _uniform(fine, closed, opts.step_m)
+    n_out = len(s_out) if closed else len(s_out) - 1
     h_out = length / n_out
     kappa = _lowpass(signed_curvature(east_o, north_o, closed=closed), cutoff, h_out, closed)
     if closed:
         grad = (np.roll(z_o, -1) - np.roll(z_o, 1)) / (2.0 * h_out)
     else:
         grad = np.gradient(z_o, h_out)
-    ds = np.full(n_out, h_out)  # closed: n_out points, open: n_out + 1
     return Track(
         name=trace.name,
         source=trace.source,
         closed=closed,
         s_m=s_out,
-        ds_m=ds,
+        ds_m=np.full(n_out, h_out),  # closed: n_out points, open: n_out + 1
         east_m=east_o,
         north_m=north_o,
         elevation_m=z_o,
@@ -476,6 +430,71 @@ def process_track(trace: GpsTrace, options: TrackOptions | None = None) -> Track
         curvature_cutoff_m=cutoff,
         repairs=tuple(repairs),
     )
+
+
+def _fine_path(
+    trace: GpsTrace,
+    points: tuple[np.ndarray, np.ndarray, np.ndarray | None],
+    closed: bool,
+    opts: TrackOptions,
+    noisy_window_m: float | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """East, north, elevation on a uniform fine chord grid, smoothed (Savitzky-Golay).
+
+    ``noisy_window_m``: the smoothing window of a noisy trace (linear resampling, the
+    smoothing does the rest), None for clean, sparse centre-line points (a cubic spline).
+    """
+    east, north, elev = points
+    pts = np.column_stack([east, north])
+    elev_raw = elev
+    if closed:
+        pts = np.vstack([pts, pts[:1]])
+        elev_raw = None if elev is None else np.append(elev, elev[0])
+    chord_s = _cumulative(np.linalg.norm(np.diff(pts, axis=0), axis=1))
+    raw_len = float(chord_s[-1])
+    if raw_len < 10.0 * opts.step_m:
+        raise TrackError(f'{trace.source}: course is only {raw_len:.1f} m long')
+    # uniform fine resampling (drop the duplicate end point of a loop)
+    n_fine = max(round(raw_len / opts.fine_step_m), 8)
+    s_fine = np.linspace(0.0, raw_len, n_fine + 1)
+    h_fine = raw_len / n_fine
+    if closed:
+        s_fine = s_fine[:-1]
+    if noisy_window_m is not None:
+        fine = np.column_stack([_resample(chord_s, pts[:, k], s_fine) for k in range(2)])
+    else:
+        from scipy.interpolate import CubicSpline
+
+        bc = 'periodic' if closed else 'not-a-knot'
+        fine = CubicSpline(chord_s, pts, bc_type=bc)(s_fine)
+    window = opts.smooth_window_m if noisy_window_m is None else noisy_window_m
+    fine_e = _savgol(fine[:, 0], window, h_fine, 3, closed)
+    fine_n = _savgol(fine[:, 1], window, h_fine, 3, closed)
+    if elev_raw is None:
+        return fine_e, fine_n, np.zeros_like(s_fine)
+    fine_z = _resample(chord_s, elev_raw, s_fine)
+    if opts.elevation_window_m > 0.0:
+        from scipy.ndimage import gaussian_filter1d
+
+        sigma = 0.25 * opts.elevation_window_m / h_fine
+        fine_z = gaussian_filter1d(fine_z, sigma, mode='wrap' if closed else 'nearest')
+    return fine_e, fine_n, fine_z
+
+
+def _uniform(
+    fine: tuple[np.ndarray, np.ndarray, np.ndarray], closed: bool, step_m: float
+) -> tuple[np.ndarray, float, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The fine path on a uniform arc-length grid of spacing <= ``step_m``: s, length."""
+    seg = arc_segment_lengths(np.column_stack(fine), closed=closed)
+    s_arc = _cumulative(seg)
+    length = float(s_arc[-1])
+    n_out = max(int(np.ceil(length / step_m - 1e-9)), 8)  # spacing <= step_m
+    s_out = np.linspace(0.0, length, n_out + 1)
+    if closed:
+        s_out = s_out[:-1]
+        fine = tuple(np.append(c, c[0]) for c in fine)  # type: ignore[assignment]
+    east, north, z = (_resample(s_arc, c, s_out) for c in fine)
+    return s_out, length, (east, north, z)
 
 
 def cut_lap(

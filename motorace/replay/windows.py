@@ -46,8 +46,13 @@ class Window:
 class Stage(Protocol):
     """What :func:`~motorace.replay.replay` needs of an analysis stage."""
 
-    name: str
-    topics: tuple[str, ...]
+    @property
+    def name(self) -> str:
+        """Section name in the summary and report."""
+
+    @property
+    def topics(self) -> tuple[str, ...]:
+        """The input topics the stage needs decoded."""
 
     def process(self, window: Window, emit: Emit) -> None:
         """Consume one window (time order), emitting derived messages."""
@@ -89,7 +94,9 @@ def iter_windows(
     reader: bags.BagReader, window_ns: int
 ) -> Iterator[tuple[int, dict[str, list[bags.RawMessage]], list[bags.RawMessage]]]:
     """``(start_ns, messages per topic, messages in order)`` of each non-empty window."""
-    start, raw, batch = None, {}, []
+    start: int | None = None
+    raw: dict[str, list[bags.RawMessage]] = {}
+    batch: list[bags.RawMessage] = []
     for m in reader.raw_messages():
         if start is None:
             start = m.log_time_ns
@@ -99,7 +106,7 @@ def iter_windows(
             raw, batch = {}, []
         raw.setdefault(m.topic, []).append(m)
         batch.append(m)
-    if batch:
+    if batch and start is not None:
         yield start, raw, batch
 
 

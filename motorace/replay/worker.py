@@ -66,7 +66,8 @@ class Remote:
         import multiprocessing
 
         self.remote = remote
-        self.buses = list({id(stages[i].bus): stages[i].bus for i in remote}.values())
+        lap_stages = [s for i in remote if isinstance(s := stages[i], TelemetryStage)]
+        self.buses = list({id(s.bus): s.bus for s in lap_stages}.values())
         fork = multiprocessing.get_context('fork')
         self._queue = fork.Queue()  # unbounded: the worker runs ahead, never waits for us
         work = {i: stages[i] for i in remote}
@@ -170,7 +171,8 @@ def _remote_main(
         def send(start: int | None, call: Callable[[Stage, Emit], None]) -> None:
             emitted: dict[int, Emitted] = {}
             for i, stage in stages.items():
-                call(stage, collect(out := []))
+                out: Emitted = []
+                call(stage, collect(out))
                 raws = (bags.serialized(*e) for e in out)
                 emitted[i] = [(r.topic, bags.Cdr(r.msgtype, r.data), r.log_time_ns) for r in raws]
             queue.put(('step', start, emitted, new_records()))

@@ -31,7 +31,7 @@ from collections.abc import Callable, Iterable
 
 from motorace.errors import UsageError
 from motorace.replay.stages.battery import BatteryStateStage
-from motorace.replay.stages.lap import GAP_MIN_S, GAP_PERIODS, Bus, LapStage, ReplaySetup
+from motorace.replay.stages.lap import GAP_MIN_S, GAP_PERIODS, Bus, ReplaySetup
 from motorace.replay.stages.laps import lap_table
 from motorace.replay.stages.measured import (
     BatteryStage,
@@ -63,7 +63,7 @@ __all__ = [
 ]
 
 
-LAP_STAGES: dict[str, type[LapStage]] = {
+LAP_STAGES: dict[str, Callable[[ReplaySetup | None, Bus | None], Stage]] = {
     'telemetry': TelemetryStage,
     'battery_state': BatteryStateStage,
     'planner': PlannerStage,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -23,6 +23,7 @@ from motorace.replay.stages.lap import (
 )
 from motorace.replay.stages.limits import LimitCheck, LimitLine, check_limit
 from motorace.replay.stages.messages import state_cdr
+from motorace.replay.windows import Emit, Window
 from motorace.topics import BATTERY_MEASURED, BATTERY_STATE
 from motorace.units import NS_PER_S
 
@@ -72,7 +73,7 @@ class BatteryStateStage(LapStage):
             self._last_p = (float(t[-1]), float(p[-1]))
         self._measured_temp.append(np.column_stack([s.log_time_ns / NS_PER_S, s.temperature_c]))
 
-    def process(self, window: Any, emit: Callable) -> None:
+    def process(self, window: Window, emit: Emit) -> None:
         """The measured energy in both modes, then the recorded or computed pack state."""
         s = window.series.get(BAT)
         if self.active and s is not None and len(s):
@@ -83,7 +84,7 @@ class BatteryStateStage(LapStage):
         """Decode ``/battery/state`` onto the bus."""
         raws = window.raw.get(STATE, [])
         if raws:
-            st, _ = bags.decode_series(bags.BATTERY, raws)
+            st = cast(bags.BatterySeries, bags.decode_series(bags.BATTERY, raws)[0])
             for t, soc, temp in zip(
                 st.stamp_ns.tolist(),
                 st.percentage.tolist(),

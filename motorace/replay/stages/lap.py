@@ -15,6 +15,7 @@ from motorace.io import bags
 from motorace.model.track import Track
 from motorace.model.vehicle import Vehicle
 from motorace.replay.stages.limits import draw_limit
+from motorace.replay.windows import Emit, Window
 from motorace.units import NS_PER_S
 
 __all__ = [
@@ -235,7 +236,8 @@ class LapStage:
     def __init__(self, setup: ReplaySetup | None = None, bus: Bus | None = None) -> None:
         self.explicit = setup is not None
         self.setup = setup or _default_setup()
-        self.bus = bus
+        self.bus: Bus = bus if bus is not None else Bus()
+        self._own_bus = bus is None  # replaced by the replay's shared bus at the start
         self.recorded = False
         self.active = True
         self.emitted = 0
@@ -247,7 +249,8 @@ class LapStage:
         A derived topic the log holds is reported; a stage made without a setup computes
         nothing (it only reports what was recorded).
         """
-        self.bus = self.bus or bus
+        if self._own_bus:
+            self.bus, self._own_bus = bus, False
         self.recorded = _recorded(self.setup, topics, self.output)
         self.active = self.recorded or self.explicit
 
@@ -261,7 +264,7 @@ class LapStage:
         """Whether this stage computes its topic (active, and the log does not hold it)."""
         return self.active and not self.recorded
 
-    def process(self, window: Any, emit: Callable) -> None:
+    def process(self, window: Window, emit: Emit) -> None:
         """One window: decode the recorded derived topic, or compute it."""
         if self.recorded:
             self._process_recorded(window)

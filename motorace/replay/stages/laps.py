@@ -45,12 +45,12 @@ def lap_table(stages: Sequence[Any]) -> list[dict[str, Any]]:
     """
     tel = next((s for s in stages if isinstance(s, TelemetryStage)), None)
     bat = next((s for s in stages if isinstance(s, BatteryStateStage)), None)
-    if tel is None or tel.bus is None:
+    if tel is None:
         return []
-    est = bat.bus.all('battery') if bat is not None and bat.bus is not None else []
+    est = bat.bus.all('battery') if bat is not None else []
     t_est, temp = record_columns(est, 'cell_temp_c') if est else (np.empty(0), np.empty(0))
     t_fix = np.array([r[0] for r in tel.bus.all('progress')]) / NS_PER_S
-    t_bat = bat.measured_times_s() if bat is not None else None
+    t_bat = bat.measured_times_s() if bat is not None else np.empty(0)
     out = []
     for row in tel.lap_rows():
         t0, t1 = row['start_s'], row['end_s']

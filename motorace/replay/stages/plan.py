@@ -8,7 +8,7 @@ import math
 import pickle
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,6 +29,12 @@ from motorace.replay.stages.lap import (
 from motorace.topics import LAP_PREDICTION, TORQUE_LIMIT, TORQUE_LIMITS
 from motorace.units import NS_PER_S
 
+if TYPE_CHECKING:
+    from motorace.estimation.lap_predictor import LapPredictor
+    from motorace.model.lapsim import LapSimulator
+    from motorace.strategy.live import ReplanPolicy
+    from motorace.strategy.strategies import Plan
+
 __all__ = ['PlannerStage', 'PredictionStage']
 
 PREDICTION, LIMITS, LIMIT = LAP_PREDICTION.path, TORQUE_LIMITS.path, TORQUE_LIMIT.path
@@ -47,7 +53,7 @@ class PlannerStage(LapStage):
 
     def __init__(self, setup: ReplaySetup | None = None, bus: Bus | None = None) -> None:
         super().__init__(setup, bus)
-        self.policy = None
+        self.policy: ReplanPolicy | None = None
         self.plan_cached = False
         self.no_limit_nm = peak_torque_nm(self.setup.vehicle)
         self._current: float | None = None  # the torque limit last emitted
@@ -87,8 +93,14 @@ class PlannerStage(LapStage):
                     return pickle.loads(path.read_bytes())
                 except Exception:  # a stale or corrupt cache entry: plan again
                     self.plan_cached = False
-        knobs = {k: v for k, v in args.items() if k != 'strategy'}
-        plan = make_plan(s.vehicle, s.track, s.strategy, PlanSettings(**knobs))
+        settings = PlanSettings(
+            track_key=s.track_key,
+            energy_kwh=s.energy_kwh,
+            power_limit_w=s.power_limit_w,
+            initial_soc=s.initial_soc,
+            initial_cell_temp_c=s.initial_cell_temp_c,
+        )
+        plan = make_plan(s.vehicle, s.track, s.strategy, settings)
         if path is not None:
             atomic.write_bytes(path, pickle.dumps(plan))  # concurrent replays: one wins
         return plan
@@ -102,13 +114,14 @@ class PlannerStage(LapStage):
             from motorace.strategy.live import ReplanPolicy
 
             s = self.setup
-            self.policy = ReplanPolicy(
+            policy = ReplanPolicy(
                 base=self._make_plan(),
                 soc_tolerance=s.soc_tolerance,
                 temperature_tolerance_c=s.temperature_tolerance_c,
                 min_interval_s=s.min_replan_interval_s,
             )
-            self._set_plan(self.policy.plan, window.start_ns, emit)
+            self.policy = policy
+            self._set_plan(policy.plan, window.start_ns, emit)
         rows += [(t, 1, f) for t, f in self.bus.new('battery', self)]
         rows.sort(key=lambda r: (r[0], r[1]))
         for t_ns, kind, fields in rows:
@@ -127,7 +140,9 @@ class PlannerStage(LapStage):
     def _maybe_replan(self, t_ns: int, emit: Callable) -> None:
         from motorace.strategy.laps import MidLapState
 
-        st = self._state
+        st, policy = self._state, self.policy
+        if policy is None:
+            return
         try:
             state = MidLapState(
                 distance_m=st['distance_m'],
@@ -135,13 +150,13 @@ class PlannerStage(LapStage):
                 soc=st['soc'],
                 cell_temp_c=st['cell_temp_c'],
             )
-            first = self.policy.replans == 0 and self.policy.lap is None
+            first = policy.replans == 0 and policy.lap is None
             now = t_ns / NS_PER_S
             if first:  # as the node: the start-up plan is re-planned from the first live state
-                self.policy.due(now, st['lap'], state)
-                plan = self.policy.replan(now, state)
+                policy.due(now, st['lap'], state)
+                plan: Plan | None = policy.replan(now, state)
             else:
-                plan = self.policy.step(now, st['lap'], state)
+                plan = policy.step(now, st['lap'], state)
         except MotoraceError as exc:  # the node keeps the last plan and reports the error
             self._error(type(exc).__name__)
             return
@@ -274,8 +289,8 @@ class PredictionStage(LapStage):
 
     def __init__(self, setup: ReplaySetup | None = None, bus: Bus | None = None) -> None:
         super().__init__(setup, bus)
-        self._sim = None
-        self._predictor = None
+        self._sim: LapSimulator | None = None
+        self._predictor: LapPredictor | None = None
         self._segments: list | None = None
         self._plan_stale = True
         self._battery: dict[str, float] | None = None
@@ -283,16 +298,19 @@ class PredictionStage(LapStage):
         self._next_m: tuple[float, float] | None = None
         self.rows: list[tuple[int, dict]] = []
 
-    def _ensure(self) -> None:
+    def _ensure(self) -> tuple[LapSimulator, LapPredictor]:
+        """The simulator and the predictor of the active plan (made when it changed)."""
         from motorace.estimation.lap_predictor import LapPredictor
         from motorace.model.lapsim import LapOptions, LapSimulator
         from motorace.strategy.live import torque_caps
 
         s = self.setup
-        if self._sim is None:
-            self._sim = LapSimulator(s.vehicle)
+        sim = self._sim
+        if sim is None:
+            sim = self._sim = LapSimulator(s.vehicle)
             self.no_limit_nm = peak_torque_nm(s.vehicle)
-        if self._predictor is None or self._plan_stale:
+        predictor = self._predictor
+        if predictor is None or self._plan_stale:
             torque = (
                 None
                 if self._segments is None
@@ -301,10 +319,11 @@ class PredictionStage(LapStage):
             start = LapOptions(
                 initial_soc=s.initial_soc, initial_cell_temp_c=s.initial_cell_temp_c
             )
-            self._predictor = LapPredictor(
-                s.vehicle, s.track, torque_limit_nm=torque, simulator=self._sim, plan_options=start
+            predictor = self._predictor = LapPredictor(
+                s.vehicle, s.track, torque_limit_nm=torque, simulator=sim, plan_options=start
             )
             self._plan_stale = False
+        return sim, predictor
 
     def _process_recorded(self, window: Any) -> None:
         """Decode the recorded ``/lap/prediction``."""
@@ -348,20 +367,22 @@ class PredictionStage(LapStage):
     def _predict(self, t_ns: int, progress: dict, emit: Callable) -> None:
         from motorace.model.battery import PackState
 
-        self._ensure()
-        plan = self._predictor.plan
-        b = self._battery
+        sim, predictor = self._ensure()
+        plan = predictor.plan
+        b, start = self._battery, self._lap_start
+        if b is None or start is None:
+            return
         elapsed = progress.get('lap_time_s', math.nan)
         if not math.isfinite(elapsed):  # before the first crossing: the plan's time to here
             elapsed = float(np.interp(progress['distance_m'], plan.s_m, plan.t_s))
-        capacity_kwh = self._sim.pack.capacity_wh / 1e3
-        p = self._predictor.predict(
+        capacity_kwh = sim.pack.capacity_wh / 1e3
+        p = predictor.predict(
             s_m=progress['distance_m'],
             elapsed_s=elapsed,
             speed_mps=max(progress['speed_mps'], 0.0),
             pack_state=PackState(soc=b['soc'], t_cell_c=b['cell_temp_c']),
-            energy_used_kwh=max(self._lap_start[1] - b['soc'], 0.0) * capacity_kwh,
-            peak_cell_temp_c=self._lap_start[2],
+            energy_used_kwh=max(start[1] - b['soc'], 0.0) * capacity_kwh,
+            peak_cell_temp_c=start[2],
         )
         values = (
             p.finish_time_s, p.delta_time_s, p.energy_kwh, p.delta_energy_kwh, p.final_soc,

@@ -6,7 +6,7 @@ import dataclasses
 import math
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -197,7 +197,7 @@ class TelemetryStage(LapStage):
             self.bus.publish('progress', t_ns, fields)
         raws = window.raw.get(COG, [])
         if raws:
-            cog, _ = bags.decode_series(bags.IMU, raws)
+            cog = cast(bags.ImuSeries, bags.decode_series(bags.IMU, raws)[0])
             q = cog.orientation_xyzw
             roll = np.arctan2(
                 2 * (q[:, 3] * q[:, 0] + q[:, 1] * q[:, 2]), 1 - 2 * (q[:, 0] ** 2 + q[:, 1] ** 2)

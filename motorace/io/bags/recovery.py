@@ -20,6 +20,71 @@ __all__ = ['Scan', 'scan_mcap', 'scan_sqlite']
 Scan = tuple[list[RawMessage], dict[str, str], dict[str, str], str | None]
 
 
+class _McapWalk:
+    """The records of an MCAP byte range read one by one: schemas, channels, messages."""
+
+    def __init__(self) -> None:
+        self.schemas: dict[int, tuple[str, str]] = {}
+        self.channels: dict[int, tuple[str, str]] = {}
+        self.messages: list[RawMessage] = []
+
+    def walk(self, data: bytes, pos: int, end: int) -> tuple[int, str | None]:
+        """Records from ``pos`` to ``end``: (where it stopped, the problem or None)."""
+        while pos < end:
+            if pos + 9 > end:
+                return pos, f'truncated at byte {pos}'
+            op = data[pos]
+            (size,) = struct.unpack_from('<Q', data, pos + 1)
+            body_start, body_end = pos + 9, pos + 9 + size
+            if op == 0x06:  # chunk: read its records even when the chunk is cut short
+                problem = self._chunk(data, pos, end)
+                if problem or body_end > end:
+                    return pos, problem or f'truncated inside a chunk at byte {pos}'
+            elif body_end > end:
+                return pos, f'truncated record at byte {pos}'
+            elif op == 0x02:  # footer: the file is complete
+                return body_end, None
+            else:
+                self._record(op, data, body_start, body_end)
+            pos = body_end
+        return pos, None
+
+    def _chunk(self, data: bytes, pos: int, end: int) -> str | None:
+        """The records of the chunk at ``pos``; a truncated compressed chunk is lost."""
+        body_start = pos + 9
+        (size,) = struct.unpack_from('<Q', data, pos + 1)
+        p = body_start + 28
+        compression, p = read_string(data, p)
+        (clen,) = struct.unpack_from('<Q', data, p)
+        p += 8
+        if not compression:
+            return self.walk(data, p, min(p + clen, end))[1]
+        if body_start + size > end:
+            return f'truncated inside a {compression} chunk at byte {pos}'
+        (usize,) = struct.unpack_from('<Q', data, body_start + 16)
+        inner = compat.decompress(data[p : p + clen], compression, usize, 0)
+        return self.walk(inner, 0, len(inner))[1]
+
+    def _record(self, op: int, data: bytes, body_start: int, body_end: int) -> None:
+        """A schema (0x03), channel (0x04) or message (0x05) record; others are skipped."""
+        if op == 0x03:
+            p = body_start + 2
+            name, p = read_string(data, p)
+            _, p = read_string(data, p)
+            text, _ = read_string(data, p)
+            self.schemas[struct.unpack_from('<H', data, body_start)[0]] = (name, text)
+        elif op == 0x04:
+            cid, sid = struct.unpack_from('<HH', data, body_start)
+            topic, _ = read_string(data, body_start + 4)
+            self.channels[cid] = (topic, self.schemas.get(sid, ('', ''))[0])
+        elif op == 0x05:
+            cid, _, log_time = struct.unpack_from('<HIQ', data, body_start)
+            if cid in self.channels:
+                topic, msgtype = self.channels[cid]
+                payload = bytes(data[body_start + 22 : body_end])
+                self.messages.append(RawMessage(topic, msgtype, log_time, payload))
+
+
 def scan_mcap(path: Path) -> Scan:
     """Read an MCAP file record by record, keeping everything before the first damage.
 
@@ -30,67 +95,18 @@ def scan_mcap(path: Path) -> Scan:
     buf = path.read_bytes()
     if not buf.startswith(MAGIC):
         return [], {}, {}, 'not an MCAP file (bad magic)'
-    schemas: dict[int, tuple[str, str]] = {}
-    channels: dict[int, tuple[str, str]] = {}
-    messages: list[RawMessage] = []
-
-    def walk(data: bytes, pos: int, end: int) -> tuple[int, str | None]:
-        while pos < end:
-            if pos + 9 > end:
-                return pos, f'truncated at byte {pos}'
-            op = data[pos]
-            (size,) = struct.unpack_from('<Q', data, pos + 1)
-            body_start, body_end = pos + 9, pos + 9 + size
-            if op == 0x06:  # chunk: read its records even when the chunk is cut short
-                p = body_start + 28
-                compression, p = read_string(data, p)
-                (clen,) = struct.unpack_from('<Q', data, p)
-                p += 8
-                if compression:
-                    if body_end > end:
-                        return pos, f'truncated inside a {compression} chunk at byte {pos}'
-                    (usize,) = struct.unpack_from('<Q', data, body_start + 16)
-                    inner = compat.decompress(data[p : p + clen], compression, usize, 0)
-                    _, problem = walk(inner, 0, len(inner))
-                else:
-                    _, problem = walk(data, p, min(p + clen, end))
-                if problem or body_end > end:
-                    return pos, problem or f'truncated inside a chunk at byte {pos}'
-            elif body_end > end:
-                return pos, f'truncated record at byte {pos}'
-            elif op == 0x03:
-                p = body_start + 2
-                name, p = read_string(data, p)
-                _, p = read_string(data, p)
-                text, _ = read_string(data, p)
-                schemas[struct.unpack_from('<H', data, body_start)[0]] = (name, text)
-            elif op == 0x04:
-                cid, sid = struct.unpack_from('<HH', data, body_start)
-                topic, _ = read_string(data, body_start + 4)
-                channels[cid] = (topic, schemas.get(sid, ('', ''))[0])
-            elif op == 0x05:
-                cid, _, log_time = struct.unpack_from('<HIQ', data, body_start)
-                if cid in channels:
-                    topic, msgtype = channels[cid]
-                    payload = bytes(data[body_start + 22 : body_end])
-                    messages.append(RawMessage(topic, msgtype, log_time, payload))
-            elif op == 0x02:  # footer: the file is complete
-                return body_end, None
-            pos = body_end
-        return pos, None
-
-    start = len(MAGIC)
+    walk = _McapWalk()
     try:
-        _, problem = walk(buf, start, len(buf))
+        _, problem = walk.walk(buf, len(MAGIC), len(buf))
     except (struct.error, UnicodeDecodeError, ValueError) as exc:
         problem = f'corrupt record ({exc})'
     except Exception as exc:  # decompression errors of any library
         problem = f'corrupt chunk ({exc})'
     if problem is None and not buf.endswith(MAGIC):
         problem = 'truncated (no footer)'
-    topics = dict(channels.values())
-    defs = {name: text for name, text in schemas.values()}
-    return messages, topics, defs, problem
+    topics = dict(walk.channels.values())
+    defs = {name: text for name, text in walk.schemas.values()}
+    return walk.messages, topics, defs, problem
 
 
 def _varint(buf: bytes, pos: int) -> tuple[int, int]:

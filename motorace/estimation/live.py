@@ -50,6 +50,7 @@ from motorace.estimation.roll import PITCH, ROLL, RollEstimator, RollState
 from motorace.estimation.trackpos import CoursePath, TrackPosition, TrackPosState
 from motorace.model.atmosphere import Conditions
 from motorace.model.battery import Pack, PackState
+from motorace.model.powertrain import peak_torque_nm
 from motorace.model.sensors import SensorParams
 from motorace.model.track import Track
 from motorace.model.vehicle import Vehicle
@@ -598,7 +599,7 @@ class PredictorCore:
             initial_cell_temp_c=initial_cell_temp_c,
             conditions=Conditions() if conditions is None else conditions,
         )
-        self.no_limit_nm = float(max(vehicle.motor.demand_torque_nm))
+        self.no_limit_nm = peak_torque_nm(vehicle)  # what the motor delivers (tt2018 257.5)
         self.capacity_kwh = self.sim.pack.capacity_wh / 1e3
         self.has_plan = False
         self.lap_start: tuple[float, float, float] | None = None  # lap, SOC, peak temp

@@ -14,7 +14,7 @@ import numpy as np
 
 from motorace import atomic
 from motorace.errors import MotoraceError
-from motorace.estimation.live import PREDICTION_FIELDS
+from motorace.estimation.live import PREDICTION_FIELDS, PredictorCore
 from motorace.io import bags
 from motorace.model.powertrain import peak_torque_nm
 from motorace.replay.stages.lap import (
@@ -30,8 +30,6 @@ from motorace.topics import LAP_PREDICTION, TORQUE_LIMIT, TORQUE_LIMITS
 from motorace.units import NS_PER_S
 
 if TYPE_CHECKING:
-    from motorace.estimation.lap_predictor import LapPredictor
-    from motorace.model.lapsim import LapSimulator
     from motorace.strategy.live import ReplanPolicy
     from motorace.strategy.strategies import Plan
 
@@ -289,41 +287,27 @@ class PredictionStage(LapStage):
 
     def __init__(self, setup: ReplaySetup | None = None, bus: Bus | None = None) -> None:
         super().__init__(setup, bus)
-        self._sim: LapSimulator | None = None
-        self._predictor: LapPredictor | None = None
-        self._segments: list | None = None
-        self._plan_stale = True
+        self._core: PredictorCore | None = None  # the lap_predictor node's core, when needed
+        self._segments: list[tuple[float, float, float]] | None = None  # a plan not yet set
         self._battery: dict[str, float] | None = None
-        self._lap_start: tuple[float, float, float] | None = None
         self._next_m: tuple[float, float] | None = None
         self.rows: list[tuple[int, dict]] = []
 
-    def _ensure(self) -> tuple[LapSimulator, LapPredictor]:
-        """The simulator and the predictor of the active plan (made when it changed)."""
-        from motorace.estimation.lap_predictor import LapPredictor
-        from motorace.model.lapsim import LapOptions, LapSimulator
-        from motorace.strategy.live import torque_caps
-
-        s = self.setup
-        sim = self._sim
-        if sim is None:
-            sim = self._sim = LapSimulator(s.vehicle)
-            self.no_limit_nm = peak_torque_nm(s.vehicle)
-        predictor = self._predictor
-        if predictor is None or self._plan_stale:
-            torque = (
-                None
-                if self._segments is None
-                else torque_caps(s.track.s_m, self._segments, self.no_limit_nm)
+    def _ensure(self) -> PredictorCore:
+        """The node's core (made on first use), with the latest plan set."""
+        core = self._core
+        if core is None:
+            s = self.setup
+            core = self._core = PredictorCore(
+                s.vehicle,
+                s.track,
+                initial_soc=s.initial_soc,
+                initial_cell_temp_c=s.initial_cell_temp_c,
             )
-            start = LapOptions(
-                initial_soc=s.initial_soc, initial_cell_temp_c=s.initial_cell_temp_c
-            )
-            predictor = self._predictor = LapPredictor(
-                s.vehicle, s.track, torque_limit_nm=torque, simulator=sim, plan_options=start
-            )
-            self._plan_stale = False
-        return sim, predictor
+        if self._segments is not None:
+            core.set_plan(self._segments)
+            self._segments = None
+        return core
 
     def _process_recorded(self, window: Any) -> None:
         """Decode the recorded ``/lap/prediction``."""
@@ -335,9 +319,7 @@ class PredictionStage(LapStage):
             self.rows.append((raw.log_time_ns, fields))
 
     def _compute(self, window: Any, emit: Callable) -> None:
-        """Predict at each ``prediction_every_m`` step of the lap."""
-        from motorace.strategy.live import lap_start
-
+        """Predict at each ``prediction_every_m`` step of the lap, as the node."""
         rows = [(t, 0, f) for t, f in self.bus.new('progress', self)]
         rows += [(t, 1, f) for t, f in self.bus.new('battery', self)]
         rows += [(t, 2, f) for t, f in self.bus.new('plan', self)]
@@ -345,51 +327,29 @@ class PredictionStage(LapStage):
         step = self.setup.prediction_every_m
         for t_ns, kind, f in rows:
             if kind == 2:
-                self._segments, self._plan_stale = f, True
+                self._segments = f
                 continue
+            core = self._ensure()
             if kind == 1:
                 self._battery = f
                 lap = self.bus.all('progress')
-                if lap:
-                    self._lap_start = lap_start(
-                        self._lap_start, lap[-1][1]['lap'], f['soc'], f['cell_temp_c']
-                    )
+                core.battery(lap[-1][1]['lap'] if lap else None, f['soc'], f['cell_temp_c'])
                 continue
             key = (f['lap'], math.floor(f['distance_m'] / step))
-            if self._battery is None or self._lap_start is None or key == self._next_m:
+            if self._battery is None or core.lap_start is None or key == self._next_m:
                 continue
             self._next_m = key
             try:
-                self._predict(t_ns, f, emit)
+                self._predict(core, t_ns, f, emit)
             except MotoraceError as exc:
                 self._error(type(exc).__name__)
 
-    def _predict(self, t_ns: int, progress: dict, emit: Callable) -> None:
-        from motorace.model.battery import PackState
-
-        sim, predictor = self._ensure()
-        plan = predictor.plan
-        b, start = self._battery, self._lap_start
-        if b is None or start is None:
+    def _predict(self, core: PredictorCore, t_ns: int, progress: dict, emit: Callable) -> None:
+        b = self._battery
+        fields = core.predict(progress, b['soc'], b['cell_temp_c']) if b is not None else None
+        if fields is None:
             return
-        elapsed = progress.get('lap_time_s', math.nan)
-        if not math.isfinite(elapsed):  # before the first crossing: the plan's time to here
-            elapsed = float(np.interp(progress['distance_m'], plan.s_m, plan.t_s))
-        capacity_kwh = sim.pack.capacity_wh / 1e3
-        p = predictor.predict(
-            s_m=progress['distance_m'],
-            elapsed_s=elapsed,
-            speed_mps=max(progress['speed_mps'], 0.0),
-            pack_state=PackState(soc=b['soc'], t_cell_c=b['cell_temp_c']),
-            energy_used_kwh=max(start[1] - b['soc'], 0.0) * capacity_kwh,
-            peak_cell_temp_c=start[2],
-        )
-        values = (
-            p.finish_time_s, p.delta_time_s, p.energy_kwh, p.delta_energy_kwh, p.final_soc,
-            p.peak_cell_temp_c, p.delta_peak_temp_c, p.plan_finish_time_s, p.plan_elapsed_s,
-            p.elapsed_s, p.s_m, progress['stamp_s'],
-        )  # fmt: skip
-        fields = dict(zip(PREDICTION_FIELDS, (float(v) for v in values), strict=True))
+        values = [fields[k] for k in PREDICTION_FIELDS]
         fields['lap'] = progress['lap']
         self.rows.append((t_ns, fields))
         emit(PREDICTION, bags.labelled_array_msg(PREDICTION_FIELDS, values), t_ns)

@@ -284,7 +284,7 @@ def test_cog_chunks_equal_the_live_step():
 def test_derived_serialisers_match_the_message_builders():
     """The template encoders of /imu/cog, /vehicle/odom, /battery/state: rosbags' bytes."""
     from motorace.frames import quaternion_rpy
-    from motorace.replay.stages.messages import cog_cdr, odometry_cdr, state_cdr
+    from motorace.io.bags import cog_cdr, odometry_cdr, state_cdr
 
     store = bags.typestore()
     rng = np.random.default_rng(5)
@@ -315,7 +315,8 @@ def test_derived_serialisers_match_the_message_builders():
             t, voltage_v=v, current_a=i, temperature_c=est['cell_temp_c'], percentage=soc,
             charge_ah=soc * 10.0, capacity_ah=10.0,
         )  # fmt: skip
-        assert state_cdr(t, v, i, est, 10.0).data == bytes(store.serialize_cdr(want, bags.BATTERY))
+        want_cdr = bytes(store.serialize_cdr(want, bags.BATTERY))
+        assert state_cdr(t, (v, i), est, 10.0).data == want_cdr
         o = {
             't_ns': t, 'east_m': rng.normal(), 'north_m': rng.normal(), 'roll_rad': 0.3,
             'pitch_rad': 0.01, 'yaw_rad': 2.0, 'speed_mps': 50.0, 'speed_std_mps': 0.2,

@@ -26,8 +26,9 @@ importers (:func:`imu_msg`, :func:`navsatfix_msg`, ...).
 Modules, bottom up: ``core`` (the serialised message, the typestore), ``mcap`` (MCAP
 record layouts), ``compat`` (the ``rosbags`` internals the fast paths use, behind one
 feature check), ``index`` (chunk-by-chunk read), ``recovery`` (damaged files), ``reader``,
-``writer``, ``messages`` (builders), ``cdr`` (layouts, decoding by layout, the encoder) and
-``series`` (typed columns). This package re-exports their public names.
+``writer``, ``messages`` (builders), ``cdr`` (layouts, decoding by layout, the encoder),
+``derived`` (the node suite's derived layouts) and ``series`` (typed columns). This package
+re-exports their public names.
 """
 
 from motorace.io.bags.cdr import CdrEncoder
@@ -46,6 +47,7 @@ from motorace.io.bags.core import (
     stamp_ns,
     typestore,
 )
+from motorace.io.bags.derived import cog_cdr, labelled_cdr, odometry_cdr, state_cdr
 from motorace.io.bags.messages import (
     battery_msg,
     float64_msg,
@@ -89,6 +91,7 @@ __all__ = [
     'Series',
     'Storage',
     'battery_msg',
+    'cog_cdr',
     'decode_series',
     'float64_cdr',
     'float64_msg',
@@ -96,10 +99,13 @@ __all__ = [
     'imu_payloads',
     'joint_state_msg',
     'labelled_array_msg',
+    'labelled_cdr',
     'navsatfix_msg',
+    'odometry_cdr',
     'read_series',
     'serialized',
     'stamp_ns',
+    'state_cdr',
     'timing_stats',
     'twist_msg',
     'typestore',

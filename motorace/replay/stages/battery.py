@@ -22,7 +22,6 @@ from motorace.replay.stages.lap import (
     record_columns,
 )
 from motorace.replay.stages.limits import LimitCheck, LimitLine, check_limit
-from motorace.replay.stages.messages import state_cdr
 from motorace.replay.windows import Emit, Window
 from motorace.topics import BATTERY_MEASURED, BATTERY_STATE
 from motorace.units import NS_PER_S
@@ -125,7 +124,7 @@ class BatteryStateStage(LapStage):
             if est is None:  # the EKF re-initialises (core.faults)
                 continue
             self.bus.publish('battery', t_ns, est)
-            emit(STATE, state_cdr(t_ns, v, -i, est, self.core.capacity_ah), t_ns)
+            emit(STATE, bags.state_cdr(t_ns, (v, -i), est, self.core.capacity_ah), t_ns)
             self.emitted += 1
 
     def finish(self, emit: Callable) -> None:

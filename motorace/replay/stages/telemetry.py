@@ -11,7 +11,7 @@ from typing import Any, cast
 import numpy as np
 
 from motorace.errors import MotoraceError
-from motorace.estimation.live import CogChunks, TelemetryCore
+from motorace.estimation.live import PROGRESS_FIELDS, CogChunks, TelemetryCore
 from motorace.io import bags
 from motorace.model.track import azimuthal_equidistant
 from motorace.replay.stages.lap import (
@@ -23,7 +23,6 @@ from motorace.replay.stages.lap import (
     plot,
     record_columns,
 )
-from motorace.replay.stages.messages import cog_cdr, encoder, odometry_cdr
 from motorace.topics import (
     GPS_FIX,
     GPS_VEL,
@@ -159,7 +158,7 @@ class TelemetryStage(LapStage):
                 if kind == 0:
                     out = core.lean(ev[2], ev[3], ev[4], ev[5])
                     if out is not None:
-                        emit(COG, cog_cdr(out), out['t_ns'])
+                        emit(COG, bags.cog_cdr(out), out['t_ns'])
                         std = math.sqrt(out['roll_pitch_cov'][0, 0])
                         self.bus.publish('roll', out['t_ns'], (out['roll_rad'], std))
                 elif kind == 1:
@@ -172,8 +171,9 @@ class TelemetryStage(LapStage):
                         continue
                     progress, odom, status = matched
                     self.fix_status[status] = self.fix_status.get(status, 0) + 1
-                    emit(ODOM, odometry_cdr(odom), t_ns)
-                    emit(PROGRESS, encoder(PROGRESS).encode(list(progress.values())), t_ns)
+                    emit(ODOM, bags.odometry_cdr(odom), t_ns)
+                    values = [progress[k] for k in PROGRESS_FIELDS]
+                    emit(PROGRESS, bags.labelled_cdr(PROGRESS_FIELDS, values), t_ns)
                     self.emitted += 3
                     self.bus.publish('progress', t_ns, progress)
                     for c in core.crossings_s[self._crossings :]:

@@ -184,6 +184,8 @@ def straights_in(msg: Float64MultiArray) -> list[tuple[float, float, float]]:
     for label, value in labelled_in(msg).items():
         m = _STRAIGHT.match(label)
         try:
+            if m is None:
+                raise ValueError(label)
             out.append((float(m['start']), float(m['end']), value))
         except (TypeError, ValueError):  # no match, or '1.0--5.0'
             raise RejectedError(

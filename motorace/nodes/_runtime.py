@@ -281,7 +281,7 @@ class Health:
         """Publish the status now (also called by the heartbeat timer)."""
         level, message, values = self._own_status()
         level, message = self._level(level, message)
-        pairs = {
+        pairs: dict[str, object] = {
             f'{topic}.{what}': n
             for topic, counter in sorted(self.counts.items())
             for what, n in sorted(counter.items())

@@ -99,8 +99,9 @@ def _python_can_bus(interface: str, channel: str, bitrate: int) -> BusFactory:
     def open_bus() -> Any:
         import can
 
-        options = {'bitrate': bitrate} if bitrate > 0 else {}
-        return can.Bus(interface=interface, channel=channel, **options)
+        if bitrate > 0:
+            return can.Bus(interface=interface, channel=channel, bitrate=bitrate)
+        return can.Bus(interface=interface, channel=channel)
 
     return open_bus
 
@@ -122,7 +123,8 @@ class CanBridge(Node):
         if self.stamp not in ('bus', 'receive'):
             raise ConfigError('can_bridge', 'stamp', f'{self.stamp!r}: use bus or receive')
         self.decoder = CanDecoder(load_mapping(mapping, dbc or None))
-        self.pubs = {t.path: publisher(self, by_path(t.path)) for t in self.decoder.mapping.topics}
+        contract = [by_path(t.path) for t in self.decoder.mapping.topics]  # checked on load
+        self.pubs = {t.path: publisher(self, t) for t in contract if t is not None}
         self.published = 0
         self.frames = 0
         self._last_rx = time.monotonic()

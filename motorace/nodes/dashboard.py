@@ -80,11 +80,16 @@ class Dashboard(Node):
 
     def _callback(self, topic: str, cls: type) -> Callable[[Any], None]:
         """Store each message; with Foxglove, forward its CDR bytes and decode it here."""
-        if self.foxglove is None:
-            return lambda msg: self.state.update(topic, msg, time.monotonic())
+        bridge = self.foxglove
+        if bridge is None:
+
+            def store(msg: Any) -> None:
+                self.state.update(topic, msg, time.monotonic())
+
+            return store
 
         def forward(cdr: bytes) -> None:
-            self.foxglove.log(topic, cdr, self.get_clock().now().nanoseconds)
+            bridge.log(topic, cdr, self.get_clock().now().nanoseconds)
             self.state.update(topic, deserialize_message(cdr, cls), time.monotonic())
 
         return forward

@@ -96,7 +96,7 @@ def recording(
     except BaseException:  # interrupted or failed: no bag under the name (atomic)
         if executor is not None:
             _stop(executor, recorder)
-        if writer is not None:
+        if writer is not None and recorder is not None:
             with recorder.lock:
                 writer.abort()
         raise

@@ -142,11 +142,17 @@ def test_page_follows_the_topics_and_shows_stale(tmp_path):
                     chrome, page = await open_page(session, tmp_path / 'profile', url)
                     try:
                         for k in (0, 13, 27, 41):
-                            for _ in range(3):  # a few repeats: discovery may drop the first
+                            want = frame(k)['torque_limit']
+                            end = time.monotonic() + 30.0  # a loaded machine: as long as needed
+                            while True:  # repeats: discovery may drop the first
                                 feed.publish(k)
                                 spin_until(executor, lambda: False, 0.1)
-                            await asyncio.sleep(0.5)
-                            seen.append((k, json.loads(await page.value(DOM))))
+                                await asyncio.sleep(0.5)
+                                dom = json.loads(await page.value(DOM) or '{}')
+                                shown = dom.get('limit') or 'nan'
+                                if float(shown) == want or time.monotonic() > end:
+                                    break
+                            seen.append((k, dom))
                         shot = await page.call('Page.captureScreenshot', format='png')
                         ARTIFACTS.mkdir(parents=True, exist_ok=True)
                         (ARTIFACTS / 'dashboard.png').write_bytes(base64.b64decode(shot['data']))
@@ -338,7 +344,14 @@ def test_finished_session_from_a_bag_renders_in_the_same_page(tmp_path):
             async with aiohttp.ClientSession() as session:
                 chrome, page = await open_page(session, tmp_path / 'profile', url)
                 try:
-                    await asyncio.sleep(1.0)
+                    end = time.monotonic() + 60.0  # a loaded machine: the page's first data
+                    while True:
+                        await asyncio.sleep(0.5)
+                        dom = json.loads(await page.value(DOM) or '{}')  # {}: not loaded yet
+                        shown = dom.get('connection', 'connecting…')
+                        if shown != 'connecting…' or time.monotonic() > end:
+                            break
+                    await asyncio.sleep(1.0)  # connected: the session's data, as before
                     dom = json.loads(await page.value(DOM))
                     history = await page.value('history.soc.filter((v) => v !== null).length')
                     shot = await page.call('Page.captureScreenshot', format='png')

@@ -105,6 +105,16 @@ _CONDITION_FLAGS = {
 }
 
 
+def add_rider(parser: argparse.ArgumentParser, who: str = 'the rider') -> None:
+    """``--rider``: a rider file replacing the vehicle file's ``rider:`` section."""
+    parser.add_argument(
+        '--rider',
+        metavar='NAME|FILE',
+        help=f'{who}: a shipped rider (params/riders/: full_effort, cautious) or a rider YAML '
+        "(motorace.model.rider); default: the vehicle file's rider: section (full effort)",
+    )
+
+
 def add_conditions(parser: argparse.ArgumentParser) -> None:
     """The race-day conditions options (none given: the vehicle file's air, 25 °C, no wind)."""
     group = parser.add_argument_group(

@@ -7,7 +7,14 @@ import re
 from pathlib import Path
 from typing import Any
 
-from motorace.commands._args import CELL_TEMP_C, add_conditions, conditions_of, integer, number
+from motorace.commands._args import (
+    CELL_TEMP_C,
+    add_conditions,
+    add_rider,
+    conditions_of,
+    integer,
+    number,
+)
 from motorace.commands._figures import pyplot, save_figure
 from motorace.commands.track import add_track_arguments, track_from_args
 from motorace.errors import UsageError
@@ -75,6 +82,7 @@ def add_plan_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument('--full', action='store_true', help='full powertrain solver (slower)')
     add_conditions(parser)
+    add_rider(parser, 'the rider the plan is for')
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -97,7 +105,7 @@ def vehicle_from_args(args: argparse.Namespace):
     from motorace.io.params import load_vehicle
     from motorace.model.cooling import with_duct_drag
 
-    vehicle = load_vehicle(args.vehicle)
+    vehicle = load_vehicle(args.vehicle, getattr(args, 'rider', None))
     if not args.duct:
         return vehicle
     m = _DUCT.match(args.duct)

@@ -11,6 +11,7 @@ from motorace.commands._args import (
     CELL_TEMP_C,
     SOC,
     add_conditions,
+    add_rider,
     conditions_of,
     integer,
     number,
@@ -55,6 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--soc', type=SOC, default=1.0, help='initial SOC (0–1)')
     parser.add_argument('--cell-temp', type=CELL_TEMP_C, default=25.0, help='initial cell °C')
     add_conditions(parser)
+    add_rider(parser)
     parser.add_argument('--out', metavar='FILE', help='write the trace (.csv or .json)')
     parser.add_argument('--plot', metavar='PNG', help='speed/torque/SOC/temperature plot + map')
 
@@ -210,7 +212,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from motorace.io.params import load_vehicle
     from motorace.model.lapsim import LapOptions, LapSimulator
 
-    vehicle = load_vehicle(args.vehicle)
+    vehicle = load_vehicle(args.vehicle, args.rider)
     track = track_from_args(args)
     if args.out and Path(args.out).suffix.lower() not in ('.csv', '.json'):
         raise UsageError(f'--out {args.out}: use a .csv or .json file name')

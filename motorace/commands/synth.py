@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from motorace.commands._args import add_conditions, conditions_of, integer, number
+from motorace.commands._args import add_conditions, add_rider, conditions_of, integer, number
 
 NAME = 'synth'
 HELP = 'synthesise a sensor log (rosbag2) of the virtual bike, with hidden effects and truth'
@@ -48,6 +48,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--full', action='store_true', help='voltage-dependent full solver')
     parser.add_argument('--force', action='store_true', help='overwrite an existing --out')
     add_conditions(parser)
+    add_rider(parser, 'the rider of the virtual bike (the rider_* effects apply on top)')
     parser.set_defaults(topic=None, lap=0)
 
 
@@ -67,7 +68,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from motorace.synth.session import RideSpec, synth_session
 
     effects = parse_effects(args.effect)
-    vehicle = load_vehicle(args.vehicle)
+    vehicle = load_vehicle(args.vehicle, args.rider)
     track = track_from_args(args)
     bike = apply_effects(vehicle, effects, sensors=load_sensors(args.sensors))
     return synth_session(

@@ -40,6 +40,22 @@ unchanged, the sensors read ``gain × true + offset`` (:class:`RealBike.calibrat
 (:func:`wind_from_deg`), i.e. it is a headwind there and a crosswind/tailwind elsewhere, and
 goes through :class:`~motorace.model.lapsim.LapOptions` (``wind_mps``, ``wind_from_deg``).
 
+Rider effects follow (``kind='rider'``): the real bike's rider is not the full-effort rider
+of the vehicle file (:class:`~motorace.model.rider.RiderParams`; the machine is unchanged):
+
+=================================  ====  ============  ====================================
+name                               unit  range (nom.)  what the real rider does
+=================================  ====  ============  ====================================
+``rider_corner_utilisation``       ×     0.80–1 (1)    uses this fraction of a_y,max
+``rider_slow_corner_utilisation``  ×     0.75–1 (1)    … in corners slower than 25 m/s only
+``rider_brake_utilisation``        ×     0.60–1 (1)    brakes at this fraction of X_min
+``rider_liftoff_s``                s     0–2 (0)       coasts this long before braking
+``rider_throttle_pickup_s``        s     0–2 (0)       holds the apex speed this long
+``rider_warmup_utilisation``       ×     0.80–1 (1)    starts at this factor on u and b,
+                                                       warm after 3 km (Pikes Peak, 6.4.2)
+``rider_fatigue_per_km``           1/km  0–0.005 (0)   loses this much of u and b per km
+=================================  ====  ============  ====================================
+
 The motor derate needs the winding temperature, which the vehicle model lacks: the virtual
 bike carries a lumped winding model (:class:`MotorThermal`, assumed values, not thesis):
 copper loss ``1.5 R_s (T / k_t)²`` with ``k_t = 1.5 p ψ_e``, one thermal mass cooled to a
@@ -64,6 +80,7 @@ from numpy.typing import ArrayLike, NDArray
 from motorace.errors import ConfigError, UsageError
 from motorace.model.battery import CellTable, Pack, load_cell_table, ltv_filter
 from motorace.model.calibration import SENSOR_RANGES, SensorCalibration
+from motorace.model.rider import RiderParams
 from motorace.model.sensors import GpsParams, ImuParams, SensorParams
 from motorace.model.thermal import thermal_update
 from motorace.model.track import Track
@@ -195,7 +212,8 @@ class Effect:
 
     ``apply(bike, value)`` returns a new :class:`RealBike`; ``value`` is what the real bike
     has, in ``unit``, within ``[low, high]``; ``nominal`` means no effect. ``kind`` is
-    ``'physical'`` (the bike differs) or ``'sensor'`` (a logged channel reads it wrongly).
+    ``'physical'`` (the bike differs), ``'sensor'`` (a logged channel reads it wrongly) or
+    ``'rider'`` (the rider uses less of the envelope than the vehicle file's rider).
     """
 
     name: str
@@ -308,6 +326,46 @@ def _lever_arm(bike: RealBike, dz: float) -> RealBike:
 
 
 _GPS_LATENCY_NOMINAL = _NOMINAL_SENSORS.gps.latency_s
+_RIDER_WARMUP_M = 3000.0  # the thesis' Pikes Peak: apex speeds matched after ~3 km (6.4.2)
+
+
+def _rider(field_name: str) -> Callable[[RealBike, float], RealBike]:
+    """Apply: the real bike's rider with ``field_name`` at the value (the machine unchanged)."""
+
+    def apply(bike: RealBike, value: float) -> RealBike:
+        if value == EFFECTS[f'rider_{field_name}'].nominal:
+            return bike  # no effect: the vehicle file's rider
+        changes: dict[str, float] = {field_name: value}
+        if field_name == 'warmup_utilisation' and bike.vehicle.rider.warmup_distance_m == 0.0:
+            changes['warmup_distance_m'] = _RIDER_WARMUP_M
+        return _vehicle(bike, 'rider', **changes)
+
+    return apply
+
+
+_RIDER_EFFECTS = (
+    # field of RiderParams (the effect is rider_<field>), unit, low, high, doc
+    ('corner_utilisation', '×', 0.8, 1.0, 'fraction of a_y,max the rider uses in corners'),
+    ('slow_corner_utilisation', '×', 0.75, 1.0, 'the same in corners slower than 25 m/s only'),
+    ('brake_utilisation', '×', 0.6, 1.0, 'fraction of the braking limit X_min the rider uses'),
+    ('liftoff_s', 's', 0.0, 2.0, 'coast between closing the throttle and the braking point'),
+    ('throttle_pickup_s', 's', 0.0, 2.0, 'apex speed held before the throttle opens'),
+    ('warmup_utilisation', '×', 0.8, 1.0, 'factor on corner/brake use at the start, 1 at 3 km'),
+    ('fatigue_per_km', '1/km', 0.0, 0.005, 'loss of corner and brake use per km ridden'),
+)
+
+
+def _rider_effects() -> tuple[Effect, ...]:
+    full = RiderParams()
+    return tuple(
+        Effect(
+            name=f'rider_{name}', unit=unit, low=low, high=high,
+            nominal=1.0 if name == 'slow_corner_utilisation' else getattr(full, name),
+            doc=doc, apply=_rider(name), kind='rider',
+        )
+        for name, unit, low, high, doc in _RIDER_EFFECTS
+    )  # fmt: skip
+
 
 EFFECTS: dict[str, Effect] = {
     e.name: e
@@ -421,6 +479,7 @@ EFFECTS: dict[str, Effect] = {
             apply=lambda b, v: _sensor(b, 'gps', latency_s=v),
         ),
         *_sensor_effects(),
+        *_rider_effects(),
     )
 }
 """The catalogue, by name, in a stable order."""

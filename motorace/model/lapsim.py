@@ -30,6 +30,14 @@ there, the GGV (downforce, hence grip and wheelie) and the rolling resistance us
 density of the lap, and the pack is cooled by the local air temperature and density (duct
 Reynolds number). Without conditions the vehicle file's constant density applies, as before.
 
+The rider (:class:`~motorace.model.rider.RiderParams`, ``options.rider``, default the
+vehicle file's ``rider:`` section) enters the passes as a separate, small input: a corner
+utilisation in the lateral limit, a braking utilisation in the backward pass, and two
+extra speed caps on the braking envelope computed from a traction pass (the apex held for
+the throttle pick-up, then the coast of the lift-off before each braking point); see
+:mod:`motorace.model.rider`. The full-effort rider (the default) leaves every pass as it
+was. In ``full`` mode the rider's caps come from the nominal-voltage traction pass.
+
 Simplifications (documented, not thesis): tyre slip is ignored in the motor speed and
 effective mass (κ = 0); rolling resistance uses the static loads at zero longitudinal force;
 the aerodynamic load in the GGV uses road speed, drag uses air speed (wind).
@@ -40,6 +48,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -52,6 +61,14 @@ from motorace.model.chassis import effective_mass, normal_loads
 from motorace.model.ggv import GGV, build_ggv
 from motorace.model.laptrace import LapResult, LapTrace, Mode, battery_along_lap
 from motorace.model.powertrain import DriveMap, build_drive_map
+from motorace.model.rider import (
+    FULL_EFFORT,
+    RiderParams,
+    apex_hold_envelope,
+    brake_utilisation,
+    corner_utilisation,
+    liftoff_envelope,
+)
 from motorace.model.track import Track
 from motorace.model.tyre import tyres_of
 from motorace.model.vehicle import Vehicle
@@ -65,6 +82,7 @@ __all__ = [
     'hold_torque_nm',
     'lap_mode',
     'lateral_speed_limit',
+    'rider_lateral_speed_limit',
     'simulate_lap',
 ]
 
@@ -139,6 +157,10 @@ class LapOptions:
         Pack state at the start (default: rested at ``initial_soc``, ``initial_cell_temp_c``).
     conditions
         The day's air and wind (default: none given, the model as before).
+    rider
+        Who rides (default ``None``: the vehicle file's ``rider:`` section).
+    session_distance_m
+        Distance the rider has ridden in the session before the start (warm-up, fatigue).
     """
 
     mode: Mode = 'fast'
@@ -152,6 +174,8 @@ class LapOptions:
     initial_state: PackState | None = None
     conditions: Conditions = field(default_factory=Conditions)
     penalty_speed_mps: float = 5.0
+    rider: RiderParams | None = None
+    session_distance_m: float = 0.0
 
     def __post_init__(self) -> None:
         lap_mode(self.mode)
@@ -163,6 +187,8 @@ class LapOptions:
             raise ModelError(f'initial SOC {self.initial_soc!r} out of [0, 1]')
         if not 0.0 < self.penalty_speed_mps < 30.0:
             raise ModelError(f'penalty speed {self.penalty_speed_mps!r} m/s out of (0, 30)')
+        if not 0.0 <= self.session_distance_m < 1e7:
+            raise ModelError(f'session distance {self.session_distance_m!r} m out of [0, 1e7)')
 
 
 def lateral_speed_limit(ggv: GGV, curvature_1pm: ArrayLike, v_top_mps: float) -> Array:
@@ -177,6 +203,22 @@ def lateral_speed_limit(ggv: GGV, curvature_1pm: ArrayLike, v_top_mps: float) ->
     if np.any(np.diff(k_lim) >= 0.0):
         raise ModelError('a_y,max(v)/v² must decrease with speed for the lateral limit')
     return np.interp(kappa, k_lim[::-1], v[::-1], left=v_top_mps, right=v[0])
+
+
+def rider_lateral_speed_limit(
+    ggv: GGV, curvature_1pm: ArrayLike, v_top_mps: float, rider: RiderParams, distance_m: ArrayLike
+) -> Array:
+    """The rider's corner speed: ``v² |κ| = u · a_y,max(v)`` at each point (rider module).
+
+    ``u`` is the rider's corner utilisation at the session distance ``distance_m``, by the
+    corner-speed class of the envelope speed :func:`lateral_speed_limit`; that is the limit
+    of the curvature ``|κ| / u``. The full-effort rider gets the envelope speed itself.
+    """
+    v_env = lateral_speed_limit(ggv, curvature_1pm, v_top_mps)
+    if rider.full_effort:
+        return v_env
+    u = corner_utilisation(rider, v_env, distance_m)
+    return lateral_speed_limit(ggv, np.abs(np.asarray(curvature_1pm, dtype=float)) / u, v_top_mps)
 
 
 @dataclass(frozen=True, eq=False)
@@ -269,6 +311,7 @@ class _Course:
     torque_cap: Array
     k_drag: Array  # ½ ρ C_D A of each step's air, N/(m/s)²
     air: Air
+    brake_scale: Array | None = None  # the rider's braking utilisation (None: full)
 
 
 def _per_point(name: str, value: ArrayLike | None, n_lap: int, laps: int, default: float) -> Array:
@@ -290,7 +333,9 @@ def _per_point(name: str, value: ArrayLike | None, n_lap: int, laps: int, defaul
     return arr
 
 
-def _course(track: Track, opts: LapOptions, tab: _Tables, ggv: GGV, air: Air) -> _Course:
+def _course(
+    track: Track, opts: LapOptions, tab: _Tables, ggv: GGV, air: Air, rider: RiderParams
+) -> _Course:
     laps = opts.laps
     if not track.closed and laps != 1:
         raise ModelError(f'{track.name} is an open course: laps must be 1, got {laps}')
@@ -320,7 +365,9 @@ def _course(track: Track, opts: LapOptions, tab: _Tables, ggv: GGV, air: Air) ->
     kappa = run(track.curvature_1pm)
     ds = np.tile(seg, laps)[: kappa.size - 1]
     s = np.concatenate([[0.0], np.cumsum(ds)])
-    v_lat = lateral_speed_limit(ggv, kappa, tab.v_top)
+    x = s + opts.session_distance_m
+    v_lat = rider_lateral_speed_limit(ggv, kappa, tab.v_top, rider, x)
+    brake_scale = None if rider.full_effort else brake_utilisation(rider, x)
     if track.closed:
         torque, speed = np.append(torque, torque[-1]), np.append(speed, speed[-1])
     lap = np.minimum(np.arange(kappa.size) // n, laps - 1)
@@ -340,6 +387,7 @@ def _course(track: Track, opts: LapOptions, tab: _Tables, ggv: GGV, air: Air) ->
         torque_cap=torque,
         k_drag=0.5 * run_air.density_kgpm3 * tab.cd_a_m2,
         air=run_air,
+        brake_scale=brake_scale,
     )
 
 
@@ -353,6 +401,7 @@ def _backward(tab: _Tables, c: _Course, v_end: float) -> list[float]:
     ay_max, x_min, frr = tab.ay_max, tab.x_min, tab.frr
     m, kd, mg = tab.mass, c.k_drag.tolist(), tab.mass * tab.gravity
     theta_scale = (nt - 1) / (0.5 * math.pi)
+    scale = None if c.brake_scale is None else c.brake_scale.tolist()
     for i in range(n - 2, -1, -1):
         v = vb[i + 1]
         x = v * inv_dv
@@ -371,6 +420,8 @@ def _backward(tab: _Tables, c: _Course, v_end: float) -> list[float]:
             p += nt
             hi_v = x_min[p] + (x_min[p + 1] - x_min[p]) * wt
             xb = lo_v + (hi_v - lo_v) * wv
+            if scale is not None:
+                xb *= scale[i]
         air = v + wind[i]
         resist = kd[i] * air * abs(air) + frr[k] + (frr[k + 1] - frr[k]) * wv + mg * grad[i]
         v2 = v * v - 2.0 * ds[i] * (xb - resist) / m
@@ -481,6 +532,52 @@ def _forward(
     return vf, force, label
 
 
+def _coast_accel(tab: _Tables, c: _Course) -> Callable[[int, float], float]:
+    """Acceleration of the bike coasting (zero motor torque) at point ``i``, speed ``v``."""
+    inv_dv, kmax, coast, frr = 1.0 / _DV, tab.n_v - 2, tab.f_coast, tab.frr
+    kd, wind, grad = c.k_drag.tolist(), c.headwind.tolist(), c.grad.tolist()
+    mg, m_eq = tab.mass * tab.gravity, tab.m_eq
+
+    def accel(i: int, v: float) -> float:
+        x = v * inv_dv
+        k = min(int(x), kmax)
+        wv = x - k
+        air = v + wind[i]
+        resist = kd[i] * air * abs(air) + frr[k] + (frr[k + 1] - frr[k]) * wv + mg * grad[i]
+        return (coast[k] + (coast[k + 1] - coast[k]) * wv - resist) / m_eq
+
+    return accel
+
+
+def _rider_envelope(
+    tab: _Tables, c: _Course, vb: list[float], v0: float, rider: RiderParams, penalty_speed: float
+) -> tuple[list[float], NDArray[np.bool_] | None]:
+    """The braking envelope ``vb`` with the rider's apex holds and lift-off coasts.
+
+    Both caps come from a traction pass under the envelope (module :mod:`~motorace.model.rider`):
+    first the apex speed held for the throttle pick-up, then, on the pass under that, the
+    coast of ``rider.liftoff_s`` before each braking onset (a step braking or regenerating
+    down onto the envelope). Returns the envelope and the coast's steps (``None``: none).
+    """
+    if rider.throttle_pickup_s <= 0.0 and rider.liftoff_s <= 0.0:
+        return vb, None
+    env = np.asarray(vb)
+    vf, _, label = _forward(tab, c, vb, v0, None, None, penalty_speed)
+    if rider.throttle_pickup_s > 0.0:
+        corner = np.where(c.cap_label == _LATERAL, c.v_cap, np.inf)
+        hold = apex_hold_envelope(c.s, np.asarray(vf), corner, rider.throttle_pickup_s)
+        env = np.minimum(env, hold)
+        if rider.liftoff_s <= 0.0:
+            return env.tolist(), None
+        vf, _, label = _forward(tab, c, env.tolist(), v0, None, None, penalty_speed)
+    dec = np.isin(np.asarray(label), (_REGEN, _BRAKING))
+    onsets = np.flatnonzero(dec & ~np.concatenate([[False], dec[:-1]]))
+    cap, coast = liftoff_envelope(
+        np.asarray(vf), env, c.ds, onsets, rider.liftoff_s, _coast_accel(tab, c)
+    )
+    return np.minimum(env, cap).tolist(), coast
+
+
 def _step_times(ds: Array, v: Array) -> Array:
     mean = 0.5 * (v[:-1] + v[1:])
     if np.any(mean <= 0.0):
@@ -501,10 +598,13 @@ class LapSimulator:
 
     def __init__(self, vehicle: Vehicle, pack: Pack | None = None) -> None:
         self.vehicle = vehicle
-        self.ggv: GGV = build_ggv(vehicle)
-        self.drive: DriveMap = build_drive_map(vehicle)
+        # the machine alone keys the caches: riders share one GGV, drive map and tables
+        machine = vehicle if vehicle.rider.full_effort else _machine(vehicle)
+        self._machine = machine
+        self.ggv: GGV = build_ggv(machine)
+        self.drive: DriveMap = build_drive_map(machine)
         self.pack = pack or Pack.from_vehicle(vehicle)
-        self.tables = _tables(vehicle)
+        self.tables = _tables(machine)
 
     def _rotated(self, track: Track, c: _Course, lap: int) -> tuple[_Course, int, float]:
         """Lap ``lap`` of the run re-started at its slowest corner.
@@ -532,6 +632,7 @@ class LapSimulator:
                 density_kgpm3=c.air.density_kgpm3[order],
                 temperature_c=c.air.temperature_c[order],
             ),
+            brake_scale=None if c.brake_scale is None else c.brake_scale[order],
         )
         return rot, (n - anchor) % n, float(c.v_cap[base + anchor])
 
@@ -557,20 +658,22 @@ class LapSimulator:
 
     def _in_air(self, track: Track, conditions: Conditions) -> tuple[Air, GGV, _Tables]:
         """The air along ``track`` and the GGV and tables at its mean density (cached)."""
-        rho0 = self.vehicle.aero.air_density_kgpm3
+        rho0 = self._machine.aero.air_density_kgpm3
         air = air_along(conditions, track.elevation_m, rho0)
         if not conditions.has_atmosphere:
             return air, self.ggv, self.tables
         rho = round(float(np.mean(air.density_kgpm3)), 3)  # 1 g/m³: cache-friendly
-        aero = dataclasses.replace(self.vehicle.aero, air_density_kgpm3=rho)
-        vehicle = dataclasses.replace(self.vehicle, aero=aero)
+        aero = dataclasses.replace(self._machine.aero, air_density_kgpm3=rho)
+        vehicle = dataclasses.replace(self._machine, aero=aero)
         return air, build_ggv(vehicle), _tables(vehicle)
 
     def simulate(self, track: Track, options: LapOptions | None = None) -> LapResult:
         """Simulate ``options.laps`` laps of ``track`` (see the module docstring)."""
         opts = options or LapOptions()
         air, ggv, tab = self._in_air(track, opts.conditions)
-        c = _course(track, opts, tab, ggv, air)
+        rider = self.vehicle.rider if opts.rider is None else opts.rider
+        c = _course(track, opts, tab, ggv, air, rider)
+        pen = opts.penalty_speed_mps
         pack_rho = c.air.density_kgpm3 if opts.conditions.has_atmosphere else None
         notes: list[str] = []
         if track.closed:
@@ -584,9 +687,11 @@ class LapSimulator:
         elif track.closed:
             rot, start, v_anchor = self._rotated(track, c, 0)
             vb_rot = _backward(tab, rot, v_anchor)
-            v0 = _forward(tab, rot, vb_rot, v_anchor, None, None, opts.penalty_speed_mps)[0][start]
+            vb_rot, _ = _rider_envelope(tab, rot, vb_rot, v_anchor, rider, pen)
+            v0 = _forward(tab, rot, vb_rot, v_anchor, None, None, pen)[0][start]
         else:
             v0 = 0.0
+        vb, coast = _rider_envelope(tab, c, vb, v0, rider, pen)
         state0 = opts.initial_state or self.pack.initial_state(
             soc=opts.initial_soc, t_cell_c=opts.initial_cell_temp_c
         )
@@ -597,6 +702,8 @@ class LapSimulator:
         for iterations in range(1, _MAX_ITER + 1):  # noqa: B007 (reported)
             vf, force, label = _forward(tab, c, vb, v0, vdc, penalty, opts.penalty_speed_mps)
             v, f, lab = np.asarray(vf), np.asarray(force), np.asarray(label, dtype=np.int8)
+            if coast is not None:  # the rider's lift-off: zero torque, whatever meets the cap
+                lab[coast & np.isin(lab, (_PART, _REGEN, _BRAKING))] = _COAST
             dt = np.append(_step_times(c.ds, v), 0.0)
             f, p = self._power(v, f, lab, vdc if opts.mode == 'full' else None, c)
             if penalty is not None:
@@ -707,6 +814,11 @@ class LapSimulator:
             notes=tuple(notes),
             cell_temp_limit_c=float(mt),
         )
+
+
+def _machine(vehicle: Vehicle) -> Vehicle:
+    """``vehicle`` with the full-effort rider: the machine alone."""
+    return dataclasses.replace(vehicle, rider=FULL_EFFORT)
 
 
 def simulate_lap(vehicle: Vehicle, track: Track, options: LapOptions | None = None) -> LapResult:

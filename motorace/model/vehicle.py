@@ -8,6 +8,7 @@ from motorace.config import param
 from motorace.model.battery import BatteryParams
 from motorace.model.chassis import AeroParams, ChassisParams
 from motorace.model.motor import DrivelineParams, InverterParams, MotorParams
+from motorace.model.rider import RiderParams
 from motorace.model.sensors import SensorParams
 from motorace.model.tyre import TyreSetup
 
@@ -28,3 +29,6 @@ class Vehicle:
     inverter: InverterParams = param('motor drive switching devices and DC limits')
     battery: BatteryParams = param('battery pack')
     sensors: SensorParams = param('IMU/GPS mounting and noise', default=SensorParams())
+    rider: RiderParams = param(
+        'how much of the envelope the rider uses (default: full effort)', default=RiderParams()
+    )

@@ -162,8 +162,10 @@ class LiveRide:
         bike = self.bike
         if self._power_w is not None:
             bike = dataclasses.replace(bike, vehicle=power_capped(bike.vehicle, self._power_w))
+        offset = (point // n) * self.track.length_m + float(self.track.s_m[point % n])
         leg = RideLeg(
             start_index=i,
+            session_distance_m=offset,
             start_speed_mps=v0,
             initial_winding_c=winding,
             corner_fraction=frac,
@@ -173,7 +175,6 @@ class LiveRide:
         r = ride(
             bike, self.track, dataclasses.replace(self.spec, laps=1, initial_state=state), leg
         )
-        offset = (point // n) * self.track.length_m + float(self.track.s_m[point % n])
         traj = trajectory_of(r, t0, course=self.course, distance_offset_m=offset)
         self.chain.append(traj)
         return _Plan(ride=r, traj=traj, start_point=point, offset_m=offset, t0_s=t0, state0=state)

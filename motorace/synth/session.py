@@ -9,7 +9,10 @@ rosbag2 of sensor messages (:mod:`motorace.synth.sensors`) and, separately, the 
 Rider variation: on each lap the rider takes the corners at a fraction of the lateral limit,
 ``f_lap ~ N(pace, lap_sigma)``, varying along the lap by a smooth ``N(0, local_sigma)``
 noise (Gaussian-filtered over ``local_length_m``); the lap simulator gets
-``f · v_lat(κ)`` as per-point speed limits. A straight is ridden flat out unless a torque
+``f · v_lat(κ)`` as per-point speed limits, ``v_lat`` the corner speed of the bike's rider
+(:func:`~motorace.model.lapsim.rider_lateral_speed_limit`: the vehicle's ``rider:`` section,
+or the hidden rider effects), who also brakes, lifts off, picks up the throttle, warms up
+and tires as :mod:`motorace.model.rider` says. A straight is ridden flat out unless a torque
 limit says otherwise.
 
 The winding derate is applied by fixed-point iteration: simulate, integrate the winding
@@ -43,7 +46,7 @@ from motorace.model.lapsim import (
     LapSimulator,
     Mode,
     lap_mode,
-    lateral_speed_limit,
+    rider_lateral_speed_limit,
 )
 from motorace.model.track import Track
 from motorace.synth.sensors import SensorNoise, SensorSynth
@@ -132,6 +135,8 @@ class RideLeg:
         Motor winding temperature there (default: the air temperature).
     corner_fraction
         Replaces the rider's drawn fractions of the lateral limit.
+    session_distance_m
+        Distance ridden before the start (the rider's warm-up and fatigue go on from there).
     torque_limit_nm, speed_limit_mps
         The planner's motor torque caps and speed limits (inf = none).
     """
@@ -142,6 +147,7 @@ class RideLeg:
     corner_fraction: ArrayLike | None = None
     torque_limit_nm: ArrayLike | None = None
     speed_limit_mps: ArrayLike | None = None
+    session_distance_m: float = 0.0
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -218,7 +224,14 @@ def ride(
         frac = corner_fractions(spec.rider, n, laps, float(np.median(course.ds_m)), spec.seed)
     else:
         frac = np.broadcast_to(np.asarray(leg.corner_fraction, dtype=float), (n * laps,))
-    v_lat = lateral_speed_limit(sim.ggv, np.tile(course.curvature_1pm, laps), sim.tables.v_top)
+    run_s = np.arange(laps)[:, None] * course.length_m + course.s_m[None, :]
+    v_lat = rider_lateral_speed_limit(
+        sim.ggv,
+        np.tile(course.curvature_1pm, laps),
+        sim.tables.v_top,
+        bike.vehicle.rider,
+        run_s.ravel() + leg.session_distance_m,
+    )
     speed_limit = frac * v_lat
     if leg.speed_limit_mps is not None:
         speed_limit = np.minimum(speed_limit, np.asarray(leg.speed_limit_mps, dtype=float))
@@ -241,6 +254,7 @@ def ride(
             initial_state=spec.initial_state,
             start_speed_mps=leg.start_speed_mps,
             conditions=weather,
+            session_distance_m=leg.session_distance_m,
         )
         result = sim.simulate(course, opts)
         dt = np.append(np.diff(result.t_s), 0.0)

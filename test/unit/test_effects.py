@@ -38,6 +38,18 @@ ISSUE_NAMES = (
     'imu_lever_arm_m',
     'gps_latency_s',
 )
+RIDER_NAMES = tuple(  # issue 23: the rider, after the sensor calibrations
+    f'rider_{n}'
+    for n in (
+        'corner_utilisation',
+        'slow_corner_utilisation',
+        'brake_utilisation',
+        'liftoff_s',
+        'throttle_pickup_s',
+        'warmup_utilisation',
+        'fatigue_per_km',
+    )
+)
 
 
 @pytest.fixture(scope='module')
@@ -53,7 +65,7 @@ def assen():
 def test_catalogue_has_every_issue_effect_with_unit_and_range():
     from motorace.model.calibration import SENSOR_RANGES
 
-    assert tuple(EFFECTS) == ISSUE_NAMES + tuple(SENSOR_RANGES)
+    assert tuple(EFFECTS) == ISSUE_NAMES + tuple(SENSOR_RANGES) + RIDER_NAMES
     for row in describe_effects():
         assert row['unit']
         assert row['doc']
@@ -220,3 +232,17 @@ def test_motor_derate_slows_the_hot_laps(vehicle, assen):
     peak = max(vehicle.motor.demand_torque_nm)
     frac = np.clip(1.0 - (hot.winding_c - 80.0) / MotorThermal().derate_band_k, 0.2, 1.0)
     assert np.all(hot.result.motor_torque_nm[:-1] <= frac[:-1] * peak * 1.1 + 1.0)
+
+
+def test_rider_effects_change_the_rider_only(vehicle, assen):
+    effects = {'rider_brake_utilisation': 0.7, 'rider_warmup_utilisation': 0.9}
+    bike = apply_effects(vehicle, effects)
+    machine = dataclasses.replace(bike.vehicle, rider=vehicle.rider)
+    assert machine == vehicle
+    rider = bike.vehicle.rider
+    assert (rider.brake_utilisation, rider.warmup_utilisation) == (0.7, 0.9)
+    assert rider.warmup_distance_m == 3000.0  # the thesis' Pikes Peak warm-up distance
+    assert EFFECTS['rider_liftoff_s'].kind == 'rider'
+    slow = ride(bike, assen, RideSpec(seed=3)).result.lap_time_s
+    nominal = ride(RealBike.nominal(vehicle), assen, RideSpec(seed=3)).result.lap_time_s
+    assert slow > nominal + 1.0

@@ -2,8 +2,12 @@
 
 ``motorace diagnose --log LOG --vehicle tt2018 [--track T] [--report DIR] [--extend Y]``
 fits every candidate cause on the first part of the log and scores it on the rest
-(:mod:`motorace.diagnosis.select`). ``--fit-vehicle OUT.yaml`` instead builds a vehicle
-file for an eMoto log from the log itself (:mod:`motorace.diagnosis.emoto_vehicle`).
+(:mod:`motorace.diagnosis.select`). ``--fit-rider`` (with ``--track``) also fits the
+rider to the log's speeds (:mod:`motorace.diagnosis.rider`): ``rider`` in the result, the
+rider's ``rider:`` section in the ``--extend`` file (a value at the far bound of its range
+is not written), ``rider_utilisation.png`` in the report. ``--fit-vehicle OUT.yaml`` instead
+builds a vehicle file for an eMoto log from the log itself
+(:mod:`motorace.diagnosis.emoto_vehicle`).
 """
 
 from __future__ import annotations
@@ -56,6 +60,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--report', metavar='DIR', help='residual plots before/after + JSON')
     parser.add_argument('--extend', metavar='YAML', help='write the extended vehicle file')
     parser.add_argument(
+        '--fit-rider',
+        nargs='?',
+        const='corner_utilisation,brake_utilisation,liftoff_s',
+        metavar='PARAMS',
+        help='fit the rider to the log speeds (needs --track): comma-separated rider '
+        'parameters (default: corner_utilisation,brake_utilisation,liftoff_s; also '
+        'slow_corner_utilisation, throttle_pickup_s, warmup_utilisation, fatigue_per_km)',
+    )
+    parser.add_argument(
         '--fit-vehicle',
         metavar='YAML',
         help='eMoto log: build a vehicle file from the log (first --fit-fraction) and stop',
@@ -104,11 +117,33 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     out |= result.as_dict()
     if args.track:
         out['lap_time'] = _lap_time(vehicle, log, track)
+    rider = _fit_rider(args, vehicle, log, track) if args.fit_rider else None
+    if rider is not None:
+        out['rider'] = rider.as_dict()
     if args.extend:
-        out['extended'] = _write_extended(vehicle, result.selected, Path(args.extend))
+        out['extended'] = _write_extended(vehicle, result.selected, Path(args.extend), rider)
     if args.report:
-        out['report'] = _report(vehicle, log, result, Path(args.report), out)
+        out['report'] = _report(vehicle, log, result, Path(args.report), out, rider)
     return out
+
+
+def _fit_rider(args: argparse.Namespace, vehicle, log, track):
+    """The rider fitted on the fit part of the log (``--fit-rider``)."""
+    from motorace.diagnosis.channels import Context
+    from motorace.diagnosis.rider import FIT_RANGES, fit_rider
+    from motorace.diagnosis.select import fit_mask
+    from motorace.errors import UsageError
+
+    if track is None:
+        raise UsageError('--fit-rider needs --track (the course the speeds are compared on)')
+    names = [n.strip() for n in args.fit_rider.split(',') if n.strip()]
+    bad = [n for n in names if n not in FIT_RANGES]
+    if bad or not names:
+        raise UsageError(
+            f'--fit-rider: unknown {", ".join(bad) or "(none)"} (known: {", ".join(FIT_RANGES)})'
+        )
+    fit = fit_mask(log.t_s, args.fit_fraction, args.split, args.block)
+    return fit_rider(Context(vehicle, log, track), fit, names)
 
 
 def _lap_time(vehicle, log, track) -> dict[str, Any]:
@@ -133,8 +168,10 @@ def _lap_time(vehicle, log, track) -> dict[str, Any]:
     return out
 
 
-def _write_extended(vehicle, selected, path: Path) -> dict[str, Any]:
-    """The vehicle with every representable selected cause written to ``path``."""
+def _write_extended(vehicle, selected, path: Path, rider=None) -> dict[str, Any]:
+    """The vehicle with every representable selected cause (and the fitted rider) written."""
+    import dataclasses
+
     import yaml
 
     from motorace.config import as_dict
@@ -149,6 +186,16 @@ def _write_extended(vehicle, selected, path: Path) -> dict[str, Any]:
             elsewhere[fit.cause] = value
         else:
             extended, written[fit.cause] = new, value
+    if rider is not None:  # the fitted rider, but for values at the far bound of their range
+        kept = {k: v for k, v in rider.parameters.items() if not rider.at_bound[k]}
+        warm = 'warmup_utilisation' in kept
+        extras = {'warmup_distance_m': rider.rider.warmup_distance_m} if warm else {}
+        new_rider = dataclasses.replace(extended.rider, **kept, **extras)
+        extended = dataclasses.replace(extended, rider=new_rider)
+        written.update({f'rider.{k}': round(v, 4) for k, v in kept.items()})
+        elsewhere.update(
+            {f'rider.{k}': 'at the bound of its range' for k in rider.parameters if k not in kept}
+        )
     data = as_dict(extended)
     data['description'] = f'{vehicle.description}; extended by motorace diagnose: {written}'
     with atomic.open_atomic(path, 'w', encoding='utf-8') as fh:
@@ -157,7 +204,7 @@ def _write_extended(vehicle, selected, path: Path) -> dict[str, Any]:
     return {'file': str(path), 'included': written, 'not_in_vehicle_file': elsewhere}
 
 
-def _report(vehicle, log, result, folder: Path, out: dict[str, Any]) -> dict[str, Any]:
+def _report(vehicle, log, result, folder: Path, out: dict[str, Any], rider=None) -> dict[str, Any]:
     """One PNG per channel (residual before and after, split marked) and the JSON.
 
     The folder is built in a hidden sibling and renamed when complete (atomic).
@@ -198,8 +245,56 @@ def _report(vehicle, log, result, folder: Path, out: dict[str, Any]) -> dict[str
             fig.savefig(building / f'residual_{name}.png', dpi=100)
             plt.close(fig)
             files.append(str(folder / f'residual_{name}.png'))
+        if rider is not None:
+            _utilisation_plot(ctx, rider, building / 'rider_utilisation.png')
+            files.append(str(folder / 'rider_utilisation.png'))
         (building / _REPORT).write_text(json.dumps(out, indent=1), encoding='utf-8')
     return {'folder': str(folder), 'plots': files}
+
+
+def _utilisation_plot(ctx, rider, path: Path) -> None:
+    """Speed used against the envelope's speed along the lap, and their ratio."""
+    import matplotlib.pyplot as plt
+
+    from motorace.diagnosis.rider import utilisation_profile
+
+    prof = utilisation_profile(ctx, rider.rider)
+    s = prof['s_m']
+    fig, axes = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True)
+    ax = axes[0]
+    ax.plot(s, prof['envelope_mps'] * 3.6, 'k-', lw=1, label='envelope (full-effort lap)')
+    ax.plot(s, prof['rider_mps'] * 3.6, 'C1-', lw=1, label='fitted rider (lap simulation)')
+    ax.plot(s, prof['used_mps'] * 3.6, 'C0.', ms=2, label='used (log, median of passes)')
+    ax.set_ylabel('speed, km/h')
+    ax.legend(loc='lower right')
+    text = ', '.join(
+        f'{k} {v:.3g}' + (' (at bound)' if rider.at_bound[k] else '')
+        for k, v in rider.parameters.items()
+    )
+    ax.set_title(f'rider utilisation: {text}', fontsize=9)
+    axes[1].plot(s, prof['used_mps'] / prof['envelope_mps'], 'C0.', ms=2)
+    axes[1].axhline(1.0, color='k', lw=0.8)
+    axes[1].set_ylabel('used / envelope speed')
+    axes[1].set_xlabel('distance along the lap, m')
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _rider_lines(rider: dict[str, Any] | None) -> list[str]:
+    """The fitted rider: each parameter (flagged at the bound), and the held-out gain."""
+    if not rider:
+        return []
+    values = ', '.join(
+        f'{k} {v:.4g}'
+        + (' (AT THE BOUND of its range: not a measurement)' if rider['at_bound'][k] else '')
+        for k, v in rider['parameters'].items()
+    )
+    return [
+        f'rider (fitted on the log speeds): {values}; held-out speed rmse '
+        f'{rider["rmse_before_mps"]:.3g} -> {rider["rmse_after_mps"]:.3g} m/s '
+        f'({rider["gain_pct"]:+.1f} %)'
+    ]
 
 
 def render(result: dict[str, Any]) -> str:
@@ -240,6 +335,7 @@ def render(result: dict[str, Any]) -> str:
     for d in result.get('dropped', []):
         lines.append(f'dropped {d["cause"]} {d["parameters"]}: {d["reason"]}')
     lines.extend(_unexplained_lines(result.get('unexplained', [])))
+    lines.extend(_rider_lines(result.get('rider')))
     return '\n'.join(lines)
 
 

@@ -70,6 +70,13 @@ def _per_point(value: ArrayLike | None, n: int, name: str) -> np.ndarray | None:
     return arr
 
 
+def _session_distance(given: float | None, s_m: float) -> float:
+    """The session distance to simulate from: ``given`` within [s_m, 1000 km], else ``s_m``."""
+    if given is None or not math.isfinite(given):
+        return s_m
+    return min(max(given, s_m), 1e6)
+
+
 class LapPredictor:
     """Predicts the rest of a lap of ``track`` under a plan.
 
@@ -151,11 +158,14 @@ class LapPredictor:
         pack_state: PackState,
         energy_used_kwh: float = 0.0,
         peak_cell_temp_c: float | None = None,
+        session_distance_m: float | None = None,
     ) -> LapPrediction:
         """Predict the lap from arc length ``s_m`` (wrapped into the lap) onwards.
 
         ``energy_used_kwh`` and ``peak_cell_temp_c`` are what the lap has used and reached
         so far (from telemetry); they are added to the simulated remainder.
+        ``session_distance_m`` is the distance ridden in the session (the rider's warm-up
+        and fatigue, :mod:`motorace.model.rider`; default: ``s_m``, the first lap).
         """
         g = self.gates
         s_m = g.distance_m.check(s_m)
@@ -180,6 +190,7 @@ class LapPredictor:
             torque_limit_nm=None if self.torque is None else self.torque[idx],
             speed_limit_mps=None if self.speed is None else self.speed[idx],
             conditions=self.conditions,
+            session_distance_m=_session_distance(session_distance_m, s),
         )
         res = self.sim.simulate(sub, opts)
         t_gap = gap / max(speed_mps, 1.0)

@@ -659,6 +659,8 @@ class PredictorCore:
             pack_state=PackState(soc=soc, t_cell_c=cell_temp_c),
             energy_used_kwh=max(self.lap_start[1] - soc, 0.0) * self.capacity_kwh,
             peak_cell_temp_c=self.lap_start[2],
+            session_distance_m=(progress.get('lap', 1.0) - 1.0) * self.predictor.track.length_m
+            + distance,
         )
         values = (
             p.finish_time_s, p.delta_time_s, p.energy_kwh, p.delta_energy_kwh, p.final_soc,

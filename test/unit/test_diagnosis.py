@@ -37,6 +37,11 @@ from motorace.synth.hidden import (
     unresolved_bands,
 )
 
+# the rider effects (kind 'rider', issue 23) are fitted by diagnosis.rider, not causes
+_MACHINE_EFFECTS = [
+    n for n in EFFECTS if n not in invisible_effects() and EFFECTS[n].kind != 'rider'
+]
+
 
 @pytest.fixture(scope='module')
 def tt():
@@ -106,7 +111,7 @@ def test_channel_stats_place_the_residual_in_time_and_along_the_lap():
 
 
 def test_catalogue_is_the_synth_effect_catalogue(tt):
-    assert [c.name for c in CATALOGUE] == [n for n in EFFECTS if n not in invisible_effects()]
+    assert [c.name for c in CATALOGUE] == _MACHINE_EFFECTS
     for c in CATALOGUE:
         e = EFFECTS[c.name]
         assert (c.unit, c.low, c.high) == (e.unit, e.low, e.high)
@@ -206,7 +211,7 @@ _SEEDS = 5
 
 @pytest.mark.acceptance
 @pytest.mark.slow
-@pytest.mark.parametrize('name', [n for n in EFFECTS if n not in invisible_effects()])
+@pytest.mark.parametrize('name', _MACHINE_EFFECTS)
 def test_hidden_effect_named_recovered_gain(tt, name):
     """Named first, recovered within 20 %, held-out gain >= 50 %, in >= 90 % of 5 seeds.
 

@@ -26,6 +26,11 @@ from motorace.model.effects import EFFECTS, apply_effects
 from motorace.synth.hidden import synth_log
 from motorace.synth.session import RideSpec, synth_session
 
+# the rider effects (kind 'rider', issue 23) are fitted by diagnosis.rider, not causes
+_MACHINE_EFFECTS = [
+    n for n in EFFECTS if n not in invisible_effects() and EFFECTS[n].kind != 'rider'
+]
+
 
 @pytest.fixture(scope='module')
 def tt():
@@ -43,7 +48,7 @@ def assen_log(tt, assen):
 
 
 def test_catalogue_kinds_channels_and_ranges():
-    assert [c.name for c in CATALOGUE] == [n for n in EFFECTS if n not in invisible_effects()]
+    assert [c.name for c in CATALOGUE] == _MACHINE_EFFECTS
     assert list(SENSOR_RANGES) == [f.name for f in dataclasses.fields(SensorCalibration)]
     for c in CATALOGUE:
         assert c.channel in c.touches

@@ -1,0 +1,214 @@
+"""The rider as measured: fit :class:`~motorace.model.rider.RiderParams` to a log's speeds.
+
+The forward model is the lap simulator itself (:mod:`motorace.model.lapsim`) with the
+rider as its input: the log's laps are simulated from the start line with a candidate
+rider (the session distance of every point known, so warm-up and fatigue apply where they
+do) and the GPS speed of every sample is compared with the simulated speed at its course
+point and lap (``ctx.track_index``; a GPS fix carries its position and its speed with the
+same latency). The residual is ``v_GPS − v_sim(lap, point)``.
+
+The fit is bounded coordinate descent (Brent's method per parameter within its documented
+range, :data:`FIT_RANGES`, two sweeps) on the fit part of the log; the gain is the
+held-out speed RMSE against the vehicle file's rider (normally full effort). A value that
+ends within 1 ‰ of the far end of its range (away from full effort) is flagged
+``at_bound``: the rider lies beyond the range, and the value is not a measurement.
+
+What it does not do (left to the cause selection, :mod:`motorace.diagnosis.select`): tell
+a rider from a grip loss. A uniform corner margin and a uniform λμy loss lower the corner
+speeds alike; this fit names whatever slows the bike in the corners a corner margin.
+
+:func:`utilisation_profile` gives, per course point, the speed used (median over the log's
+passes) against the envelope's speed (the full-effort lap): the report's "rider
+utilisation" plot, where the time goes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import minimize_scalar
+
+from motorace.diagnosis.channels import Context
+from motorace.errors import DataError
+from motorace.model.effects import EFFECTS
+from motorace.model.lapsim import LapOptions, LapSimulator
+from motorace.model.rider import FULL_EFFORT, RiderParams
+
+__all__ = [
+    'DEFAULT_PARAMETERS',
+    'FIT_RANGES',
+    'RiderFit',
+    'fit_rider',
+    'lap_positions',
+    'utilisation_profile',
+]
+
+Array = NDArray[np.float64]
+
+#: Fitted fields and their ranges: the documented ranges of the ``rider_*`` synth effects.
+FIT_RANGES: dict[str, tuple[float, float]] = {
+    name.removeprefix('rider_'): (e.low, e.high)
+    for name, e in EFFECTS.items()
+    if e.kind == 'rider'
+}
+DEFAULT_PARAMETERS = ('corner_utilisation', 'brake_utilisation', 'liftoff_s')
+"""What ``diagnose --fit-rider`` fits unless told otherwise (the thesis' three)."""
+_SWEEPS = 2
+_XTOL = 2e-3  # of the range: Brent's tolerance
+_BOUND = 1e-3  # of the range: a fit this close to an end is at the bound
+_MIN_SAMPLES = 20
+_MIN_SPEED_MPS = 5.0  # slower samples (pit lane, stopped) are no evidence about the rider
+
+
+@dataclass(frozen=True, kw_only=True)
+class RiderFit:
+    """A rider fitted on one part of a log and scored on the rest (speeds in m/s)."""
+
+    rider: RiderParams
+    parameters: dict[str, float]
+    at_bound: dict[str, bool]
+    rmse_before_mps: float  # held out, the vehicle file's rider
+    rmse_after_mps: float  # held out, the fitted rider
+    gain_pct: float
+    laps: int
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON form (``rider`` of ``motorace diagnose --fit-rider``)."""
+        return {
+            'parameters': {k: round(v, 4) for k, v in self.parameters.items()},
+            'at_bound': self.at_bound,
+            'rmse_before_mps': round(self.rmse_before_mps, 4),
+            'rmse_after_mps': round(self.rmse_after_mps, 4),
+            'gain_pct': round(self.gain_pct, 2),
+            'laps': self.laps,
+        }
+
+
+def lap_positions(ctx: Context) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Lap (0 from the first sample) and course point of every sample of a log with a track.
+
+    A lap starts where the course point falls back by more than half the course.
+    """
+    idx, track = ctx.track_index, ctx.track
+    if idx is None or track is None:
+        raise DataError(f'{ctx.log.source}: the rider fit needs --track and GPS positions')
+    wraps = np.diff(idx) < -track.n_points // 2
+    lap = np.concatenate([[0], np.cumsum(wraps)]).astype(np.intp)
+    return lap, idx
+
+
+class _Speeds:
+    """The measured speeds and the lap simulation they are compared with."""
+
+    def __init__(self, ctx: Context, base: RiderParams) -> None:
+        if ctx.track is None or not ctx.log.has('gps_speed_mps'):
+            raise DataError(f'{ctx.log.source}: the rider fit needs --track and GPS speed')
+        self.track = ctx.track
+        self.lap, self.point = lap_positions(ctx)
+        self.laps = int(self.lap[-1]) + 1
+        measured = ctx.log['gps_speed_mps']
+        self.ok = np.isfinite(measured) & (measured > _MIN_SPEED_MPS)
+        self.measured = np.where(self.ok, measured, 0.0)
+        self.sim = LapSimulator(dataclasses.replace(ctx.vehicle, rider=FULL_EFFORT))
+        self.base = base
+        self._cache: dict[RiderParams, Array] = {}
+
+    def predicted(self, rider: RiderParams) -> Array:
+        """Simulated speed at every sample's lap and course point."""
+        if rider not in self._cache:
+            res = self.sim.simulate(self.track, LapOptions(laps=self.laps, rider=rider))
+            n = self.track.n_points
+            self._cache[rider] = res.v_mps[self.lap * n + self.point]
+        return self._cache[rider]
+
+    def rmse(self, rider: RiderParams, part: NDArray[np.bool_]) -> float:
+        m = part & self.ok
+        r = self.measured[m] - self.predicted(rider)[m]
+        return float(np.sqrt(np.mean(r * r)))
+
+
+def _with(rider: RiderParams, name: str, value: float) -> RiderParams:
+    changes: dict[str, float] = {name: float(value)}
+    if name == 'warmup_utilisation' and rider.warmup_distance_m == 0.0:
+        changes['warmup_distance_m'] = 3000.0  # as the synth effect (effects.py)
+    return dataclasses.replace(rider, **changes)
+
+
+def _at_far_bound(name: str, value: float) -> bool:
+    """Whether ``value`` sits at the end of its range away from the full-effort rider.
+
+    That end is where a rider beyond the range would be fitted; the other end is the
+    full-effort value itself (no effect), a measurement like any other.
+    """
+    lo, hi = FIT_RANGES[name]
+    full = EFFECTS[f'rider_{name}'].nominal
+    far = lo if abs(full - hi) < abs(full - lo) else hi
+    return bool(abs(value - far) <= _BOUND * (hi - lo))
+
+
+def fit_rider(
+    ctx: Context,
+    fit: NDArray[np.bool_],
+    parameters: Sequence[str] = DEFAULT_PARAMETERS,
+) -> RiderFit:
+    """Fit the rider's ``parameters`` on the samples ``fit``; score on the others.
+
+    Starts from the vehicle file's rider; each parameter within :data:`FIT_RANGES`.
+    """
+    bad = [p for p in parameters if p not in FIT_RANGES]
+    if bad:
+        raise DataError(f'rider fit: unknown parameter(s) {bad} (known: {list(FIT_RANGES)})')
+    speeds = _Speeds(ctx, ctx.vehicle.rider)
+    held = ~fit
+    if (fit & speeds.ok).sum() < _MIN_SAMPLES or (held & speeds.ok).sum() < _MIN_SAMPLES:
+        raise DataError(f'{ctx.log.source}: too few moving samples for the rider fit')
+    rider = ctx.vehicle.rider
+    for _ in range(_SWEEPS):
+        for name in parameters:
+            lo, hi = FIT_RANGES[name]
+            res = minimize_scalar(
+                lambda x, n=name, r=rider: speeds.rmse(_with(r, n, x), fit),
+                bounds=(lo, hi),
+                method='bounded',
+                options={'xatol': _XTOL * (hi - lo)},
+            )
+            if res.fun < speeds.rmse(rider, fit):
+                rider = _with(rider, name, float(res.x))
+    values = {name: float(getattr(rider, name)) for name in parameters}
+    at_bound = {name: _at_far_bound(name, v) for name, v in values.items()}
+    before = speeds.rmse(ctx.vehicle.rider, held)
+    after = speeds.rmse(rider, held)
+    return RiderFit(
+        rider=rider,
+        parameters=values,
+        at_bound=at_bound,
+        rmse_before_mps=before,
+        rmse_after_mps=after,
+        gain_pct=100.0 * (1.0 - after / before) if before > 0.0 else 0.0,
+        laps=speeds.laps,
+    )
+
+
+def utilisation_profile(ctx: Context, rider: RiderParams | None = None) -> dict[str, Array]:
+    """Per course point: the speed used (median of the log's passes) and the envelope speed.
+
+    ``envelope_mps`` is the full-effort lap of the vehicle, ``rider_mps`` the lap of
+    ``rider`` (if given), ``used_mps`` NaN where the log never passed.
+    """
+    speeds = _Speeds(ctx, FULL_EFFORT)
+    track = speeds.track
+    n = track.n_points
+    used = np.full(n, np.nan)
+    for k in np.unique(speeds.point[speeds.ok]).tolist():
+        used[k] = float(np.median(speeds.measured[speeds.ok & (speeds.point == k)]))
+    lap = speeds.sim.simulate(track, LapOptions(laps=1))
+    out = {'s_m': np.asarray(track.s_m, dtype=float), 'used_mps': used,
+           'envelope_mps': lap.v_mps[:n]}  # fmt: skip
+    if rider is not None:
+        out['rider_mps'] = speeds.sim.simulate(track, LapOptions(rider=rider)).v_mps[:n]
+    return out

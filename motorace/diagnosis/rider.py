@@ -10,7 +10,7 @@ same latency). The residual is ``v_GPS − v_sim(lap, point)``.
 The fit is bounded coordinate descent (Brent's method per parameter within its documented
 range, :data:`FIT_RANGES`, two sweeps) on the fit part of the log; the gain is the
 held-out speed RMSE against the vehicle file's rider (normally full effort). A value that
-ends within 1 ‰ of the far end of its range (away from full effort) is flagged
+ends within 0.5 % of the far end of its range (away from full effort) is flagged
 ``at_bound``: the rider lies beyond the range, and the value is not a measurement.
 
 What it does not do (left to the cause selection, :mod:`motorace.diagnosis.select`): tell
@@ -60,7 +60,7 @@ DEFAULT_PARAMETERS = ('corner_utilisation', 'brake_utilisation', 'liftoff_s')
 """What ``diagnose --fit-rider`` fits unless told otherwise (the thesis' three)."""
 _SWEEPS = 2
 _XTOL = 2e-3  # of the range: Brent's tolerance
-_BOUND = 1e-3  # of the range: a fit this close to an end is at the bound
+_BOUND = 5e-3  # of the range: a fit this close to an end is at the bound (> Brent's tolerance)
 _MIN_SAMPLES = 20
 _MIN_SPEED_MPS = 5.0  # slower samples (pit lane, stopped) are no evidence about the rider
 

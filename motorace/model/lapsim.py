@@ -30,13 +30,10 @@ there, the GGV (downforce, hence grip and wheelie) and the rolling resistance us
 density of the lap, and the pack is cooled by the local air temperature and density (duct
 Reynolds number). Without conditions the vehicle file's constant density applies, as before.
 
-The rider (:class:`~motorace.model.rider.RiderParams`, ``options.rider``, default the
-vehicle file's ``rider:`` section) enters the passes as a separate, small input: a corner
-utilisation in the lateral limit, a braking utilisation in the backward pass, and two
-extra speed caps on the braking envelope computed from a traction pass (the apex held for
-the throttle pick-up, then the coast of the lift-off before each braking point); see
-:mod:`motorace.model.rider`. The full-effort rider (the default) leaves every pass as it
-was. In ``full`` mode the rider's caps come from the nominal-voltage traction pass.
+The rider (:mod:`motorace.model.rider`; ``options.rider``, default the vehicle's) is a
+small input to the passes: corner utilisation in the lateral limit, braking utilisation in
+the backward pass, apex holds and lift-off coasts as caps on the braking envelope (from a
+nominal-voltage traction pass). The full-effort rider leaves every pass as it was.
 
 Simplifications (documented, not thesis): tyre slip is ignored in the motor speed and
 effective mass (κ = 0); rolling resistance uses the static loads at zero longitudinal force;
@@ -58,17 +55,15 @@ from motorace.errors import DataError, ModelError
 from motorace.model.atmosphere import Air, Conditions, air_along
 from motorace.model.battery import Pack, PackState, SimResult
 from motorace.model.chassis import effective_mass, normal_loads
+from motorace.model.cornering import (
+    SPEED_STEP_MPS,
+    lateral_speed_limit,
+    rider_lateral_speed_limit,
+)
 from motorace.model.ggv import GGV, build_ggv
 from motorace.model.laptrace import LapResult, LapTrace, Mode, battery_along_lap
 from motorace.model.powertrain import DriveMap, build_drive_map
-from motorace.model.rider import (
-    FULL_EFFORT,
-    RiderParams,
-    apex_hold_envelope,
-    brake_utilisation,
-    corner_utilisation,
-    liftoff_envelope,
-)
+from motorace.model.rider import FULL_EFFORT, RiderParams, brake_utilisation, rider_envelope
 from motorace.model.track import Track
 from motorace.model.tyre import tyres_of
 from motorace.model.vehicle import Vehicle
@@ -119,7 +114,7 @@ LIMIT_LABELS = (
     _STALLED,
 ) = range(len(LIMIT_LABELS))
 
-_DV = 0.25  # m/s, uniform speed grid of the scalar lookup tables
+_DV = SPEED_STEP_MPS  # m/s, uniform speed grid of the scalar lookup tables
 _N_VDC = 10  # DC-link voltage levels of the full-mode torque envelope
 _MIN_STEP_SPEED = 0.5  # m/s: a stalled bike is carried on at this speed (labelled)
 _MAX_ITER = 8  # lap <-> battery rounds (full mode, penalty)
@@ -189,36 +184,6 @@ class LapOptions:
             raise ModelError(f'penalty speed {self.penalty_speed_mps!r} m/s out of (0, 30)')
         if not 0.0 <= self.session_distance_m < 1e7:
             raise ModelError(f'session distance {self.session_distance_m!r} m out of [0, 1e7)')
-
-
-def lateral_speed_limit(ggv: GGV, curvature_1pm: ArrayLike, v_top_mps: float) -> Array:
-    """Highest speed with ``v² |κ| ≤ a_y,max(v)`` at each point, capped at ``v_top_mps``.
-
-    ``a_y,max(v)/v²`` decreases with speed, so the crossing is found by interpolating
-    the curvature on that curve over the GGV's speed grid (exact for its tabulation).
-    """
-    kappa = np.abs(np.asarray(curvature_1pm, dtype=float))
-    v = np.linspace(0.0, v_top_mps, math.ceil(v_top_mps / _DV) + 1)[1:]
-    k_lim = ggv.ay_max(v) / v**2  # decreasing in v
-    if np.any(np.diff(k_lim) >= 0.0):
-        raise ModelError('a_y,max(v)/v² must decrease with speed for the lateral limit')
-    return np.interp(kappa, k_lim[::-1], v[::-1], left=v_top_mps, right=v[0])
-
-
-def rider_lateral_speed_limit(
-    ggv: GGV, curvature_1pm: ArrayLike, v_top_mps: float, rider: RiderParams, distance_m: ArrayLike
-) -> Array:
-    """The rider's corner speed: ``v² |κ| = u · a_y,max(v)`` at each point (rider module).
-
-    ``u`` is the rider's corner utilisation at the session distance ``distance_m``, by the
-    corner-speed class of the envelope speed :func:`lateral_speed_limit`; that is the limit
-    of the curvature ``|κ| / u``. The full-effort rider gets the envelope speed itself.
-    """
-    v_env = lateral_speed_limit(ggv, curvature_1pm, v_top_mps)
-    if rider.full_effort:
-        return v_env
-    u = corner_utilisation(rider, v_env, distance_m)
-    return lateral_speed_limit(ggv, np.abs(np.asarray(curvature_1pm, dtype=float)) / u, v_top_mps)
 
 
 @dataclass(frozen=True, eq=False)
@@ -554,28 +519,16 @@ def _rider_envelope(
 ) -> tuple[list[float], NDArray[np.bool_] | None]:
     """The braking envelope ``vb`` with the rider's apex holds and lift-off coasts.
 
-    Both caps come from a traction pass under the envelope (module :mod:`~motorace.model.rider`):
-    first the apex speed held for the throttle pick-up, then, on the pass under that, the
-    coast of ``rider.liftoff_s`` before each braking onset (a step braking or regenerating
-    down onto the envelope). Returns the envelope and the coast's steps (``None``: none).
+    :func:`~motorace.model.rider.rider_envelope` on traction passes under the envelope; a
+    braking onset is a step braking or regenerating down onto it.
     """
-    if rider.throttle_pickup_s <= 0.0 and rider.liftoff_s <= 0.0:
-        return vb, None
-    env = np.asarray(vb)
-    vf, _, label = _forward(tab, c, vb, v0, None, None, penalty_speed)
-    if rider.throttle_pickup_s > 0.0:
-        corner = np.where(c.cap_label == _LATERAL, c.v_cap, np.inf)
-        hold = apex_hold_envelope(c.s, np.asarray(vf), corner, rider.throttle_pickup_s)
-        env = np.minimum(env, hold)
-        if rider.liftoff_s <= 0.0:
-            return env.tolist(), None
-        vf, _, label = _forward(tab, c, env.tolist(), v0, None, None, penalty_speed)
-    dec = np.isin(np.asarray(label), (_REGEN, _BRAKING))
-    onsets = np.flatnonzero(dec & ~np.concatenate([[False], dec[:-1]]))
-    cap, coast = liftoff_envelope(
-        np.asarray(vf), env, c.ds, onsets, rider.liftoff_s, _coast_accel(tab, c)
-    )
-    return np.minimum(env, cap).tolist(), coast
+
+    def traction(env: list[float]) -> tuple[Array, NDArray[np.bool_]]:
+        vf, _, label = _forward(tab, c, env, v0, None, None, penalty_speed)
+        return np.asarray(vf), np.isin(np.asarray(label), (_REGEN, _BRAKING))
+
+    corner = np.where(c.cap_label == _LATERAL, c.v_cap, np.inf)
+    return rider_envelope(vb, c.s, corner, c.ds, rider, traction, _coast_accel(tab, c))
 
 
 def _step_times(ds: Array, v: Array) -> Array:

@@ -52,6 +52,7 @@ __all__ = [
     'brake_utilisation',
     'corner_utilisation',
     'liftoff_envelope',
+    'rider_envelope',
     'session_factor',
 ]
 
@@ -246,3 +247,33 @@ def liftoff_envelope(
         cap[k] = np.minimum(cap[k], speeds)
         coast[k[:-1]] = True
     return cap, coast
+
+
+#: ``traction(envelope)``: a traction pass under a braking envelope: its speeds, and per step
+#: whether it brakes (or regenerates) down onto the envelope.
+Traction = Callable[[list[float]], tuple[Array, NDArray[np.bool_]]]
+
+
+def rider_envelope(
+    v_brake_mps: list[float], s_m: Array, v_corner_mps: Array, ds_m: Array,
+    rider: RiderParams, traction: Traction, accel: CoastAccel,
+) -> tuple[list[float], NDArray[np.bool_] | None]:  # fmt: skip
+    """The braking envelope with the rider's apex holds, then lift-off coasts (lap simulator).
+
+    Both caps come from a traction pass under the envelope: first the apex speed held for
+    the throttle pick-up (:func:`apex_hold_envelope`), then, on the pass under that, the
+    coast before each braking onset (:func:`liftoff_envelope`). Returns the envelope and
+    the coast's steps (``None``: no coast).
+    """
+    if rider.throttle_pickup_s <= 0.0 and rider.liftoff_s <= 0.0:
+        return v_brake_mps, None
+    env = np.asarray(v_brake_mps)
+    v, braking = traction(v_brake_mps)
+    if rider.throttle_pickup_s > 0.0:
+        env = np.minimum(env, apex_hold_envelope(s_m, v, v_corner_mps, rider.throttle_pickup_s))
+        if rider.liftoff_s <= 0.0:
+            return env.tolist(), None
+        v, braking = traction(env.tolist())
+    onsets = np.flatnonzero(braking & ~np.concatenate([[False], braking[:-1]]))
+    cap, coast = liftoff_envelope(v, env, ds_m, onsets, rider.liftoff_s, accel)
+    return np.minimum(env, cap).tolist(), coast

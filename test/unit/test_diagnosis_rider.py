@@ -1,0 +1,103 @@
+"""The rider as measured: hidden rider effects fitted back from virtual-bike logs."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from motorace.diagnosis.channels import Context
+from motorace.diagnosis.rider import FIT_RANGES, fit_rider, lap_positions, utilisation_profile
+from motorace.diagnosis.select import fit_mask
+from motorace.errors import DataError
+from motorace.io.params import load_vehicle
+from motorace.io.tracks import load_track
+from motorace.model.effects import EFFECTS
+from motorace.model.rider import RiderParams
+from motorace.synth.hidden import synth_log
+
+
+@pytest.fixture(scope='module')
+def tt():
+    return load_vehicle('tt2018')
+
+
+@pytest.fixture(scope='module')
+def assen():
+    return load_track('assen')
+
+
+def _fit(tt, track, effects, seed, laps, names, split='time'):
+    log = synth_log(tt, track, effects, laps=laps, seed=seed, imu_rate_hz=20.0)
+    ctx = Context(tt, log, track)
+    return fit_rider(ctx, fit_mask(log.t_s, 0.6, split, 20.0), names), ctx
+
+
+def test_ranges_are_the_synth_rider_effects():
+    assert [f'rider_{n}' for n in FIT_RANGES] == [n for n in EFFECTS if n.startswith('rider_')]
+
+
+def test_hidden_gentle_braking_is_fitted_back(tt, assen):
+    """One lap of Assen, brake utilisation 0.7: recovered within 5 %, held-out gain > 50 %."""
+    fit, ctx = _fit(tt, assen, {'rider_brake_utilisation': 0.7}, 3, 1, ['brake_utilisation'])
+    assert fit.parameters['brake_utilisation'] == pytest.approx(0.7, rel=0.05)
+    assert fit.gain_pct > 50.0
+    assert fit.at_bound == {'brake_utilisation': False}
+    lap, point = lap_positions(ctx)
+    assert lap.max() == 0
+    assert point.max() > 0.95 * assen.n_points
+    prof = utilisation_profile(ctx, fit.rider)
+    used = prof['used_mps'] / prof['envelope_mps']
+    assert np.nanmax(used) < 1.05
+    assert np.nanmin(used) < 0.9  # the braking zones
+    assert np.all(prof['rider_mps'] <= prof['envelope_mps'] + 1e-9)
+
+
+def test_far_bound_is_flagged_not_measured(tt, assen):
+    """A real rider beyond the range (braking at 45 %): the fit ends at 0.6 and says so."""
+    beyond = dataclasses.replace(tt, rider=RiderParams(brake_utilisation=0.45))
+    log = synth_log(beyond, assen, laps=1, seed=5, imu_rate_hz=20.0)
+    ctx = Context(tt, log, assen)
+    fit = fit_rider(ctx, fit_mask(log.t_s, 0.6, 'time', 100.0), ['brake_utilisation'])
+    assert fit.parameters['brake_utilisation'] == pytest.approx(0.6, abs=1e-3)
+    assert fit.at_bound == {'brake_utilisation': True}
+    with pytest.raises(DataError, match='unknown parameter'):
+        fit_rider(ctx, np.ones(log.t_s.size, bool), ['brake'])
+
+
+@pytest.mark.acceptance
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ('name', 'track', 'laps'),
+    [
+        ('rider_corner_utilisation', 'jerez', 2),
+        ('rider_brake_utilisation', 'mugello', 2),
+        ('rider_liftoff_s', 'jerez', 2),
+        ('rider_throttle_pickup_s', 'sachsenring', 2),
+        ('rider_warmup_utilisation', 'assen', 3),
+        ('rider_fatigue_per_km', 'assen', 4),
+    ],
+)
+def test_hidden_rider_effect_recovered_with_gain(tt, name, track, laps):
+    """5 seeds, magnitudes across the range outside ~nominal: within 20 %, gain >= 50 %.
+
+    Warm-up and fatigue change over the session: fitted on the first 60 % of every 20 s
+    block (``split='blocks'``), so that the held-out part sees them too.
+    """
+    e = EFFECTS[name]
+    course = load_track(track)
+    field = name.removeprefix('rider_')
+    names = ['corner_utilisation', field] if field != 'corner_utilisation' else [field]
+    rng = np.random.default_rng(23)
+    near, far = (e.high, e.low) if e.nominal == e.high else (e.low, e.high)
+    ok = 0
+    for seed in range(5):
+        value = float(near + (far - near) * rng.uniform(0.35, 0.95))
+        split = 'blocks' if field in ('warmup_utilisation', 'fatigue_per_km') else 'time'
+        fit, _ = _fit(tt, course, {name: value}, seed, laps, names, split)
+        print(name, round(value, 4), fit.as_dict())
+        width = e.high - e.low
+        ok += (
+            fit.parameters[field] == pytest.approx(value, rel=0.2, abs=0.05 * width)
+            and fit.gain_pct >= 50.0
+        )
+    assert ok >= 5

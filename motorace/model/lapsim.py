@@ -527,7 +527,7 @@ def _rider_envelope(
         vf, _, label = _forward(tab, c, env, v0, None, None, penalty_speed)
         return np.asarray(vf), np.isin(np.asarray(label), (_REGEN, _BRAKING))
 
-    corner = np.where(c.cap_label == _LATERAL, c.v_cap, np.inf)
+    corner = np.where(c.cap_label == _TOP_SPEED, np.inf, c.v_cap)  # a rider's pace: a cap
     return rider_envelope(vb, c.s, corner, c.ds, rider, traction, _coast_accel(tab, c))
 
 

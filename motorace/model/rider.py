@@ -169,8 +169,9 @@ def apex_hold_envelope(s_m: Array, v_mps: Array, v_corner_mps: Array, pickup_s: 
     """Speed cap of a rider who holds each apex speed ``pickup_s`` before opening the throttle.
 
     An apex is a minimum of the speed ``v_mps`` (a traction pass) within 1 % of the corner
-    speed limit ``v_corner_mps`` there or one point before (the minimum can fall a step
-    after the limit itself, where the tyre has no traction to spare); the cap is ``v_apex`` over
+    speed cap ``v_corner_mps`` there or one point before (the lateral limit, or a lower cap
+    such as the virtual rider's pace; the minimum can fall a step after the cap itself,
+    where the tyre has no traction to spare); the cap is ``v_apex`` over
     ``(s_apex, s_apex + v_apex pickup_s]`` and ``inf`` elsewhere.
     """
     cap = np.full(v_mps.shape, np.inf)

@@ -121,11 +121,19 @@ def test_liftoff_coasts_for_its_time_before_the_braking_point(tt, sim, liftoff_s
     np.testing.assert_array_equal(res.v_mps[: coast[0] - 1], full.v_mps[: coast[0] - 1])
 
 
-def test_throttle_pickup_holds_the_apex_speed(sim):
+@pytest.mark.parametrize('pace', [None, 0.97])
+def test_throttle_pickup_holds_the_apex_speed(tt, sim, pace):
+    """Also at an apex capped below the corner limit (the virtual rider's pace)."""
     course = _hairpin_course()
     t_p = 1.0
-    full = sim.simulate(course)
-    res = sim.simulate(course, LapOptions(rider=RiderParams(throttle_pickup_s=t_p)))
+    limit = None
+    if pace is not None:
+        limit = pace * rider_lateral_speed_limit(
+            build_ggv(tt), course.curvature_1pm, 80.0, FULL_EFFORT, 0.0
+        )
+    full = sim.simulate(course, LapOptions(speed_limit_mps=limit))
+    rider = RiderParams(throttle_pickup_s=t_p)
+    res = sim.simulate(course, LapOptions(rider=rider, speed_limit_mps=limit))
     v_apex = full.v_mps[800:840].min()
     apex = int(np.flatnonzero(full.v_mps <= v_apex * (1 + 1e-9))[-1])  # the corner's last
     hold = math.floor(v_apex * t_p / 5.0)  # points within v_apex t_p after the apex

@@ -89,6 +89,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from motorace.diagnosis.select import DiagnoseOptions, diagnose
     from motorace.io.params import load_vehicle
 
+    if args.fit_rider and not args.track:
+        raise UsageError('--fit-rider needs --track (the course the speeds are compared on)')
+
     vehicle = load_vehicle(args.vehicle)
     causes = None
     if args.causes:
@@ -134,8 +137,6 @@ def _fit_rider(args: argparse.Namespace, vehicle, log, track):
     from motorace.diagnosis.select import fit_mask
     from motorace.errors import UsageError
 
-    if track is None:
-        raise UsageError('--fit-rider needs --track (the course the speeds are compared on)')
     names = [n.strip() for n in args.fit_rider.split(',') if n.strip()]
     bad = [n for n in names if n not in FIT_RANGES]
     if bad or not names:

@@ -1,6 +1,7 @@
 """The rider model: known answers of each parameter in the lap simulator's passes."""
 
 import dataclasses
+import json
 import math
 
 import numpy as np
@@ -184,3 +185,26 @@ def test_rider_files_load_and_reject_bad_values(tmp_path):
     vehicle_file.write_text(yaml.safe_dump(data, allow_unicode=True))
     with pytest.raises(ConfigError, match=r"rider\.liftof_s: unknown key.*'liftoff_s'"):
         load_vehicle(vehicle_file)
+
+
+def test_cli_rider_option(capsys, tmp_path):
+    """``--rider`` changes the simulated lap; a bad rider is one line, exit 2."""
+    from motorace.cli import main
+
+    base = ['--json', 'simulate', '--vehicle', 'tt2018', '--track', 'assen', '--fast']
+    assert main(base) == 0
+    full = json.loads(capsys.readouterr().out)['lap_time_s']
+    assert main([*base, '--rider', 'cautious']) == 0
+    cautious = json.loads(capsys.readouterr().out)['lap_time_s']
+    assert cautious > full + 2.0
+    bad = tmp_path / 'r.yaml'
+    bad.write_text('liftoff_s: 9\n')
+    for argv, needle in (
+        ([*base, '--rider', str(bad)], 'liftoff_s: 9.0 is out of range'),
+        ([*base, '--rider', 'brave'], 'unknown name in params/riders/'),
+        (['diagnose', '--log', str(bad), '--fit-rider'], '--fit-rider needs --track'),
+    ):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.count('\n') == 1
+        assert needle in err

@@ -120,20 +120,44 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     out |= result.as_dict()
     if args.track:
         out['lap_time'] = _lap_time(vehicle, log, track)
-    rider = _fit_rider(args, vehicle, log, track) if args.fit_rider else None
-    if rider is not None:
-        out['rider'] = rider.as_dict()
+    rider, selected = None, result.selected
+    if args.fit_rider:
+        attribution = _fit_rider(args, vehicle, log, track)
+        rider = attribution.rider
+        out['rider'] = rider.as_dict() | {'attribution': attribution.as_dict()}
+        selected = _rider_not_grip(out, selected, attribution)
     if args.extend:
-        out['extended'] = _write_extended(vehicle, result.selected, Path(args.extend), rider)
+        out['extended'] = _write_extended(vehicle, selected, Path(args.extend), rider)
     if args.report:
         out['report'] = _report(vehicle, log, result, Path(args.report), out, rider)
     return out
 
 
+def _rider_not_grip(out: dict[str, Any], selected: list, attribution) -> list:
+    """``selected`` without a ``tyre_grip`` the speeds call the rider's (moved to dropped)."""
+    if attribution.verdict != 'rider' or not any(c.cause == 'tyre_grip' for c in selected):
+        return selected
+    r = attribution.rmse_mps
+    out['dropped'] = [
+        *out.get('dropped', []),
+        {
+            'cause': 'tyre_grip',
+            'parameters': next(
+                d['parameters'] for d in out['diagnosis'] if d['cause'] == 'tyre_grip'
+            ),
+            'reason': "the corner speeds are the rider's: a corner margin predicts the held-out "
+            f'speeds to {r["rider"]:.3g} m/s, a grip loss to {r["grip"]:.3g} m/s (a grip '
+            'loss would limit the entries and exits too)',
+        },
+    ]
+    out['diagnosis'] = [d for d in out['diagnosis'] if d['cause'] != 'tyre_grip']
+    return [c for c in selected if c.cause != 'tyre_grip']
+
+
 def _fit_rider(args: argparse.Namespace, vehicle, log, track):
-    """The rider fitted on the fit part of the log (``--fit-rider``)."""
+    """Rider or grip, and the rider fitted on the fit part of the log (``--fit-rider``)."""
     from motorace.diagnosis.channels import Context
-    from motorace.diagnosis.rider import FIT_RANGES, fit_rider
+    from motorace.diagnosis.rider import FIT_RANGES, attribute_corners
     from motorace.diagnosis.select import fit_mask
     from motorace.errors import UsageError
 
@@ -144,7 +168,7 @@ def _fit_rider(args: argparse.Namespace, vehicle, log, track):
             f'--fit-rider: unknown {", ".join(bad) or "(none)"} (known: {", ".join(FIT_RANGES)})'
         )
     fit = fit_mask(log.t_s, args.fit_fraction, args.split, args.block)
-    return fit_rider(Context(vehicle, log, track), fit, names)
+    return attribute_corners(Context(vehicle, log, track), fit, names)
 
 
 def _lap_time(vehicle, log, track) -> dict[str, Any]:
@@ -291,10 +315,15 @@ def _rider_lines(rider: dict[str, Any] | None) -> list[str]:
         + (' (AT THE BOUND of its range: not a measurement)' if rider['at_bound'][k] else '')
         for k, v in rider['parameters'].items()
     )
+    att = rider['attribution']
+    r = att['heldout_speed_rmse_mps']
     return [
         f'rider (fitted on the log speeds): {values}; held-out speed rmse '
         f'{rider["rmse_before_mps"]:.3g} -> {rider["rmse_after_mps"]:.3g} m/s '
-        f'({rider["gain_pct"]:+.1f} %)'
+        f'({rider["gain_pct"]:+.1f} %)',
+        f'corner speeds: {att["verdict"]} (held-out speed rmse: nominal {r["nominal"]:.3g}, '
+        f'rider {r["rider"]:.3g}, grip {r["grip"]:.3g}, both {r["both"]:.3g} m/s; '
+        f'tyre_grip {att["tyre_grip"]:.3g})',
     ]
 
 

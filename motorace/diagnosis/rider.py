@@ -13,9 +13,13 @@ held-out speed RMSE against the vehicle file's rider (normally full effort). A v
 ends within 0.5 % of the far end of its range (away from full effort) is flagged
 ``at_bound``: the rider lies beyond the range, and the value is not a measurement.
 
-What it does not do (left to the cause selection, :mod:`motorace.diagnosis.select`): tell
-a rider from a grip loss. A uniform corner margin and a uniform λμy loss lower the corner
-speeds alike; this fit names whatever slows the bike in the corners a corner margin.
+Rider or grip (:func:`attribute_corners`): a grip loss (λμy scaled, the ``tyre_grip``
+cause) shrinks the whole friction ellipse, so it limits every corner's entry and exit as
+well as its apex; a rider's corner margin lowers the apex speed and leaves the tyre
+longitudinal capacity to spare on the way in and out. On the lap simulator the two give
+different speed profiles: the model that predicts the held-out speeds best (a rider, a grip
+scale, both, or neither; the simpler one unless the other is better by ``margin``) is the
+verdict, and ``diagnose --fit-rider`` drops a ``tyre_grip`` the speeds call the rider's.
 
 :func:`utilisation_profile` gives, per course point, the speed used (median over the log's
 passes) against the envelope's speed (the full-effort lap): the report's "rider
@@ -33,7 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import minimize_scalar
 
-from motorace.diagnosis.channels import Context
+from motorace.diagnosis.channels import Context, scaled_grip
 from motorace.errors import DataError
 from motorace.model.effects import EFFECTS
 from motorace.model.lapsim import LapOptions, LapSimulator
@@ -42,7 +46,9 @@ from motorace.model.rider import FULL_EFFORT, RiderParams
 __all__ = [
     'DEFAULT_PARAMETERS',
     'FIT_RANGES',
+    'Attribution',
     'RiderFit',
+    'attribute_corners',
     'fit_rider',
     'lap_positions',
     'utilisation_profile',
@@ -212,3 +218,84 @@ def utilisation_profile(ctx: Context, rider: RiderParams | None = None) -> dict[
     if rider is not None:
         out['rider_mps'] = speeds.sim.simulate(track, LapOptions(rider=rider)).v_mps[:n]
     return out
+
+
+_GRIP = EFFECTS['tyre_grip']
+
+
+@dataclass(frozen=True, kw_only=True)
+class Attribution:
+    """Whose the corner speeds are: held-out speed RMSE of each model, and the verdict."""
+
+    verdict: str  # 'neither', 'rider', 'grip' or 'both'
+    grip: float  # the grip scale of the verdict's model (1: none)
+    rider: RiderFit  # the rider of the verdict's model (fitted on its grip)
+    rmse_mps: dict[str, float]  # held out: nominal, rider, grip, both
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON form (``rider.attribution`` of ``motorace diagnose --fit-rider``)."""
+        return {
+            'verdict': self.verdict,
+            'tyre_grip': round(self.grip, 4),
+            'heldout_speed_rmse_mps': {k: round(v, 4) for k, v in self.rmse_mps.items()},
+        }
+
+
+def _fit_grip(ctx: Context, rider: RiderParams, fit: NDArray[np.bool_]) -> float:
+    """Grip scale (``tyre_grip`` range) that best predicts the fit part's speeds."""
+    speeds: dict[float, _Speeds] = {}
+
+    def cost(g: float) -> float:
+        key = round(float(g), 4)
+        if key not in speeds:
+            speeds[key] = _Speeds(_grip_context(ctx, key), rider)
+        return speeds[key].rmse(rider, fit)
+
+    res = minimize_scalar(
+        cost, bounds=(_GRIP.low, _GRIP.high), method='bounded', options={'xatol': 2e-3}
+    )
+    return round(float(res.x), 4)
+
+
+def _grip_context(ctx: Context, grip: float) -> Context:
+    """``ctx`` with the vehicle's grip scaled (the rider of the vehicle kept)."""
+    return Context(scaled_grip(ctx.vehicle, grip), ctx.log, ctx.track, ctx.fit)
+
+
+def attribute_corners(
+    ctx: Context,
+    fit: NDArray[np.bool_],
+    parameters: Sequence[str] = DEFAULT_PARAMETERS,
+    margin: float = 0.1,
+) -> Attribution:
+    """Rider, grip, both or neither: the model whose lap predicts the held-out speeds.
+
+    Four models, each fitted on ``fit``: nominal; the rider (:func:`fit_rider`); a grip
+    scale with the vehicle's rider; both (grip refitted under the fitted rider, the rider
+    refitted on that grip). The verdict is the simplest model (in that order) whose
+    held-out RMSE is within ``margin`` of the best one's.
+    """
+    held = ~fit
+    rider_fit = fit_rider(ctx, fit, parameters)
+    base = ctx.vehicle.rider
+    g_only = _fit_grip(ctx, base, fit)
+    g_both = _fit_grip(ctx, rider_fit.rider, fit)
+    both_fit = fit_rider(_grip_context(ctx, g_both), fit, parameters)
+    rmse = {
+        'nominal': rider_fit.rmse_before_mps,
+        'rider': rider_fit.rmse_after_mps,
+        'grip': _Speeds(_grip_context(ctx, g_only), base).rmse(base, held),
+        'both': both_fit.rmse_after_mps,
+    }
+    best = min(rmse.values())
+    verdict = next(
+        k for k in ('nominal', 'rider', 'grip', 'both') if rmse[k] <= best * (1 + margin)
+    )
+    grip = {'nominal': 1.0, 'rider': 1.0, 'grip': g_only, 'both': g_both}[verdict]
+    chosen = both_fit if verdict == 'both' else rider_fit
+    return Attribution(
+        verdict='neither' if verdict == 'nominal' else verdict,
+        grip=grip,
+        rider=chosen,
+        rmse_mps=rmse,
+    )

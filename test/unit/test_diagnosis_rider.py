@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from motorace.diagnosis.channels import Context
-from motorace.diagnosis.rider import FIT_RANGES, fit_rider, lap_positions, utilisation_profile
+from motorace.diagnosis.rider import (
+    FIT_RANGES,
+    attribute_corners,
+    fit_rider,
+    lap_positions,
+    utilisation_profile,
+)
 from motorace.diagnosis.select import fit_mask
 from motorace.errors import DataError
 from motorace.io.params import load_vehicle
@@ -62,6 +68,53 @@ def test_far_bound_is_flagged_not_measured(tt, assen):
     assert fit.at_bound == {'brake_utilisation': True}
     with pytest.raises(DataError, match='unknown parameter'):
         fit_rider(ctx, np.ones(log.t_s.size, bool), ['brake'])
+
+
+def _attribute(tt, track, effects, seed, laps=1):
+    log = synth_log(tt, track, effects, laps=laps, seed=seed, imu_rate_hz=20.0)
+    ctx = Context(tt, log, track)
+    return attribute_corners(ctx, fit_mask(log.t_s, 0.6, 'time', 100.0), ['corner_utilisation'])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ('effects', 'verdict'),
+    [({'rider_corner_utilisation': 0.86}, 'rider'), ({'tyre_grip': 0.86}, 'grip')],
+)
+def test_rider_or_grip_by_the_speed_profile(tt, assen, effects, verdict):
+    """A corner margin leaves the entries and exits fast; a grip loss limits them too."""
+    att = _attribute(tt, assen, effects, 6)
+    assert att.verdict == verdict
+    r = att.rmse_mps
+    other = 'grip' if verdict == 'rider' else 'rider'
+    assert r[verdict] < 0.9 * r[other]
+    if verdict == 'grip':
+        assert att.grip == pytest.approx(0.86, abs=0.03)
+    else:
+        assert att.rider.parameters['corner_utilisation'] == pytest.approx(0.86, abs=0.03)
+
+
+@pytest.mark.acceptance
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ('effect_names', 'verdict', 'track'),
+    [
+        (('rider_corner_utilisation',), 'rider', 'jerez'),
+        (('tyre_grip',), 'grip', 'mugello'),
+        (('rider_corner_utilisation', 'tyre_grip'), 'both', 'sachsenring'),
+    ],
+)
+def test_rider_never_grip_grip_still_grip(tt, effect_names, verdict, track):
+    """5 seeds, magnitudes 0.82-0.92: the verdict is right in >= 90 % (both: >= 80 %)."""
+    course = load_track(track)
+    rng = np.random.default_rng(7)
+    right = 0
+    for seed in range(5):
+        effects = {n: float(rng.uniform(0.82, 0.92)) for n in effect_names}
+        att = _attribute(tt, course, effects, 100 + seed, laps=2)
+        print(effects, att.as_dict())
+        right += att.verdict == verdict
+    assert right >= (4 if verdict == 'both' else 5)
 
 
 @pytest.mark.acceptance

@@ -229,7 +229,7 @@ class Attribution:
 
     verdict: str  # 'neither', 'rider', 'grip' or 'both'
     grip: float  # the grip scale of the verdict's model (1: none)
-    rider: RiderFit  # the rider of the verdict's model (fitted on its grip)
+    rider: RiderFit  # the rider fitted on the verdict's grip (grip, both) or on the file's
     rmse_mps: dict[str, float]  # held out: nominal, rider, grip, both
 
     def as_dict(self) -> dict[str, Any]:
@@ -292,7 +292,7 @@ def attribute_corners(
         k for k in ('nominal', 'rider', 'grip', 'both') if rmse[k] <= best * (1 + margin)
     )
     grip = {'nominal': 1.0, 'rider': 1.0, 'grip': g_only, 'both': g_both}[verdict]
-    chosen = both_fit if verdict == 'both' else rider_fit
+    chosen = both_fit if verdict in ('grip', 'both') else rider_fit  # a rider on that grip
     return Attribution(
         verdict='neither' if verdict == 'nominal' else verdict,
         grip=grip,

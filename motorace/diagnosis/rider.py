@@ -271,15 +271,16 @@ def attribute_corners(
     """Rider, grip, both or neither: the model whose lap predicts the held-out speeds.
 
     Four models, each fitted on ``fit``: nominal; the rider (:func:`fit_rider`); a grip
-    scale with the vehicle's rider; both (grip refitted under the fitted rider, the rider
-    refitted on that grip). The verdict is the simplest model (in that order) whose
+    scale with the vehicle's rider; both (a rider fitted on that grip, the grip refitted
+    under it, the rider refitted on that). The verdict is the simplest model (in that order) whose
     held-out RMSE is within ``margin`` of the best one's.
     """
     held = ~fit
     rider_fit = fit_rider(ctx, fit, parameters)
     base = ctx.vehicle.rider
     g_only = _fit_grip(ctx, base, fit)
-    g_both = _fit_grip(ctx, rider_fit.rider, fit)
+    on_grip = fit_rider(_grip_context(ctx, g_only), fit, parameters)  # from the grip's side:
+    g_both = _fit_grip(ctx, on_grip.rider, fit)  # the rider alone takes the grip loss too
     both_fit = fit_rider(_grip_context(ctx, g_both), fit, parameters)
     rmse = {
         'nominal': rider_fit.rmse_before_mps,

@@ -257,9 +257,32 @@ def _fit_grip(ctx: Context, rider: RiderParams, fit: NDArray[np.bool_]) -> float
     return round(float(res.x), 4)
 
 
-def _grip_context(ctx: Context, grip: float) -> Context:
-    """``ctx`` with the vehicle's grip scaled (the rider of the vehicle kept)."""
-    return Context(scaled_grip(ctx.vehicle, grip), ctx.log, ctx.track, ctx.fit)
+def _grip_context(ctx: Context, grip: float, rider: RiderParams | None = None) -> Context:
+    """``ctx`` with the vehicle's grip scaled (and its rider replaced, if given)."""
+    vehicle = scaled_grip(ctx.vehicle, grip)
+    if rider is not None:
+        vehicle = dataclasses.replace(vehicle, rider=rider)
+    return Context(vehicle, ctx.log, ctx.track, ctx.fit)
+
+
+_GRID_GRIP = np.linspace(_GRIP.low, 1.0, 7)
+_GRID_U = np.linspace(FIT_RANGES['corner_utilisation'][0], 1.0, 9)
+
+
+def _grid_both(ctx: Context, fit: NDArray[np.bool_]) -> tuple[float, float]:
+    """Grip scale and corner utilisation together: the best node of a grid on ``fit``.
+
+    One at a time, each takes the other's share (a rider margin on a grip loss is a
+    larger grip loss, or a larger margin): the pair is searched jointly.
+    """
+    best = (np.inf, 1.0, 1.0)
+    base = ctx.vehicle.rider
+    for g in _GRID_GRIP.tolist():
+        speeds = _Speeds(_grip_context(ctx, g), base)
+        for u in _GRID_U.tolist():
+            cost = speeds.rmse(dataclasses.replace(base, corner_utilisation=u), fit)
+            best = min(best, (cost, g, u))
+    return round(best[1], 4), round(best[2], 4)
 
 
 def attribute_corners(
@@ -271,17 +294,18 @@ def attribute_corners(
     """Rider, grip, both or neither: the model whose lap predicts the held-out speeds.
 
     Four models, each fitted on ``fit``: nominal; the rider (:func:`fit_rider`); a grip
-    scale with the vehicle's rider; both (a rider fitted on that grip, the grip refitted
-    under it, the rider refitted on that). The verdict is the simplest model (in that order) whose
+    scale with the vehicle's rider; both (grip and corner utilisation on a grid, then the
+    rider refitted on that grip). The verdict is the simplest model (in that order) whose
     held-out RMSE is within ``margin`` of the best one's.
     """
     held = ~fit
     rider_fit = fit_rider(ctx, fit, parameters)
     base = ctx.vehicle.rider
     g_only = _fit_grip(ctx, base, fit)
-    on_grip = fit_rider(_grip_context(ctx, g_only), fit, parameters)  # from the grip's side:
-    g_both = _fit_grip(ctx, on_grip.rider, fit)  # the rider alone takes the grip loss too
-    both_fit = fit_rider(_grip_context(ctx, g_both), fit, parameters)
+    g_both, u_both = _grid_both(ctx, fit)
+    start = dataclasses.replace(base, corner_utilisation=u_both)
+    both_ctx = _grip_context(ctx, g_both, start)
+    both_fit = fit_rider(both_ctx, fit, parameters)
     rmse = {
         'nominal': rider_fit.rmse_before_mps,
         'rider': rider_fit.rmse_after_mps,
@@ -293,7 +317,11 @@ def attribute_corners(
         k for k in ('nominal', 'rider', 'grip', 'both') if rmse[k] <= best * (1 + margin)
     )
     grip = {'nominal': 1.0, 'rider': 1.0, 'grip': g_only, 'both': g_both}[verdict]
-    chosen = both_fit if verdict in ('grip', 'both') else rider_fit  # a rider on that grip
+    chosen = rider_fit
+    if verdict in ('grip', 'both'):  # the rider on that grip, scored against the file's
+        after = both_fit.rmse_after_mps
+        gain = 100.0 * (1.0 - after / rmse['nominal']) if rmse['nominal'] > 0.0 else 0.0
+        chosen = dataclasses.replace(both_fit, rmse_before_mps=rmse['nominal'], gain_pct=gain)
     return Attribution(
         verdict='neither' if verdict == 'nominal' else verdict,
         grip=grip,

@@ -154,3 +154,30 @@ def test_hidden_rider_effect_recovered_with_gain(tt, name, track, laps):
             and fit.gain_pct >= 50.0
         )
     assert ok >= 5
+
+
+@pytest.mark.slow
+def test_cli_fit_rider_json_extend_report(tmp_path, capsys):
+    """A hidden corner margin: the rider in the JSON and the extended file, not tyre_grip."""
+    import json
+
+    import yaml
+
+    from motorace.cli import main
+
+    bag = tmp_path / 'x.mcap'
+    synth = ['synth', '--track', 'assen', '--laps', '1', '--seed', '12', '--out', str(bag)]
+    assert main([*synth, '--effect', 'rider_corner_utilisation=0.86']) == 0
+    capsys.readouterr()
+    ext, rep = tmp_path / 'ext.yaml', tmp_path / 'rep'
+    argv = ['--json', 'diagnose', '--log', str(bag), '--track', 'assen', '--fit-rider']
+    assert main([*argv, '--extend', str(ext), '--report', str(rep)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out['rider']['attribution']['verdict'] == 'rider'
+    assert 'tyre_grip' not in [d['cause'] for d in out['diagnosis']]
+    u = out['rider']['parameters']['corner_utilisation']
+    assert u == pytest.approx(0.86, rel=0.1)  # 1 lap, three parameters: within 10 %
+    written = yaml.safe_load(ext.read_text())
+    assert written['rider']['corner_utilisation'] == pytest.approx(u, abs=1e-4)
+    assert written['tyres']['lambda_mu_y_front'] == 0.9  # the file's grip, untouched
+    assert (rep / 'rider_utilisation.png').stat().st_size > 10_000

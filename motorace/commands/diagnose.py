@@ -4,10 +4,10 @@
 fits every candidate cause on the first part of the log and scores it on the rest
 (:mod:`motorace.diagnosis.select`). ``--fit-rider`` (with ``--track``) also fits the
 rider to the log's speeds (:mod:`motorace.diagnosis.rider`): ``rider`` in the result, the
-rider's ``rider:`` section in the ``--extend`` file (a value at the far bound of its range
-is not written), ``rider_utilisation.png`` in the report. ``--fit-vehicle OUT.yaml`` instead
-builds a vehicle file for an eMoto log from the log itself
-(:mod:`motorace.diagnosis.emoto_vehicle`).
+rider's ``rider:`` section in the ``--extend`` file when the speeds call it significant
+(a value at the far bound of its range is not written), ``rider_utilisation.png`` in the
+report. ``--fit-vehicle OUT.yaml`` instead builds a vehicle file for an eMoto log from the
+log itself (:mod:`motorace.diagnosis.emoto_vehicle`).
 """
 
 from __future__ import annotations
@@ -120,14 +120,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     out |= result.as_dict()
     if args.track:
         out['lap_time'] = _lap_time(vehicle, log, track)
-    rider, selected = None, result.selected
+    rider, written, selected = None, None, result.selected
     if args.fit_rider:
         attribution = _fit_rider(args, vehicle, log, track)
         rider = attribution.rider
         out['rider'] = rider.as_dict() | {'attribution': attribution.as_dict()}
         selected = _rider_not_grip(out, selected, attribution)
+        written = rider if attribution.verdict in ('rider', 'both') else None  # significant
     if args.extend:
-        out['extended'] = _write_extended(vehicle, selected, Path(args.extend), rider)
+        out['extended'] = _write_extended(vehicle, selected, Path(args.extend), written)
     if args.report:
         out['report'] = _report(vehicle, log, result, Path(args.report), out, rider)
     return out

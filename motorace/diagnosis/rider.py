@@ -290,13 +290,16 @@ def attribute_corners(
     fit: NDArray[np.bool_],
     parameters: Sequence[str] = DEFAULT_PARAMETERS,
     margin: float = 0.1,
+    min_gain_pct: float = 25.0,
 ) -> Attribution:
     """Rider, grip, both or neither: the model whose lap predicts the held-out speeds.
 
     Four models, each fitted on ``fit``: nominal; the rider (:func:`fit_rider`); a grip
     scale with the vehicle's rider; both (grip and corner utilisation on a grid, then the
     rider refitted on that grip). The verdict is the simplest model (in that order) whose
-    held-out RMSE is within ``margin`` of the best one's.
+    held-out RMSE is within ``margin`` of the best one's; ``neither`` unless the best
+    cuts the nominal held-out RMSE by ``min_gain_pct`` (the virtual bike's own rider, at
+    0.99 of the corner speed, gains ~20 %: no rider cause).
     """
     held = ~fit
     rider_fit = fit_rider(ctx, fit, parameters)
@@ -316,6 +319,8 @@ def attribute_corners(
     verdict = next(
         k for k in ('nominal', 'rider', 'grip', 'both') if rmse[k] <= best * (1 + margin)
     )
+    if best > (1.0 - min_gain_pct / 100.0) * rmse['nominal']:
+        verdict = 'nominal'
     grip = {'nominal': 1.0, 'rider': 1.0, 'grip': g_only, 'both': g_both}[verdict]
     chosen = rider_fit
     if verdict in ('grip', 'both'):  # the rider on that grip, scored against the file's

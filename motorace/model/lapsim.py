@@ -51,7 +51,13 @@ from motorace.model.battery import Pack, PackState, SimResult
 from motorace.model.chassis import effective_mass, normal_loads
 from motorace.model.ggv import GGV, build_ggv
 from motorace.model.laptrace import LapResult, LapTrace, Mode, battery_along_lap
-from motorace.model.powertrain import DriveMap, build_drive_map
+from motorace.model.powertrain import (
+    NOMINAL_CELL_VOLTAGE_V,
+    DriveMap,
+    FastMap,
+    Source,
+    build_drive_map,
+)
 from motorace.model.track import Track
 from motorace.model.tyre import tyres_of
 from motorace.model.vehicle import Vehicle
@@ -62,6 +68,8 @@ __all__ = [
     'LapResult',
     'LapSimulator',
     'battery_along_lap',
+    'fast_map',
+    'fast_map_source',
     'hold_torque_nm',
     'lap_mode',
     'lateral_speed_limit',
@@ -106,6 +114,7 @@ _N_VDC = 10  # DC-link voltage levels of the full-mode torque envelope
 _MIN_STEP_SPEED = 0.5  # m/s: a stalled bike is carried on at this speed (labelled)
 _MAX_ITER = 8  # lap <-> battery rounds (full mode, penalty)
 _FULL_TOL_S = 0.2  # full mode: stop when the lap time changes less than this (s)
+_SAG_TOL_V = 1.0  # fast mode: a pack this far below the map's bus takes a second round
 
 
 def lap_mode(mode: str) -> Mode:
@@ -204,11 +213,31 @@ class _Tables:
     gravity: float
 
 
+@functools.lru_cache(maxsize=16)
+def fast_map(vehicle: Vehicle) -> FastMap:
+    """The fast mode's drive map: loaded-voltage, fed by :func:`fast_map_source` (cached)."""
+    return FastMap(build_drive_map(vehicle), fast_map_source(vehicle))
+
+
+def fast_map_source(vehicle: Vehicle) -> Source:
+    """The pack as the fast map's source: at its nominal voltage, under a straight's load.
+
+    ``E`` is the thesis' nominal 3.85 V per cell; ``R`` is the pack's R0 + R1 at 25 °C there
+    (a straight lasts about τ1) plus R_DC. Each speed of the map stands at the bus voltage
+    ``E − R I`` of the drive's envelope current there (:class:`FastMap`).
+    """
+    pack = Pack.from_vehicle(vehicle)
+    par = pack.params
+    r0, r1 = pack.parameters(25.0, NOMINAL_CELL_VOLTAGE_V)[:2]
+    r_source = par.cells_series * float(r0 + r1) / par.cells_parallel + par.r_dc_ohm
+    return Source(v_open_v=NOMINAL_CELL_VOLTAGE_V * par.cells_series, r_source_ohm=r_source)
+
+
 @functools.lru_cache(maxsize=8)
 def _tables(vehicle: Vehicle) -> _Tables:
     ggv = build_ggv(vehicle)
     drive = build_drive_map(vehicle)
-    fast = drive.fast
+    fast = fast_map(vehicle)
     v_motor = float(fast.v_mps[-1])
     v_top = min(float(ggv.speeds_mps[-1]), v_motor)
     v = np.arange(0.0, v_top + 0.5 * _DV, _DV)
@@ -543,7 +572,7 @@ class LapSimulator:
         Forces on the motor envelope are clipped to the exact envelope of the map used
         (the passes interpolate it), so the power solver never sees an infeasible force.
         """
-        fast = self.drive.fast
+        fast = fast_map(self.vehicle)
         force = np.maximum(force, fast.wheel_force_min(v))
         if vdc is None:
             force = np.minimum(force, fast.wheel_force_max(v, c.torque_cap))
@@ -616,6 +645,10 @@ class LapSimulator:
             if opts.mode == 'full' and abs(lap_time - prev_time) > _FULL_TOL_S:
                 vdc, prev_time = sim.voltage_v, lap_time
                 continue
+            if opts.mode == 'fast' and vdc is None and penalty is None:
+                vdc = self._sagged(v, lab, sim)
+                if vdc is not None:
+                    continue
             crossing = self._crossing(sim)
             if opts.enforce_limits and crossing is not None and penalty is None:
                 penalty = crossing
@@ -637,6 +670,18 @@ class LapSimulator:
             penalty_from=penalty,
         )
         return self._result(track, opts, c, trace, ggv, iterations, notes)
+
+    def _sagged(self, v: Array, label: NDArray[np.int8], sim: SimResult) -> Array | None:
+        """Fast mode's bus where the pack sagged below its map on the motor envelope, else None.
+
+        Late in a long race the pack's loaded voltage falls below the map's (the OCV below
+        3.85 V per cell): there the next round takes the envelope at the simulated voltage,
+        never above the map's, so the shortcut stays slower than the full solver.
+        """
+        fast = fast_map(self.vehicle)
+        bus = np.interp(v, fast.v_mps, fast.v_dc_v)
+        low = (label == _MOTOR) & (sim.voltage_v < bus - _SAG_TOL_V)
+        return np.minimum(sim.voltage_v, bus) if np.any(low) else None
 
     def _crossing(self, sim: SimResult) -> int | None:
         """First sample where the pack is empty or over its cell temperature limit."""

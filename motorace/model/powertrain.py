@@ -16,6 +16,7 @@ temperature, and :attr:`DriveMap.fast`, an interpolated map at the nominal volta
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -45,6 +46,7 @@ __all__ = [
     'DriveMap',
     'FastMap',
     'PowertrainPoint',
+    'Source',
     'build_drive_map',
     'peak_torque_nm',
 ]
@@ -62,6 +64,7 @@ _COARSE_STEP_MPS = 2.5
 _FINE_STEP_MPS = 0.5
 _FRACTIONS = np.linspace(-1.0, 1.0, 41)
 _FAST_OVERSHOOT = 0.02  # forces up to 2 % beyond the interpolated envelope extrapolate
+_LOADED_ROUNDS = 6  # fixed-point rounds of a loaded-voltage map (contracts to < 0.01 V)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -116,6 +119,25 @@ class _Conditions:
 
 def _f(x: ArrayLike) -> np.ndarray:
     return np.asarray(x, dtype=float)
+
+
+def _idle(vec: CurrentVector, dead: np.ndarray) -> CurrentVector:
+    """``vec`` with the drive idling where ``dead``: no current, voltage or torque."""
+    if not np.any(dead):
+        return vec
+
+    def off(x: np.ndarray) -> np.ndarray:
+        return np.where(dead, 0.0, x)
+
+    return CurrentVector(
+        i_d_a=off(vec.i_d_a),
+        i_q_a=off(vec.i_q_a),
+        v_d_v=off(vec.v_d_v),
+        v_q_v=off(vec.v_q_v),
+        torque_nm=off(vec.torque_nm),
+        voltage_limited=vec.voltage_limited | dead,
+        feasible=vec.feasible,
+    )
 
 
 class DriveMap:
@@ -227,6 +249,12 @@ class DriveMap:
         )
 
     def _solve(self, omega, torque, v_dc, t_winding_c, dc_limit: bool) -> PowertrainPoint:
+        """The operating point meeting ``torque`` as far as the current, voltage (and DC) limits let.
+
+        Where no current vector meets the voltage limit even with full field weakening (the
+        back-EMF of a motor with more turns beyond the bus), the drive idles: zero current,
+        torque and DC power (:func:`_idle`), so the envelope clips to zero torque there.
+        """
         motor = self.vehicle.motor
         inv = self.vehicle.inverter
         omega, torque = np.broadcast_arrays(_f(omega), _f(torque))
@@ -235,11 +263,12 @@ class DriveMap:
         torque = np.broadcast_to(torque, omega.shape)
         sign = np.where(torque < 0.0, -1.0, 1.0)
         omega_e = omega * motor.pole_pairs
+        i_env = envelope_current(motor, omega_e, v_lim, r_s, sign)
+        dead = ~trajectory(motor, i_env, omega_e, v_lim, r_s, sign).feasible
 
         def vector(i):
-            return trajectory(motor, i, omega_e, v_lim, r_s, sign)
+            return _idle(trajectory(motor, i, omega_e, v_lim, r_s, sign), dead)
 
-        i_env = envelope_current(motor, omega_e, v_lim, r_s, sign)
         t_env = sign * vector(i_env).torque_nm
         target = np.minimum(np.abs(torque), t_env)
         _, i_op = bisect_current(
@@ -259,17 +288,14 @@ class DriveMap:
                 i_dc, _ = bisect_current(too_much, np.zeros_like(i_op), i_op)
                 i_op = np.where(over, i_dc, i_op)
                 vec = vector(i_op)
-        if not np.all(vec.feasible):
-            bad = omega[~vec.feasible] * _RPM
-            raise ModelError(
-                f'{bad.size} operating point(s) beyond the voltage limit even with full '
-                f'field weakening (from {bad.min():.0f} rpm)'
-            )
         saturated = sign * vec.torque_nm < np.abs(torque) * (1.0 - 1e-9) - 1e-9
         at_envelope = np.isclose(i_op, i_env, rtol=1e-6, atol=1e-6)
         mtpv = at_envelope & saturated & (i_env < motor.current_limit_a * (1.0 - 1e-9))
         region = np.where(mtpv, _MTPV, np.where(vec.voltage_limited, _FW, _MTPA))
-        return self._point(at, vec, region, saturated)
+        point = self._point(at, vec, region, saturated)
+        if np.any(dead):  # the inverter idles: the magnets' iron loss is shaft drag only
+            point = dataclasses.replace(point, dc_power_w=np.where(dead, 0.0, point.dc_power_w))
+        return point
 
     def operating_point(
         self,
@@ -404,21 +430,40 @@ class DriveMap:
         return FastMap(self)
 
 
+@dataclass(frozen=True)
+class Source:
+    """A DC source ``V = E − R I`` feeding the drive: open-circuit E (V), resistance R (Ω)."""
+
+    v_open_v: float
+    r_source_ohm: float
+
+    def bus_voltage_v(self, power_w: ArrayLike) -> np.ndarray:
+        """Terminal voltage ``(E + √(E² − 4 R P)) / 2`` delivering ``power_w`` (at most E²/4R)."""
+        e, r = self.v_open_v, self.r_source_ohm
+        return 0.5 * (e + np.sqrt(np.maximum(e * e - 4.0 * r * _f(power_w), 0.0)))
+
+
 class FastMap:
-    """Interpolated drive map at the nominal voltage and winding temperature.
+    """Interpolated drive map at one winding temperature and a bus voltage per speed.
 
     Road-speed breakpoints every 2.5 m/s while the full torque holds and every 0.5 m/s
     from where it starts to fall (demand map, DC limits, field weakening), plus the
     demand-map breakpoints; for each, the torque envelope (with DC limits) and regen
     torque, and the DC power on 41 torque fractions in [−1, 1] (linearly extrapolated up
     to 2 % beyond, for forces from the full solver).
+
+    Without a ``source`` every speed is at the drive's nominal voltage (the thesis' nominal
+    map: 3.85 V/cell, no IR drop). With one, each speed's row stands at the bus voltage
+    that source gives while delivering the envelope's DC power there (the fixed point of
+    voltage → envelope torque → DC power → ``E − R I``): a *loaded-voltage* map, whose
+    field-weakening torque is that of the pack under full load (:attr:`v_dc_v`).
     """
 
-    def __init__(self, drive: DriveMap) -> None:
+    def __init__(self, drive: DriveMap, source: Source | None = None) -> None:
         self.drive = drive
         v_max = drive.vehicle.motor.max_speed_rpm / _RPM / drive._wheel_gain
         coarse = np.append(np.arange(0.0, v_max, _COARSE_STEP_MPS), v_max)
-        t_coarse = drive.max_torque_nm(coarse)
+        t_coarse = drive.max_torque_nm(coarse, self._bus(drive, coarse, source))
         first_drop = int(np.argmax(t_coarse < t_coarse[0] * (1.0 - 1e-6)))
         v_fine = coarse[max(first_drop - 1, 0)]
         demand_v = np.asarray(drive.vehicle.motor.demand_speed_rpm) / _RPM / drive._wheel_gain
@@ -426,16 +471,32 @@ class FastMap:
             [coarse, np.arange(v_fine, v_max, _FINE_STEP_MPS), demand_v[demand_v <= v_max]]
         )
         self.v_mps = np.unique(v)
-        self.t_max_nm = drive.max_torque_nm(self.v_mps)
-        self.t_min_nm = drive.min_torque_nm(self.v_mps)
+        self.v_dc_v = self._bus(drive, self.v_mps, source)
+        self.t_max_nm = drive.max_torque_nm(self.v_mps, self.v_dc_v)
+        self.t_min_nm = drive.min_torque_nm(self.v_mps, self.v_dc_v)
         torque = np.where(
             _FRACTIONS >= 0.0,
             _FRACTIONS * self.t_max_nm[:, None],
             -_FRACTIONS * self.t_min_nm[:, None],
         )
         omega = drive.motor_speed_rad_s(self.v_mps)[:, None]
-        point = drive._solve(omega, torque, None, NOMINAL_WINDING_C, dc_limit=False)
+        point = drive._solve(
+            omega, torque, self.v_dc_v[:, None], NOMINAL_WINDING_C, dc_limit=False
+        )
         self.dc_power_w = point.dc_power_w
+
+    @staticmethod
+    def _bus(drive: DriveMap, v: np.ndarray, source: Source | None) -> np.ndarray:
+        """Bus voltage per road speed: nominal, or the source's under the envelope's power."""
+        v_bus = np.full(v.shape, drive.v_dc_nominal_v if source is None else source.v_open_v)
+        if source is None:
+            return v_bus
+        omega = drive.motor_speed_rad_s(v)
+        for _ in range(_LOADED_ROUNDS):
+            torque = drive.max_torque_nm(v, v_bus)
+            power = drive._solve(omega, torque, v_bus, NOMINAL_WINDING_C, False).dc_power_w
+            v_bus = source.bus_voltage_v(power)
+        return v_bus
 
     def _locate(self, v: ArrayLike, slip: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         v_rim = _f(v) * (1.0 + _f(slip))

@@ -339,11 +339,13 @@ def envelope_current(
     shape = arrays[0].shape
     omega_e, v_lim, r_s, sign = (a.ravel() for a in arrays)
     i_max = motor.current_limit_a
-    # |T| still rising at the current limit: the maximum is there (T is unimodal in i_s)
+    # |T| still rising at the current limit: the maximum is there (T is unimodal in i_s).
+    # Past the MTPV speed of a motor whose characteristic current ψ/Ld is inside the current
+    # limit, the limit itself is beyond the voltage ellipse (|T| = −inf there): interior.
     top = np.full_like(omega_e, i_max)
-    rising = _abs_torque(motor, top, omega_e, v_lim, r_s, sign) >= _abs_torque(
-        motor, top * (1.0 - 1e-4), omega_e, v_lim, r_s, sign
-    )
+    t_top = _abs_torque(motor, top, omega_e, v_lim, r_s, sign)
+    t_below = _abs_torque(motor, top * (1.0 - 1e-4), omega_e, v_lim, r_s, sign)
+    rising = np.isfinite(t_top) & (t_top >= t_below)
     result = top
     mtpv = ~rising
     if np.any(mtpv):

@@ -16,7 +16,6 @@ temperature, and :attr:`DriveMap.fast`, an interpolated map at the nominal volta
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -119,25 +118,6 @@ class _Conditions:
 
 def _f(x: ArrayLike) -> np.ndarray:
     return np.asarray(x, dtype=float)
-
-
-def _idle(vec: CurrentVector, dead: np.ndarray) -> CurrentVector:
-    """``vec`` with the drive idling where ``dead``: no current, voltage or torque."""
-    if not np.any(dead):
-        return vec
-
-    def off(x: np.ndarray) -> np.ndarray:
-        return np.where(dead, 0.0, x)
-
-    return CurrentVector(
-        i_d_a=off(vec.i_d_a),
-        i_q_a=off(vec.i_q_a),
-        v_d_v=off(vec.v_d_v),
-        v_q_v=off(vec.v_q_v),
-        torque_nm=off(vec.torque_nm),
-        voltage_limited=vec.voltage_limited | dead,
-        feasible=vec.feasible,
-    )
 
 
 class DriveMap:
@@ -249,12 +229,6 @@ class DriveMap:
         )
 
     def _solve(self, omega, torque, v_dc, t_winding_c, dc_limit: bool) -> PowertrainPoint:
-        """The operating point meeting ``torque`` as far as the current, voltage (and DC) limits let.
-
-        Where no current vector meets the voltage limit even with full field weakening (the
-        back-EMF of a motor with more turns beyond the bus), the drive idles: zero current,
-        torque and DC power (:func:`_idle`), so the envelope clips to zero torque there.
-        """
         motor = self.vehicle.motor
         inv = self.vehicle.inverter
         omega, torque = np.broadcast_arrays(_f(omega), _f(torque))
@@ -263,12 +237,11 @@ class DriveMap:
         torque = np.broadcast_to(torque, omega.shape)
         sign = np.where(torque < 0.0, -1.0, 1.0)
         omega_e = omega * motor.pole_pairs
-        i_env = envelope_current(motor, omega_e, v_lim, r_s, sign)
-        dead = ~trajectory(motor, i_env, omega_e, v_lim, r_s, sign).feasible
 
         def vector(i):
-            return _idle(trajectory(motor, i, omega_e, v_lim, r_s, sign), dead)
+            return trajectory(motor, i, omega_e, v_lim, r_s, sign)
 
+        i_env = envelope_current(motor, omega_e, v_lim, r_s, sign)
         t_env = sign * vector(i_env).torque_nm
         target = np.minimum(np.abs(torque), t_env)
         _, i_op = bisect_current(
@@ -288,14 +261,17 @@ class DriveMap:
                 i_dc, _ = bisect_current(too_much, np.zeros_like(i_op), i_op)
                 i_op = np.where(over, i_dc, i_op)
                 vec = vector(i_op)
+        if not np.all(vec.feasible):
+            bad = omega[~vec.feasible] * _RPM
+            raise ModelError(
+                f'{bad.size} operating point(s) beyond the voltage limit even with full '
+                f'field weakening (from {bad.min():.0f} rpm)'
+            )
         saturated = sign * vec.torque_nm < np.abs(torque) * (1.0 - 1e-9) - 1e-9
         at_envelope = np.isclose(i_op, i_env, rtol=1e-6, atol=1e-6)
         mtpv = at_envelope & saturated & (i_env < motor.current_limit_a * (1.0 - 1e-9))
         region = np.where(mtpv, _MTPV, np.where(vec.voltage_limited, _FW, _MTPA))
-        point = self._point(at, vec, region, saturated)
-        if np.any(dead):  # the inverter idles: the magnets' iron loss is shaft drag only
-            point = dataclasses.replace(point, dc_power_w=np.where(dead, 0.0, point.dc_power_w))
-        return point
+        return self._point(at, vec, region, saturated)
 
     def operating_point(
         self,

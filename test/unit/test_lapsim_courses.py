@@ -39,6 +39,10 @@ def test_tt_nominal_map_within_one_percent_of_full_mode(tt_lap):
     assert full.lap_time_s == pytest.approx(fast.lap_time_s, rel=0.01)
     assert full.energy_kwh == pytest.approx(fast.energy_kwh, rel=0.02)
     assert full.iterations >= 2
+    # the loaded-voltage map errs slow, not fast (thesis: the nominal map +9.1 s); the TT
+    # lap runs the pack down to empty, so fast mode takes its second, sagged-bus round
+    assert fast.lap_time_s >= full.lap_time_s
+    assert fast.iterations == 2
 
 
 def test_tt_enforced_limits_slow_the_lap(tt_lap):

@@ -192,3 +192,75 @@ def test_bad_inputs_raise_model_error(drive):
         drive.battery_power(60.0, 5000.0, 633.0)
     with pytest.raises(ModelError, match='envelope'):
         drive.fast.battery_power(60.0, 5000.0)
+
+
+def test_loaded_fast_map_stands_at_the_sources_bus_voltage(tt, drive):
+    """Each row of a loaded-voltage map: V = (E + √(E² − 4RP)) / 2 at its envelope power."""
+    from motorace.model.lapsim import fast_map, fast_map_source
+    from motorace.model.powertrain import FastMap, Source
+
+    src = fast_map_source(tt)
+    pack = Pack.from_vehicle(tt)
+    r0, r1 = pack.parameters(25.0, 3.85)[:2]
+    assert src.v_open_v == pytest.approx(3.85 * 171)
+    assert src.r_source_ohm == pytest.approx(171 * float(r0 + r1) / 4 + 0.03, rel=1e-12)
+    assert Source(600.0, 0.5).bus_voltage_v(100e3) == pytest.approx(500.0)  # 500 V · 200 A
+    fast = fast_map(tt)
+    power = drive.battery_power(fast.v_mps, drive.wheel_force_max(fast.v_mps, fast.v_dc_v),
+                                fast.v_dc_v)  # fmt: skip
+    e, r = src.v_open_v, src.r_source_ohm
+    np.testing.assert_allclose(fast.v_dc_v, 0.5 * (e + np.sqrt(e * e - 4 * r * power)), rtol=1e-4)
+    assert e - 10.0 < fast.v_dc_v[0] < e  # at a standstill only the copper loss is drawn
+    # at full power the drop is at most R times the drive's DC current limit
+    assert e - r * tt.inverter.dc_current_limit_a - 1e-6 <= fast.v_dc_v.min() < e - 50.0
+    nominal = FastMap(drive)
+    np.testing.assert_allclose(nominal.v_dc_v, drive.v_dc_nominal_v)
+    v = np.linspace(0.0, 70.0, 141)
+    loaded, unloaded = fast.wheel_force_max(v), nominal.wheel_force_max(v)
+    assert np.all(loaded <= unloaded * (1.0 + 1e-9))  # never more force at the lower bus
+
+
+@pytest.mark.parametrize('turns', [205, 220])
+def test_more_turns_run_on_in_mtpv_past_the_current_limit_ellipse(tt, turns):
+    """ψ/Ld inside the current limit: at speed the limit circle leaves the voltage ellipse.
+
+    Then the maximum torque is interior (MTPV), not at the current limit (infeasible there):
+    the envelope falls smoothly with speed instead of failing (``--vary turns=205``: "beyond
+    the voltage limit from 9073 rpm" at the full-mode table's lowest bus, 395 V).
+    """
+    from motorace.model.motor import flux_linkage_wb, inductances_h
+
+    motor = dataclasses.replace(tt.motor, turns=turns)
+    i_max = motor.current_limit_a
+    assert flux_linkage_wb(motor, i_max) / inductances_h(motor, i_max)[0] < i_max
+    drive = build_drive_map(dataclasses.replace(tt, motor=motor))
+    v = np.linspace(50.0, V_TOP - 0.1, 120)
+    t_max = drive.max_torque_nm(v, 395.0, demand_map=False)
+    assert np.all(t_max > 80.0)
+    assert np.all(np.diff(t_max) < 0.0) and np.max(-np.diff(t_max)) < 1.5  # no cliff
+    point = drive.operating_point(drive.motor_speed_rpm(v[-1]), 1000.0, 395.0)
+    assert str(point.region_names) == 'MTPV' and float(point.i_s_a) < i_max
+    assert float(point.torque_nm) >= t_max[-1]  # the DC power limit cuts it further
+    # known answer: the interior maximum of the torque along the current trajectory
+    from motorace.model.motor import stator_resistance_ohm, trajectory, voltage_limit_v
+
+    omega_e = float(drive.motor_speed_rad_s(v[-1])) * motor.pole_pairs
+    i = np.linspace(1.0, i_max, 4000)
+    r_s = stator_resistance_ohm(motor, 40.0)
+    brute = trajectory(motor, i, omega_e, voltage_limit_v(motor, 395.0), r_s).torque_nm.max()
+    assert float(point.torque_nm) == pytest.approx(brute, rel=1e-4)
+
+
+def test_turns_sweep_runs_without_errors(tmp_path, capsys):
+    """``sweep --vary turns=150:220:…`` on tt2018 (Assen for time): every point computes."""
+    import csv
+
+    from motorace.cli import main
+
+    out = tmp_path / 'turns.csv'
+    argv = ['sweep', '--vehicle', 'tt2018', '--track', 'assen', '--vary', 'turns=150,185,205,220',
+            '--workers', '1', '--no-cache', '--out', str(out)]  # fmt: skip
+    assert main(argv) == 0
+    rows = list(csv.DictReader(out.open()))
+    assert [r['status'] for r in rows] == ['ok'] * 4
+    assert all(100.0 < float(r['lap_time_s']) < 130.0 for r in rows)

@@ -35,7 +35,16 @@ from motorace.model.chassis import aero_forces, normal_loads, stoppie_force, whe
 from motorace.model.tyre import Tyre, checked_array, solve_increasing, tyres_of
 from motorace.model.vehicle import Vehicle
 
-__all__ = ['GGV', 'LIMITS', 'LimitPoint', 'ay_limit', 'build_ggv', 'cache_key', 'solve_limit']
+__all__ = [
+    'GGV',
+    'LIMITS',
+    'LimitPoint',
+    'ay_limit',
+    'build_ggv',
+    'cache_key',
+    'rear_slip',
+    'solve_limit',
+]
 
 Array = NDArray[np.float64]
 LIMITS = ('front_friction', 'rear_friction', 'front_rear_friction', 'wheelie', 'stoppie')
@@ -196,6 +205,28 @@ def _slips(tyre: Tyre, fx: Array, fy: Array, fz: Array, gamma: Array) -> tuple[A
     side = np.where(gamma < 0.0, -1.0, 1.0)
     alpha = side * tyre.alpha_for_force(np.abs(fy), np.abs(gamma), fz)
     return kappa, alpha
+
+
+def rear_slip(
+    vehicle: Vehicle,
+    v_mps: ArrayLike,
+    roll_rad: ArrayLike,
+    fx_rear_n: ArrayLike,
+    fx_total_n: ArrayLike,
+) -> Array:
+    """Rear longitudinal slip ratio κ that carries ``fx_rear_n`` in steady lean (4.1, 4.3).
+
+    The rear load follows from the total tyre force ``fx_total_n`` (load transfer, 4.27);
+    the lateral force is the steady-lean ``Fz tan φ`` at camber φ, and κ is read on the
+    longitudinal MF curve shrunk by that lateral use of the friction ellipse (as the GGV's
+    limit points: a tyre at its limit sits at the peak slip). Zero where the wheel has lifted.
+    """
+    _, rear = tyres_of(vehicle.tyres)
+    phi = np.abs(np.asarray(roll_rad, dtype=float))
+    _, fz_r = normal_loads(vehicle, v_mps, phi, fx_total_n)
+    fz_r = np.maximum(fz_r, 0.0)
+    kappa, _ = _slips(rear, np.asarray(fx_rear_n, dtype=float), fz_r * np.tan(phi), fz_r, phi)
+    return np.where(fz_r > 0.0, kappa, 0.0)
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)

@@ -30,8 +30,14 @@ there, the GGV (downforce, hence grip and wheelie) and the rolling resistance us
 density of the lap, and the pack is cooled by the local air temperature and density (duct
 Reynolds number). Without conditions the vehicle file's constant density applies, as before.
 
-Simplifications (documented, not thesis): tyre slip is ignored in the motor speed and
-effective mass (κ = 0); rolling resistance uses the static loads at zero longitudinal force;
+The rear tyre's longitudinal slip κ (:func:`~motorace.model.ggv.rear_slip`: the MF curve
+at the rear load and lean, from the drive force) sets the reported motor speed
+``v (1 + κ) N2/(N1 R_rw)`` (thesis: up to 1000 rpm / 10 m/s at a traction-limited exit, model-reference §10).
+
+Simplifications (documented, not thesis): tyre slip is ignored in the speed passes, the
+effective mass and the DC power (the slip power F v κ is not drawn), and the rear tyre's
+force is the motor's (the brakes act on the front);
+rolling resistance uses the static loads at zero longitudinal force;
 the aerodynamic load in the GGV uses road speed, drag uses air speed (wind).
 """
 
@@ -49,7 +55,7 @@ from motorace.errors import DataError, ModelError
 from motorace.model.atmosphere import Air, Conditions, air_along
 from motorace.model.battery import Pack, PackState, SimResult
 from motorace.model.chassis import effective_mass, normal_loads
-from motorace.model.ggv import GGV, build_ggv
+from motorace.model.ggv import GGV, build_ggv, rear_slip
 from motorace.model.laptrace import LapResult, LapTrace, Mode, battery_along_lap
 from motorace.model.powertrain import (
     NOMINAL_CELL_VOLTAGE_V,
@@ -712,6 +718,8 @@ class LapSimulator:
         t = np.concatenate([[0.0], np.cumsum(dt[:-1])])
         ax = np.append((v[1:] ** 2 - v[:-1] ** 2) / (2.0 * c.ds), 0.0)
         ax[-1] = ax[-2]
+        x_total = self.vehicle.chassis.mass_kg * ax + c.k_drag * v**2  # the tyres' force
+        slip = rear_slip(ggv.vehicle, v, ggv.roll_rad(ay), f, x_total)
         torque = self.drive.torque_for_wheel_force(v, f)
         if penalty is not None:
             torque[penalty:] = 0.0
@@ -735,7 +743,8 @@ class LapSimulator:
             gradient=c.grad,
             drive_force_n=f,
             motor_torque_nm=torque,
-            motor_speed_rpm=self.drive.motor_speed_rpm(v),
+            motor_speed_rpm=self.drive.motor_speed_rpm(v, slip),
+            rear_slip=slip,
             battery_power_w=p,
             pack_voltage_v=sim.voltage_v,
             pack_current_a=trace.pack_current_a,

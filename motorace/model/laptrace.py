@@ -138,6 +138,7 @@ class LapResult:
     drive_force_n: Array
     motor_torque_nm: Array
     motor_speed_rpm: Array
+    rear_slip: Array
     battery_power_w: Array
     pack_voltage_v: Array
     pack_current_a: Array
@@ -242,6 +243,7 @@ class LapResult:
         'drive_force_n',
         'motor_torque_nm',
         'motor_speed_rpm',
+        'rear_slip',
         'battery_power_w',
         'pack_voltage_v',
         'pack_current_a',

@@ -317,6 +317,7 @@ def truth_columns(s: TruthSample) -> dict[str, list[float]]:
         'pack_voltage_v': s.pack_voltage_v,
         'pack_current_a': s.pack_current_a,
         'motor_speed_radps': s.motor_speed_radps,
+        'rear_slip': s.rear_slip,
         'motor_torque_nm': s.motor_torque_nm,
         'winding_c': s.winding_c,
     }

@@ -101,6 +101,7 @@ class TruthSample:
     pack_current_a: Array
     cell_voltage_v: Array
     motor_speed_radps: Array
+    rear_slip: Array  # rear longitudinal slip ratio κ: wheel speed = road speed (1 + κ)
     motor_torque_nm: Array
     winding_c: Array
 
@@ -239,6 +240,7 @@ class Trajectory:
             pack_current_a=current,
             cell_voltage_v=(voltage + current * self._r_dc) / self._ns,
             motor_speed_radps=self._at_points(t, r.motor_speed_rpm, False) * (math.pi / 30.0),
+            rear_slip=self._at_points(t, r.rear_slip, False),
             motor_torque_nm=self._at_points(t, r.motor_torque_nm, True),
             winding_c=self._at_points(t, self._winding, False),
         )

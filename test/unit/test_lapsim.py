@@ -262,3 +262,40 @@ def test_hold_torque_turns_a_speed_limit_into_a_torque_limit(tt, sim, v_target, 
     assert res.v_mps[-1] == pytest.approx(v_target, rel=5e-3)
     assert hold_torque_nm(tt, 20.0) < hold_torque_nm(tt, 40.0) < hold_torque_nm(tt, 60.0)
     assert hold_torque_nm(tt, 20.0, -0.2) == 0.0  # steep downhill: coast
+
+
+def test_rear_slip_is_the_mf_inverse_of_the_drive_force(tt):
+    """Known answers: κ from (4.1) at Fx/Fz; small forces κ = Fx / C_Fκ; the peak at the limit."""
+    from motorace.model.ggv import rear_slip
+
+    _, rear = tyres_of(tt.tyres)
+    v = np.full(4, 30.0)
+    fz_r = normal_loads(tt, v, 0.0, np.array([300.0, 1500.0, 3000.0, 0.0]))[1]
+    mu = rear.mu_x(fz_r) * fz_r
+    fx = np.array([0.01, 0.5, 0.95, 0.0]) * mu
+    fx[3] = -0.3 * mu[3]  # regen on the rear
+    kappa = rear_slip(tt, v, 0.0, fx, np.append(fx[:3], 0.0))
+    fz_used = normal_loads(tt, v, 0.0, np.append(fx[:3], 0.0))[1]
+    np.testing.assert_allclose(rear.fx0(kappa, fz_used), fx, rtol=1e-6)
+    stiffness = float(rear.fx0(1e-7, fz_used[0])) / 1e-7  # C_Fκ = B C D
+    assert kappa[0] == pytest.approx(fx[0] / stiffness, rel=2e-3)
+    assert 0.0 < kappa[0] < kappa[1] < kappa[2] < float(rear.kappa_peak(fz_used[2]))
+    assert kappa[3] < 0.0
+    # on the friction ellipse (lean φ, Fy = Fz tan φ) the longitudinal force left is smaller
+    lean = rear_slip(tt, v[:1], 0.5, fx[1:2], fx[1:2])
+    assert lean[0] > kappa[1]
+
+
+def test_motor_speed_carries_the_rear_slip(sim, tt):
+    """Motor speed = v (1 + κ) N2 / (N1 R_rw); at traction-limited exits κ is near its peak."""
+    from motorace.io.tracks import load_track
+
+    res = sim.simulate(load_track('assen'), LapOptions(mode='fast'))
+    np.testing.assert_allclose(
+        res.motor_speed_rpm, sim.drive.motor_speed_rpm(res.v_mps, res.rear_slip), rtol=1e-12
+    )
+    tyre = res.limit == 'tyre'
+    assert tyre.any() and np.all(res.rear_slip[tyre] > 0.03)
+    assert 0.07 < res.rear_slip.max() < 0.12  # thesis: up to 1000 rpm / 10 m/s at exits
+    upright = (np.abs(res.ay_mps2) < 1.0) & (np.abs(res.drive_force_n) > 10.0)
+    assert np.all(np.sign(res.rear_slip[upright]) == np.sign(res.drive_force_n[upright]))

@@ -215,9 +215,11 @@ def test_battery_and_motor_streams(bike, track, traj):
     np.testing.assert_allclose(
         np.std(j.effort[:, 0] - s.motor_torque_nm), noise.motor_torque_noise_nm, rtol=0.05
     )
-    gear = s.motor_speed_radps / s.speed_mps
+    # the motor turns with the rear wheel, which slips: wheel speed = road speed (1 + κ)
+    gear = s.motor_speed_radps / (s.speed_mps * (1.0 + s.rear_slip))
     r = bike.vehicle.tyres.rear_rolling_radius_m
-    np.testing.assert_allclose(gear * r, 83 / 18, rtol=1e-3)  # wheel speed = road speed
+    np.testing.assert_allclose(gear * r, 83 / 18, rtol=2e-3)
+    assert 0.05 < s.rear_slip.max() < 0.15  # traction-limited exits (thesis: up to 1000 rpm)
 
 
 def test_session_is_deterministic_and_truth_stays_out_of_the_log(bike, track, tmp_path):

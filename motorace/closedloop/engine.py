@@ -30,6 +30,7 @@ from motorace.closedloop.planner import LoopPlanner
 from motorace.closedloop.spec import LoopResult, LoopSpec
 
 if TYPE_CHECKING:
+    from motorace.model.atmosphere import Conditions
     from motorace.model.track import Track
     from motorace.model.vehicle import Vehicle
     from motorace.strategy.strategies import Plan
@@ -50,7 +51,11 @@ def energy_target_kwh(vehicle: Vehicle, track: Track, spec: LoopSpec) -> float:
     from motorace.model.lapsim import LapOptions, simulate_lap
 
     pack = Pack.from_vehicle(vehicle)
-    start = LapOptions(initial_soc=spec.initial_soc, initial_cell_temp_c=spec.initial_cell_temp_c)
+    start = LapOptions(
+        initial_soc=spec.initial_soc,
+        initial_cell_temp_c=spec.initial_cell_temp_c,
+        conditions=spec.conditions,
+    )
     lap = simulate_lap(vehicle, track, start)
     stored_kwh = (spec.initial_soc - lap.final_soc) * pack.capacity_wh / 1e3
     terminal_share = lap.energy_kwh / stored_kwh if stored_kwh > 0.0 else 1.0
@@ -68,13 +73,22 @@ def _loaded(vehicle: str, track: str) -> tuple[Vehicle, Track]:
 
 @functools.lru_cache(maxsize=16)
 def _plan(
-    vehicle: str, track: str, strategy: str, energy_kwh: float, soc: float, temp_c: float
+    vehicle: str,
+    track: str,
+    strategy: str,
+    energy_kwh: float,
+    start: tuple[float, float],
+    conditions: Conditions,
 ) -> Plan:
     from motorace.strategy.strategies import PlanSettings, make_plan
 
     v, tr = _loaded(vehicle, track)
     settings = PlanSettings(
-        track_key=track, energy_kwh=energy_kwh, initial_soc=soc, initial_cell_temp_c=temp_c
+        track_key=track,
+        energy_kwh=energy_kwh,
+        initial_soc=start[0],
+        initial_cell_temp_c=start[1],
+        conditions=conditions,
     )
     return make_plan(v, tr, strategy, settings)
 
@@ -83,29 +97,27 @@ def _energy(spec: LoopSpec) -> float:
     """The planner's per-lap energy target: ``spec.energy_kwh`` or from the reserve."""
     if spec.energy_kwh is not None:
         return float(spec.energy_kwh)
-    return _target(spec.vehicle, spec.track, spec.initial_soc, spec.initial_cell_temp_c,
-                   spec.reserve, spec.laps)  # fmt: skip
+    race = LoopSpec(initial_soc=spec.initial_soc, initial_cell_temp_c=spec.initial_cell_temp_c,
+                    reserve=spec.reserve, laps=spec.laps, conditions=spec.conditions)  # fmt: skip
+    return _target(spec.vehicle, spec.track, race)
 
 
 @functools.lru_cache(maxsize=64)
-def _target(
-    vehicle: str, track: str, soc: float, temp_c: float, reserve: float, laps: int
-) -> float:
+def _target(vehicle: str, track: str, race: LoopSpec) -> float:
+    """``energy_target_kwh`` of the race fields of ``race`` (the rest at their defaults)."""
     v, tr = _loaded(vehicle, track)
-    spec = LoopSpec(initial_soc=soc, initial_cell_temp_c=temp_c, reserve=reserve, laps=laps)
-    return energy_target_kwh(v, tr, spec)
+    return energy_target_kwh(v, tr, race)
 
 
 def start_plan(spec: LoopSpec) -> Plan:
     """The planner's start-up plan for ``spec`` (cached per process: seconds to minutes)."""
     if spec.strategy is None:
         raise ValueError('start_plan: the spec has no planner (strategy None)')
-    return _plan(spec.vehicle, spec.track, spec.strategy, _energy(spec), spec.initial_soc,
-                 spec.initial_cell_temp_c)  # fmt: skip
+    start = (spec.initial_soc, spec.initial_cell_temp_c)
+    return _plan(spec.vehicle, spec.track, spec.strategy, _energy(spec), start, spec.conditions)
 
 
 def _ride(spec: LoopSpec, vehicle: Vehicle, track: Track) -> LiveRide:
-    from motorace.model.atmosphere import Conditions
     from motorace.model.effects import RealBike, apply_effects, parse_effects
     from motorace.synth.live import LiveRide
     from motorace.synth.sensors import SensorNoise
@@ -121,7 +133,7 @@ def _ride(spec: LoopSpec, vehicle: Vehicle, track: Track) -> LiveRide:
         laps=spec.laps,
         seed=spec.seed,
         initial_state=start,
-        conditions=Conditions(air_temp_c=spec.air_temp_c),
+        conditions=spec.conditions,
     )
     return LiveRide(bike, track, ride, noise=SensorNoise(battery_rate_hz=rate, motor_rate_hz=rate))
 
@@ -147,12 +159,13 @@ def _pipeline(
         )
     return Pipeline(
         TelemetryCore(dataclasses.replace(sensors, imu=imu), vehicle, track),
-        BatteryCore(vehicle, air_temp_c=spec.air_temp_c, initial_soc=spec.initial_soc),
+        BatteryCore(vehicle, air_temp_c=spec.conditions.ambient_c, initial_soc=spec.initial_soc),
         PredictorCore(
             vehicle,
             track,
             initial_soc=spec.initial_soc,
             initial_cell_temp_c=spec.initial_cell_temp_c,
+            conditions=spec.conditions,
         ),
         planner,
         track,

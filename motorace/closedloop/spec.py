@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from motorace.errors import UsageError
+from motorace.model.atmosphere import Conditions
 
 __all__ = ['LoopResult', 'LoopSpec']
 
@@ -36,8 +37,12 @@ class LoopSpec:
         (:func:`motorace.model.effects.parse_effects`); the planner does not know them.
     strategy
         Planner strategy (``None``: no planner, the rider rides flat out).
-    initial_soc, initial_cell_temp_c, air_temp_c
+    initial_soc, initial_cell_temp_c
         Start of the race.
+    conditions
+        The day's air and wind (:class:`~motorace.model.atmosphere.Conditions`): the ride's,
+        the battery estimator's air temperature, the predictor's and the planner's (default:
+        none given, the vehicle file's air and 25 °C, as the nodes' defaults).
     reserve
         Energy kept back (fraction of the start energy) by the per-lap energy target.
     energy_kwh
@@ -66,7 +71,7 @@ class LoopSpec:
     strategy: str | None = 'combined'
     initial_soc: float = 1.0
     initial_cell_temp_c: float = 25.0
-    air_temp_c: float = 25.0
+    conditions: Conditions = field(default_factory=Conditions)
     reserve: float = 0.05
     energy_kwh: float | None = None
     obey: str = 'plan'

@@ -149,18 +149,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _check(args: argparse.Namespace) -> None:
     from motorace.closedloop.lag import DEFAULT_MAX_LAG_S
-    from motorace.errors import UsageError
-    from motorace.model.atmosphere import Conditions
     from motorace.model.effects import parse_effects
 
     parse_effects(args.effect)
     if args.max_lag is None:
         args.max_lag = DEFAULT_MAX_LAG_S
-    if args.engine == 'inprocess' and conditions_of(args) != Conditions():
-        raise UsageError(
-            '--engine inprocess: the race-day conditions are not in the in-process loop yet '
-            '(use --engine dds)'
-        )
 
 
 def _spec(args: argparse.Namespace, energy: float | None = None) -> Any:
@@ -182,6 +175,7 @@ def _spec(args: argparse.Namespace, energy: float | None = None) -> Any:
         obey=args.obey,
         imu_rate_hz=imu_hz,
         battery_rate_hz=bms_hz,
+        conditions=conditions_of(args),
     )
 
 

@@ -110,3 +110,16 @@ def test_lag_is_measured_from_the_inputs_receive_time():
     meter = LagMeter()
     meter.add_all([fix, _progress(10.0, 10.4), _progress(11.0, 11.2)])  # the second: no fix
     assert meter.lags_s[LAP_PROGRESS.path] == pytest.approx([0.1, 0.2])
+
+
+def test_race_day_conditions_reach_the_in_process_loop(flat_out):
+    """Thin cold air (2000 m, 5 °C): less drag energy and a cooler pack than the default day."""
+    from motorace.model.atmosphere import Conditions
+
+    day = Conditions(altitude_m=2000.0, air_temp_c=5.0)
+    result = run_closed_loop(LoopSpec(**FAST, seed=3, conditions=day))
+    default, _ = flat_out
+    assert result.finished and result.spec.conditions == day
+    assert result.energy_kwh < default.energy_kwh - 0.02  # ρ 1.2 → 1.04 kg/m³: less drag
+    assert result.peak_cell_temp_c < default.peak_cell_temp_c - 0.05  # 5 °C cooling air (one lap)
+    assert result.race_time_s < default.race_time_s

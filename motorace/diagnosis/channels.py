@@ -19,7 +19,7 @@ in groups that share one computation (:data:`GROUPS`):
     course file's gradient and ``θ_ref`` the reference profile of ``road_gradient`` at the
     bike's place on the course (both need ``--track``; zero without).
 ``speed``
-    ``motor_speed``: motor speed against ``G v_GPS(t + τ) / r`` (a GPS fix stamped τ after
+    ``motor_speed``: motor speed against ``G v_GPS(t + τ) (1 + κ) / r`` (a GPS fix stamped τ after
     its measurement).
 ``imu``
     ``lateral_acceleration``: body-frame lateral specific force of the leaning bike at the
@@ -38,7 +38,8 @@ in groups that share one computation (:data:`GROUPS`):
     derate of :class:`~motorace.model.effects.MotorThermal` (a rider asks for full torque at
     least once in 10 s of racing); the winding temperature is logged.
 
-Approximations: rolling resistance at static loads, no tyre slip; the lean is the steady
+Approximations: rolling resistance at static loads; the rear slip is that of the logged
+torque on the nominal tyre (:attr:`Context.rear_slip`); the lean is the steady
 crown-corrected lean of the measured yaw rate; the rider takes a steady apex at the lateral
 limit (a rider a few % off it, or a path tighter than the course file's smoothed curvature,
 reads as grip: see ``Cause.resolution``).
@@ -83,6 +84,9 @@ _GRIPS = np.linspace(0.5, 1.3, 9)
 _TORQUE_WINDOW_S = 10.0
 _FULL_TORQUE = 0.8  # a window's best sample above this share of the ceiling: full demand
 _LONG_WINDOW_S = 1.5  # smoothing of the road acceleration, measured and predicted
+_SLIP_WINDOW_S = 1.0  # s: the logged torque smoothed for the rear slip (its noise is white)
+_SLIP_ROUNDS = 2  # the slip's road speed: κ at the rim speed, then at rim / (1 + κ)
+_SLIP_MAX = 0.01  # motor_speed: samples of a larger nominal rear slip are left out
 _ERODE_S = 1.0  # driven spans lose this much at each end: the filter reaches over it
 
 
@@ -306,13 +310,42 @@ class Context:
 
     @functools.cached_property
     def wheel_speed(self) -> Array:
-        """Nominal road speed from the motor speed, ``ω r / G``."""
+        """Nominal road speed from the motor speed, ``ω r / (G (1 + κ))`` (κ: :attr:`rear_slip`)."""
+        return self._rim_speed / (1.0 + self.rear_slip)
+
+    @functools.cached_property
+    def _rim_speed(self) -> Array:
+        """The rear rim's speed ``ω r / G`` (the road speed plus the slip)."""
         v = self.vehicle
         return (
             np.abs(self.log['motor_speed_rad_s'])
             * v.tyres.rear_rolling_radius_m
             / v.driveline.gear_ratio
         )
+
+    @functools.cached_property
+    def rear_slip(self) -> Array:
+        """Nominal rear slip κ of the logged drive force (:func:`~motorace.model.ggv.rear_slip`).
+
+        At the rim speed and the steady lean of the measured yaw rate; the front rolls free, so
+        the drive force is the tyres' whole longitudinal force. NaN where the torque is.
+        """
+        from motorace.estimation.roll import kinematic_lean
+        from motorace.model.ggv import rear_slip
+        from motorace.model.sensors import SensorParams
+
+        rim = _filled(self._rim_speed)
+        torque = _smooth(_filled(self.log['torque_nm']), self.log.dt_s, _SLIP_WINDOW_S)
+        force = self.drive.wheel_force_from_torque(rim, np.maximum(torque, 0.0))  # drive only
+        kappa = np.zeros(rim.size)
+        for _ in range(_SLIP_ROUNDS):  # the lean and the loads at the road speed rim/(1 + κ)
+            v = rim / (1.0 + kappa)
+            lean = 0.0
+            if self.log.has('imu_wy_radps', 'imu_wz_radps'):
+                crown, h_cg = SensorParams().crown_radius_m, self.vehicle.chassis.h_cg_m
+                lean = kinematic_lean(v, _filled(self.yaw_rate), crown, h_cg)
+            kappa = rear_slip(self.vehicle, v, lean, force, force)
+        return kappa
 
     @functools.cached_property
     def track_index(self) -> NDArray[np.intp] | None:
@@ -464,8 +497,9 @@ def _speed(ctx: Context, eff: Effects) -> dict[str, Prediction]:
     shifted = _gps_at_truth_time(log, eff['gps_latency_s']) / eff['gps_speed_gain']
     gain = veh.driveline.gear_ratio / (veh.tyres.rear_rolling_radius_m * eff['rolling_radius'])
     gain *= eff['motor_speed_gain']
-    measured = np.abs(log['motor_speed_rad_s'])
-    predicted = np.where(shifted > 3.0, shifted * gain, np.nan)
+    grip = ctx.rear_slip < _SLIP_MAX  # where the slip would dominate the residual: left out
+    measured = np.where(grip, np.abs(log['motor_speed_rad_s']), np.nan)
+    predicted = np.where(shifted > 3.0, shifted * gain * (1.0 + ctx.rear_slip), np.nan)
     return {'motor_speed': Prediction(measured=measured, predicted=predicted)}
 
 

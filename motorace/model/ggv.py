@@ -214,18 +214,20 @@ def rear_slip(
     fx_rear_n: ArrayLike,
     fx_total_n: ArrayLike,
 ) -> Array:
-    """Rear longitudinal slip ratio κ that carries ``fx_rear_n`` in steady lean (4.1, 4.3).
+    """Rear longitudinal slip ratio κ that carries ``fx_rear_n`` in steady lean (MF, 4.1–4.2).
 
     The rear load follows from the total tyre force ``fx_total_n`` (load transfer, 4.27);
-    the lateral force is the steady-lean ``Fz tan φ`` at camber φ, and κ is read on the
-    longitudinal MF curve shrunk by that lateral use of the friction ellipse (as the GGV's
-    limit points: a tyre at its limit sits at the peak slip). Zero where the wheel has lifted.
+    the lateral force is the steady-lean ``Fz tan φ`` at camber φ, which sets the side slip
+    α (4.2); κ is the MF combined-slip inverse at that α
+    (:meth:`~motorace.model.tyre.Tyre.kappa_for_combined_force`), clipped at the peak slip
+    where the force is beyond the tyre. Zero where the wheel has lifted.
     """
     _, rear = tyres_of(vehicle.tyres)
     phi = np.abs(np.asarray(roll_rad, dtype=float))
     _, fz_r = normal_loads(vehicle, v_mps, phi, fx_total_n)
     fz_r = np.maximum(fz_r, 0.0)
-    kappa, _ = _slips(rear, np.asarray(fx_rear_n, dtype=float), fz_r * np.tan(phi), fz_r, phi)
+    alpha = rear.alpha_for_force(fz_r * np.tan(phi), phi, fz_r)
+    kappa = rear.kappa_for_combined_force(np.asarray(fx_rear_n, dtype=float), alpha, fz_r)
     return np.where(fz_r > 0.0, kappa, 0.0)
 
 

@@ -35,8 +35,9 @@ at the rear load and lean, from the drive force) sets the reported motor speed
 ``v (1 + κ) N2/(N1 R_rw)`` (thesis: up to 1000 rpm / 10 m/s at a traction-limited exit, model-reference §10).
 
 Simplifications (documented, not thesis): tyre slip is ignored in the speed passes, the
-effective mass and the DC power (the slip power F v κ is not drawn), and the rear tyre's
-force is the motor's (the brakes act on the front);
+effective mass and the DC power (the slip power F v κ is not drawn); it is that of the drive
+force only (the front rolls free; under regen and brakes, whose split the lap does not
+resolve, κ = 0);
 rolling resistance uses the static loads at zero longitudinal force;
 the aerodynamic load in the GGV uses road speed, drag uses air speed (wind).
 """
@@ -718,8 +719,8 @@ class LapSimulator:
         t = np.concatenate([[0.0], np.cumsum(dt[:-1])])
         ax = np.append((v[1:] ** 2 - v[:-1] ** 2) / (2.0 * c.ds), 0.0)
         ax[-1] = ax[-2]
-        x_total = self.vehicle.chassis.mass_kg * ax + c.k_drag * v**2  # the tyres' force
-        slip = rear_slip(ggv.vehicle, v, ggv.roll_rad(ay), f, x_total)
+        drive = np.maximum(f, 0.0)  # regen and brakes: no slip (their split is not modelled)
+        slip = rear_slip(ggv.vehicle, v, ggv.roll_rad(ay), drive, drive)
         torque = self.drive.torque_for_wheel_force(v, f)
         if penalty is not None:
             torque[penalty:] = 0.0

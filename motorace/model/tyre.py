@@ -249,6 +249,27 @@ class Tyre:
         kappa = solve_increasing(lambda k: signed * self.fx0(signed * k, fz) - target, 0.0, peak)
         return np.where(fz > 0.0, signed * kappa, 0.0)
 
+    def kappa_for_combined_force(
+        self, fx_n: ArrayLike, alpha_rad: ArrayLike, fz_n: ArrayLike
+    ) -> Array:
+        """Slip κ whose combined force ``Gxα(κ, α) Fx0(κ)`` is ``fx_n`` at side slip α.
+
+        On ``[0, κ_peak]`` of the pure curve (4.1), where both factors rise with |κ|; a
+        force beyond what the tyre gives there is clipped to that peak slip.
+        """
+        fx = np.asarray(fx_n, dtype=float)
+        fz = np.asarray(fz_n, dtype=float)
+        alpha = np.asarray(alpha_rad, dtype=float)
+        braking = fx < 0.0
+        peak = np.where(braking, -self.kappa_peak(fz, True), self.kappa_peak(fz))
+        signed = np.where(braking, -1.0, 1.0)
+
+        def excess(k: Array) -> Array:
+            return signed * self.combined(signed * k, alpha, 0.0, fz)[0] - np.abs(fx)
+
+        kappa = solve_increasing(excess, 0.0, peak)
+        return np.where(fz > 0.0, signed * kappa, 0.0)
+
     def alpha_for_force(self, fy_n: ArrayLike, gamma_rad: ArrayLike, fz_n: ArrayLike) -> Array:
         """Side slip on the stable branch of (4.2) giving ``fy_n`` at camber ``gamma``."""
         fy = np.asarray(fy_n, dtype=float)

@@ -298,4 +298,5 @@ def test_motor_speed_carries_the_rear_slip(sim, tt):
     assert tyre.any() and np.all(res.rear_slip[tyre] > 0.03)
     assert 0.07 < res.rear_slip.max() < 0.12  # thesis: up to 1000 rpm / 10 m/s at exits
     upright = (np.abs(res.ay_mps2) < 1.0) & (np.abs(res.drive_force_n) > 10.0)
-    assert np.all(np.sign(res.rear_slip[upright]) == np.sign(res.drive_force_n[upright]))
+    assert np.all(res.rear_slip[upright] * res.drive_force_n[upright] >= 0.0)
+    assert np.all(res.rear_slip[res.drive_force_n <= 0.0] == 0.0)  # regen, brakes: none

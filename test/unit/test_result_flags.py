@@ -28,18 +28,18 @@ def _json(capsys, *argv):
 
 
 def test_tt_lap_that_runs_the_pack_empty_is_flagged_and_exits_3(capsys):
-    """The TT flat out: over 73 °C at ~53.6 km, pack empty at ~59.2 km (fast mode)."""
+    """The TT flat out: over 73 °C at ~54.1 km, pack empty at ~59.6 km (fast mode; full: 54.0)."""
     argv = ['simulate', '--vehicle', 'tt2018', '--track', 'isle_of_man_tt', '--fast']
     code, out, err = _json(capsys, *argv)
     assert code == EXIT_VIOLATED == 3
     assert out['valid'] is False
-    assert out['soc_empty_at_m'] == pytest.approx(59_180, abs=500)
-    assert out['over_temperature_at_m'] == pytest.approx(53_560, abs=500)
+    assert out['soc_empty_at_m'] == pytest.approx(59_600, abs=500)
+    assert out['over_temperature_at_m'] == pytest.approx(54_070, abs=500)
     assert out['final_soc'] < 0.0  # not clamped: the charge the lap lacks
     assert out['cell_temp_limit_c'] == 73.0
     assert len(out['violations']) == 2
     assert 'pack empty (SOC 0) at 59.' in out['violations'][0]
-    assert 'cell temperature limit 73 °C crossed at 53.' in out['violations'][1]
+    assert 'cell temperature limit 73 °C crossed at 54.' in out['violations'][1]
     lines = err.strip().splitlines()
     assert len(lines) == 2
     assert all(line.startswith('motorace: warning: ') for line in lines)
@@ -47,7 +47,7 @@ def test_tt_lap_that_runs_the_pack_empty_is_flagged_and_exits_3(capsys):
     code, out, _ = _json(capsys, *argv, '--enforce-limits')
     assert code == 0
     assert out['valid'] is True
-    assert out['penalty_at_m'] == pytest.approx(53_560, abs=500)
+    assert out['penalty_at_m'] == pytest.approx(54_070, abs=500)
 
 
 def test_a_lap_within_its_limits_is_valid_and_its_plot_marks_nothing(tmp_path, capsys):

@@ -19,8 +19,8 @@ in groups that share one computation (:data:`GROUPS`):
     course file's gradient and ``θ_ref`` the reference profile of ``road_gradient`` at the
     bike's place on the course (both need ``--track``; zero without).
 ``speed``
-    ``motor_speed``: motor speed against ``G v_GPS(t + τ) (1 + κ) / r`` (a GPS fix stamped τ after
-    its measurement).
+    ``motor_speed``: motor speed against ``G v_GPS(t + τ) (1 + κ) / r`` (a GPS fix stamped τ
+    after its measurement; κ the nominal rear slip, samples of κ > 1 % left out).
 ``imu``
     ``lateral_acceleration``: body-frame lateral specific force of the leaning bike at the
     IMU (:func:`_imu`).
@@ -310,7 +310,7 @@ class Context:
 
     @functools.cached_property
     def wheel_speed(self) -> Array:
-        """Nominal road speed from the motor speed, ``ω r / (G (1 + κ))`` (κ: :attr:`rear_slip`)."""
+        """Nominal road speed from the motor speed, ``ω r / (G (1 + κ))`` (:attr:`rear_slip`)."""
         return self._rim_speed / (1.0 + self.rear_slip)
 
     @functools.cached_property
@@ -340,11 +340,13 @@ class Context:
         kappa = np.zeros(rim.size)
         for _ in range(_SLIP_ROUNDS):  # the lean and the loads at the road speed rim/(1 + κ)
             v = rim / (1.0 + kappa)
-            lean = 0.0
+            ay: Array | float = 0.0
+            lean: Array | float = 0.0
             if self.log.has('imu_wy_radps', 'imu_wz_radps'):
                 crown, h_cg = SensorParams().crown_radius_m, self.vehicle.chassis.h_cg_m
+                ay = v * _filled(self.yaw_rate)
                 lean = kinematic_lean(v, _filled(self.yaw_rate), crown, h_cg)
-            kappa = rear_slip(self.vehicle, v, lean, force, force)
+            kappa = rear_slip(self.vehicle, v, ay, lean, force)
         return kappa
 
     @functools.cached_property

@@ -210,24 +210,26 @@ def _slips(tyre: Tyre, fx: Array, fy: Array, fz: Array, gamma: Array) -> tuple[A
 def rear_slip(
     vehicle: Vehicle,
     v_mps: ArrayLike,
+    ay_mps2: ArrayLike,
     roll_rad: ArrayLike,
     fx_rear_n: ArrayLike,
-    fx_total_n: ArrayLike,
 ) -> Array:
     """Rear longitudinal slip ratio κ that carries ``fx_rear_n`` in steady lean (MF, 4.1–4.2).
 
-    The rear load follows from the total tyre force ``fx_total_n`` (load transfer, 4.27);
-    the lateral force is the steady-lean ``Fz tan φ`` at camber φ, which sets the side slip
-    α (4.2); κ is the MF combined-slip inverse at that α
-    (:meth:`~motorace.model.tyre.Tyre.kappa_for_combined_force`), clipped at the peak slip
-    where the force is beyond the tyre. Zero where the wheel has lifted.
+    The front rolls free, so ``fx_rear_n`` is the tyres' whole longitudinal force (load
+    transfer, 4.27); the lateral force of the steady turn is ``Fz a_y / g``, which at camber
+    φ (the lean ``roll_rad``) sets the side slip α (4.2); κ is the MF combined-slip inverse
+    at that α (:meth:`~motorace.model.tyre.Tyre.kappa_for_combined_force`), clipped at the
+    peak slip where the force is beyond the tyre. Zero where the wheel has lifted.
     """
     _, rear = tyres_of(vehicle.tyres)
     phi = np.abs(np.asarray(roll_rad, dtype=float))
-    _, fz_r = normal_loads(vehicle, v_mps, phi, fx_total_n)
+    fx = np.asarray(fx_rear_n, dtype=float)
+    _, fz_r = normal_loads(vehicle, v_mps, phi, fx)
     fz_r = np.maximum(fz_r, 0.0)
-    alpha = rear.alpha_for_force(fz_r * np.tan(phi), phi, fz_r)
-    kappa = rear.kappa_for_combined_force(np.asarray(fx_rear_n, dtype=float), alpha, fz_r)
+    fy_r = fz_r * np.abs(np.asarray(ay_mps2, dtype=float)) / vehicle.chassis.gravity_mps2
+    alpha = rear.alpha_for_force(fy_r, phi, fz_r)
+    kappa = rear.kappa_for_combined_force(fx, alpha, fz_r)
     return np.where(fz_r > 0.0, kappa, 0.0)
 
 

@@ -30,9 +30,9 @@ there, the GGV (downforce, hence grip and wheelie) and the rolling resistance us
 density of the lap, and the pack is cooled by the local air temperature and density (duct
 Reynolds number). Without conditions the vehicle file's constant density applies, as before.
 
-The rear tyre's longitudinal slip κ (:func:`~motorace.model.ggv.rear_slip`: the MF curve
-at the rear load and lean, from the drive force) sets the reported motor speed
-``v (1 + κ) N2/(N1 R_rw)`` (thesis: up to 1000 rpm / 10 m/s at a traction-limited exit, model-reference §10).
+The rear tyre's longitudinal slip κ (:func:`~motorace.model.ggv.rear_slip`: the MF
+combined-slip inverse at the rear load and lean, from the drive force) sets the reported
+motor speed ``v (1 + κ) N2/(N1 R_rw)`` (thesis: up to 1000 rpm at a traction-limited exit).
 
 Simplifications (documented, not thesis): tyre slip is ignored in the speed passes, the
 effective mass and the DC power (the slip power F v κ is not drawn); it is that of the drive
@@ -720,7 +720,7 @@ class LapSimulator:
         ax = np.append((v[1:] ** 2 - v[:-1] ** 2) / (2.0 * c.ds), 0.0)
         ax[-1] = ax[-2]
         drive = np.maximum(f, 0.0)  # regen and brakes: no slip (their split is not modelled)
-        slip = rear_slip(ggv.vehicle, v, ggv.roll_rad(ay), drive, drive)
+        slip = rear_slip(ggv.vehicle, v, ay, ggv.roll_rad(ay), drive)
         torque = self.drive.torque_for_wheel_force(v, f)
         if penalty is not None:
             torque[penalty:] = 0.0

@@ -268,7 +268,7 @@ class Tyre:
             return signed * self.combined(signed * k, alpha, 0.0, fz)[0] - np.abs(fx)
 
         kappa = solve_increasing(excess, 0.0, peak)
-        return np.where(fz > 0.0, signed * kappa, 0.0)
+        return np.where((fz > 0.0) & (fx != 0.0), signed * kappa, 0.0)
 
     def alpha_for_force(self, fy_n: ArrayLike, gamma_rad: ArrayLike, fz_n: ArrayLike) -> Array:
         """Side slip on the stable branch of (4.2) giving ``fy_n`` at camber ``gamma``."""

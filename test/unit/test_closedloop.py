@@ -119,7 +119,8 @@ def test_race_day_conditions_reach_the_in_process_loop(flat_out):
     day = Conditions(altitude_m=2000.0, air_temp_c=5.0)
     result = run_closed_loop(LoopSpec(**FAST, seed=3, conditions=day))
     default, _ = flat_out
-    assert result.finished and result.spec.conditions == day
+    assert result.finished
+    assert result.spec.conditions == day
     assert result.energy_kwh < default.energy_kwh - 0.02  # ρ 1.2 → 1.04 kg/m³: less drag
     assert result.peak_cell_temp_c < default.peak_cell_temp_c - 0.05  # 5 °C cooling air (one lap)
     assert result.race_time_s < default.race_time_s

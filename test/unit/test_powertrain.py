@@ -237,9 +237,11 @@ def test_more_turns_run_on_in_mtpv_past_the_current_limit_ellipse(tt, turns):
     v = np.linspace(50.0, V_TOP - 0.1, 120)
     t_max = drive.max_torque_nm(v, 395.0, demand_map=False)
     assert np.all(t_max > 80.0)
-    assert np.all(np.diff(t_max) < 0.0) and np.max(-np.diff(t_max)) < 1.5  # no cliff
+    assert np.all(np.diff(t_max) < 0.0)
+    assert np.max(-np.diff(t_max)) < 1.5
     point = drive.operating_point(drive.motor_speed_rpm(v[-1]), 1000.0, 395.0)
-    assert str(point.region_names) == 'MTPV' and float(point.i_s_a) < i_max
+    assert str(point.region_names) == 'MTPV'
+    assert float(point.i_s_a) < i_max
     assert float(point.torque_nm) >= t_max[-1]  # the DC power limit cuts it further
     # known answer: the interior maximum of the torque along the current trajectory
     from motorace.model.motor import stator_resistance_ohm, trajectory, voltage_limit_v

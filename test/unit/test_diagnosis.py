@@ -237,11 +237,6 @@ def test_hidden_effect_named_recovered_gain(tt, name):
     assert gained >= 0.9 * _SEEDS
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason='open (issue 22): since the sensor causes, an '
-    'unresolvable magnitude is blamed on torque_gain',
-)
 @pytest.mark.slow
 def test_unresolvable_magnitudes_name_no_other_cause():
     """Inside its band an effect may go unnamed, but nothing else is blamed for it."""
@@ -302,11 +297,6 @@ def test_two_effects_on_one_channel():
     assert both >= 0.8 * len(pairs)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="open (issue 22): the masking-pair test's "
-    'aero_drag key is gone from the result since DiagnoseOptions',
-)
 @pytest.mark.slow
 def test_masking_pair_found_jointly():
     """More drag and a wind that is a tailwind on the held-out lap: each alone fails there."""

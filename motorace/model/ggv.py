@@ -35,7 +35,16 @@ from motorace.model.chassis import aero_forces, normal_loads, stoppie_force, whe
 from motorace.model.tyre import Tyre, checked_array, solve_increasing, tyres_of
 from motorace.model.vehicle import Vehicle
 
-__all__ = ['GGV', 'LIMITS', 'LimitPoint', 'ay_limit', 'build_ggv', 'cache_key', 'solve_limit']
+__all__ = [
+    'GGV',
+    'LIMITS',
+    'LimitPoint',
+    'ay_limit',
+    'build_ggv',
+    'cache_key',
+    'rear_slip',
+    'solve_limit',
+]
 
 Array = NDArray[np.float64]
 LIMITS = ('front_friction', 'rear_friction', 'front_rear_friction', 'wheelie', 'stoppie')
@@ -196,6 +205,32 @@ def _slips(tyre: Tyre, fx: Array, fy: Array, fz: Array, gamma: Array) -> tuple[A
     side = np.where(gamma < 0.0, -1.0, 1.0)
     alpha = side * tyre.alpha_for_force(np.abs(fy), np.abs(gamma), fz)
     return kappa, alpha
+
+
+def rear_slip(
+    vehicle: Vehicle,
+    v_mps: ArrayLike,
+    ay_mps2: ArrayLike,
+    roll_rad: ArrayLike,
+    fx_rear_n: ArrayLike,
+) -> Array:
+    """Rear longitudinal slip ratio κ that carries ``fx_rear_n`` in steady lean (MF, 4.1–4.2).
+
+    The front rolls free, so ``fx_rear_n`` is the tyres' whole longitudinal force (load
+    transfer, 4.27); the lateral force of the steady turn is ``Fz a_y / g``, which at camber
+    φ (the lean ``roll_rad``) sets the side slip α (4.2); κ is the MF combined-slip inverse
+    at that α (:meth:`~motorace.model.tyre.Tyre.kappa_for_combined_force`), clipped at the
+    peak slip where the force is beyond the tyre. Zero where the wheel has lifted.
+    """
+    _, rear = tyres_of(vehicle.tyres)
+    phi = np.abs(np.asarray(roll_rad, dtype=float))
+    fx = np.asarray(fx_rear_n, dtype=float)
+    _, fz_r = normal_loads(vehicle, v_mps, phi, fx)
+    fz_r = np.maximum(fz_r, 0.0)
+    fy_r = fz_r * np.abs(np.asarray(ay_mps2, dtype=float)) / vehicle.chassis.gravity_mps2
+    alpha = rear.alpha_for_force(fy_r, phi, fz_r)
+    kappa = rear.kappa_for_combined_force(fx, alpha, fz_r)
+    return np.where(fz_r > 0.0, kappa, 0.0)
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)

@@ -35,8 +35,15 @@ small input to the passes: corner utilisation in the lateral limit, braking util
 the backward pass, apex holds and lift-off coasts as caps on the braking envelope (from a
 nominal-voltage traction pass). The full-effort rider leaves every pass as it was.
 
-Simplifications (documented, not thesis): tyre slip is ignored in the motor speed and
-effective mass (κ = 0); rolling resistance uses the static loads at zero longitudinal force;
+The rear tyre's longitudinal slip κ (:func:`~motorace.model.ggv.rear_slip`: the MF
+combined-slip inverse at the rear load and lean, from the drive force) sets the reported
+motor speed ``v (1 + κ) N2/(N1 R_rw)`` (thesis: up to 1000 rpm at a traction-limited exit).
+
+Simplifications (documented, not thesis): tyre slip is ignored in the speed passes, the
+effective mass and the DC power (the slip power F v κ is not drawn); it is that of the drive
+force only (the front rolls free; under regen and brakes, whose split the lap does not
+resolve, κ = 0);
+rolling resistance uses the static loads at zero longitudinal force;
 the aerodynamic load in the GGV uses road speed, drag uses air speed (wind).
 """
 
@@ -60,9 +67,15 @@ from motorace.model.cornering import (
     lateral_speed_limit,
     rider_lateral_speed_limit,
 )
-from motorace.model.ggv import GGV, build_ggv
+from motorace.model.ggv import GGV, build_ggv, rear_slip
 from motorace.model.laptrace import LapResult, LapTrace, Mode, battery_along_lap
-from motorace.model.powertrain import DriveMap, build_drive_map
+from motorace.model.powertrain import (
+    NOMINAL_CELL_VOLTAGE_V,
+    DriveMap,
+    FastMap,
+    Source,
+    build_drive_map,
+)
 from motorace.model.rider import FULL_EFFORT, RiderParams, brake_utilisation, rider_envelope
 from motorace.model.track import Track
 from motorace.model.tyre import tyres_of
@@ -74,6 +87,8 @@ __all__ = [
     'LapResult',
     'LapSimulator',
     'battery_along_lap',
+    'fast_map',
+    'fast_map_source',
     'hold_torque_nm',
     'lap_mode',
     'lateral_speed_limit',
@@ -119,6 +134,7 @@ _N_VDC = 10  # DC-link voltage levels of the full-mode torque envelope
 _MIN_STEP_SPEED = 0.5  # m/s: a stalled bike is carried on at this speed (labelled)
 _MAX_ITER = 8  # lap <-> battery rounds (full mode, penalty)
 _FULL_TOL_S = 0.2  # full mode: stop when the lap time changes less than this (s)
+_SAG_TOL_V = 1.0  # fast mode: a pack this far below the map's bus takes a second round
 
 
 def lap_mode(mode: str) -> Mode:
@@ -211,11 +227,31 @@ class _Tables:
     gravity: float
 
 
+@functools.lru_cache(maxsize=16)
+def fast_map(vehicle: Vehicle) -> FastMap:
+    """The fast mode's drive map: loaded-voltage, fed by :func:`fast_map_source` (cached)."""
+    return FastMap(build_drive_map(vehicle), fast_map_source(vehicle))
+
+
+def fast_map_source(vehicle: Vehicle) -> Source:
+    """The pack as the fast map's source: at its nominal voltage, under a straight's load.
+
+    ``E`` is the thesis' nominal 3.85 V per cell; ``R`` is the pack's R0 + R1 at 25 °C there
+    (a straight lasts about τ1) plus R_DC. Each speed of the map stands at the bus voltage
+    ``E − R I`` of the drive's envelope current there (:class:`FastMap`).
+    """
+    pack = Pack.from_vehicle(vehicle)
+    par = pack.params
+    r0, r1 = pack.parameters(25.0, NOMINAL_CELL_VOLTAGE_V)[:2]
+    r_source = par.cells_series * float(r0 + r1) / par.cells_parallel + par.r_dc_ohm
+    return Source(v_open_v=NOMINAL_CELL_VOLTAGE_V * par.cells_series, r_source_ohm=r_source)
+
+
 @functools.lru_cache(maxsize=8)
 def _tables(vehicle: Vehicle) -> _Tables:
     ggv = build_ggv(vehicle)
     drive = build_drive_map(vehicle)
-    fast = drive.fast
+    fast = fast_map(vehicle)
     v_motor = float(fast.v_mps[-1])
     v_top = min(float(ggv.speeds_mps[-1]), v_motor)
     v = np.arange(0.0, v_top + 0.5 * _DV, _DV)
@@ -597,7 +633,7 @@ class LapSimulator:
         Forces on the motor envelope are clipped to the exact envelope of the map used
         (the passes interpolate it), so the power solver never sees an infeasible force.
         """
-        fast = self.drive.fast
+        fast = fast_map(self.vehicle)
         force = np.maximum(force, fast.wheel_force_min(v))
         if vdc is None:
             force = np.minimum(force, fast.wheel_force_max(v, c.torque_cap))
@@ -676,6 +712,10 @@ class LapSimulator:
             if opts.mode == 'full' and abs(lap_time - prev_time) > _FULL_TOL_S:
                 vdc, prev_time = sim.voltage_v, lap_time
                 continue
+            if opts.mode == 'fast' and vdc is None and penalty is None:
+                vdc = self._sagged(v, lab, sim)
+                if vdc is not None:
+                    continue
             crossing = self._crossing(sim)
             if opts.enforce_limits and crossing is not None and penalty is None:
                 penalty = crossing
@@ -697,6 +737,18 @@ class LapSimulator:
             penalty_from=penalty,
         )
         return self._result(track, opts, c, trace, ggv, iterations, notes)
+
+    def _sagged(self, v: Array, label: NDArray[np.int8], sim: SimResult) -> Array | None:
+        """Fast mode's bus where the pack sagged below its map on the motor envelope, else None.
+
+        Late in a long race the pack's loaded voltage falls below the map's (the OCV below
+        3.85 V per cell): there the next round takes the envelope at the simulated voltage,
+        never above the map's, so the shortcut stays slower than the full solver.
+        """
+        fast = fast_map(self.vehicle)
+        bus = np.interp(v, fast.v_mps, fast.v_dc_v)
+        low = (label == _MOTOR) & (sim.voltage_v < bus - _SAG_TOL_V)
+        return np.minimum(sim.voltage_v, bus) if np.any(low) else None
 
     def _crossing(self, sim: SimResult) -> int | None:
         """First sample where the pack is empty or over its cell temperature limit."""
@@ -727,6 +779,8 @@ class LapSimulator:
         t = np.concatenate([[0.0], np.cumsum(dt[:-1])])
         ax = np.append((v[1:] ** 2 - v[:-1] ** 2) / (2.0 * c.ds), 0.0)
         ax[-1] = ax[-2]
+        drive = np.maximum(f, 0.0)  # regen and brakes: no slip (their split is not modelled)
+        slip = rear_slip(ggv.vehicle, v, ay, ggv.roll_rad(ay), drive)
         torque = self.drive.torque_for_wheel_force(v, f)
         if penalty is not None:
             torque[penalty:] = 0.0
@@ -750,7 +804,8 @@ class LapSimulator:
             gradient=c.grad,
             drive_force_n=f,
             motor_torque_nm=torque,
-            motor_speed_rpm=self.drive.motor_speed_rpm(v),
+            motor_speed_rpm=self.drive.motor_speed_rpm(v, slip),
+            rear_slip=slip,
             battery_power_w=p,
             pack_voltage_v=sim.voltage_v,
             pack_current_a=trace.pack_current_a,

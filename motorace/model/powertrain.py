@@ -45,6 +45,7 @@ __all__ = [
     'DriveMap',
     'FastMap',
     'PowertrainPoint',
+    'Source',
     'build_drive_map',
     'peak_torque_nm',
 ]
@@ -62,6 +63,7 @@ _COARSE_STEP_MPS = 2.5
 _FINE_STEP_MPS = 0.5
 _FRACTIONS = np.linspace(-1.0, 1.0, 41)
 _FAST_OVERSHOOT = 0.02  # forces up to 2 % beyond the interpolated envelope extrapolate
+_LOADED_ROUNDS = 6  # fixed-point rounds of a loaded-voltage map (contracts to < 0.01 V)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -404,21 +406,40 @@ class DriveMap:
         return FastMap(self)
 
 
+@dataclass(frozen=True)
+class Source:
+    """A DC source ``V = E − R I`` feeding the drive: open-circuit E (V), resistance R (Ω)."""
+
+    v_open_v: float
+    r_source_ohm: float
+
+    def bus_voltage_v(self, power_w: ArrayLike) -> np.ndarray:
+        """Terminal voltage ``(E + √(E² − 4 R P)) / 2`` delivering ``power_w`` (at most E²/4R)."""
+        e, r = self.v_open_v, self.r_source_ohm
+        return 0.5 * (e + np.sqrt(np.maximum(e * e - 4.0 * r * _f(power_w), 0.0)))
+
+
 class FastMap:
-    """Interpolated drive map at the nominal voltage and winding temperature.
+    """Interpolated drive map at one winding temperature and a bus voltage per speed.
 
     Road-speed breakpoints every 2.5 m/s while the full torque holds and every 0.5 m/s
     from where it starts to fall (demand map, DC limits, field weakening), plus the
     demand-map breakpoints; for each, the torque envelope (with DC limits) and regen
     torque, and the DC power on 41 torque fractions in [−1, 1] (linearly extrapolated up
     to 2 % beyond, for forces from the full solver).
+
+    Without a ``source`` every speed is at the drive's nominal voltage (the thesis' nominal
+    map: 3.85 V/cell, no IR drop). With one, each speed's row stands at the bus voltage
+    that source gives while delivering the envelope's DC power there (the fixed point of
+    voltage → envelope torque → DC power → ``E − R I``): a *loaded-voltage* map, whose
+    field-weakening torque is that of the pack under full load (:attr:`v_dc_v`).
     """
 
-    def __init__(self, drive: DriveMap) -> None:
+    def __init__(self, drive: DriveMap, source: Source | None = None) -> None:
         self.drive = drive
         v_max = drive.vehicle.motor.max_speed_rpm / _RPM / drive._wheel_gain
         coarse = np.append(np.arange(0.0, v_max, _COARSE_STEP_MPS), v_max)
-        t_coarse = drive.max_torque_nm(coarse)
+        t_coarse = drive.max_torque_nm(coarse, self._bus(drive, coarse, source))
         first_drop = int(np.argmax(t_coarse < t_coarse[0] * (1.0 - 1e-6)))
         v_fine = coarse[max(first_drop - 1, 0)]
         demand_v = np.asarray(drive.vehicle.motor.demand_speed_rpm) / _RPM / drive._wheel_gain
@@ -426,16 +447,32 @@ class FastMap:
             [coarse, np.arange(v_fine, v_max, _FINE_STEP_MPS), demand_v[demand_v <= v_max]]
         )
         self.v_mps = np.unique(v)
-        self.t_max_nm = drive.max_torque_nm(self.v_mps)
-        self.t_min_nm = drive.min_torque_nm(self.v_mps)
+        self.v_dc_v = self._bus(drive, self.v_mps, source)
+        self.t_max_nm = drive.max_torque_nm(self.v_mps, self.v_dc_v)
+        self.t_min_nm = drive.min_torque_nm(self.v_mps, self.v_dc_v)
         torque = np.where(
             _FRACTIONS >= 0.0,
             _FRACTIONS * self.t_max_nm[:, None],
             -_FRACTIONS * self.t_min_nm[:, None],
         )
         omega = drive.motor_speed_rad_s(self.v_mps)[:, None]
-        point = drive._solve(omega, torque, None, NOMINAL_WINDING_C, dc_limit=False)
+        point = drive._solve(
+            omega, torque, self.v_dc_v[:, None], NOMINAL_WINDING_C, dc_limit=False
+        )
         self.dc_power_w = point.dc_power_w
+
+    @staticmethod
+    def _bus(drive: DriveMap, v: np.ndarray, source: Source | None) -> np.ndarray:
+        """Bus voltage per road speed: nominal, or the source's under the envelope's power."""
+        v_bus = np.full(v.shape, drive.v_dc_nominal_v if source is None else source.v_open_v)
+        if source is None:
+            return v_bus
+        omega = drive.motor_speed_rad_s(v)
+        for _ in range(_LOADED_ROUNDS):
+            torque = drive.max_torque_nm(v, v_bus)
+            power = drive._solve(omega, torque, v_bus, NOMINAL_WINDING_C, False).dc_power_w
+            v_bus = source.bus_voltage_v(power)
+        return v_bus
 
     def _locate(self, v: ArrayLike, slip: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         v_rim = _f(v) * (1.0 + _f(slip))

@@ -50,7 +50,6 @@ the aerodynamic load in the GGV uses road speed, drag uses air speed (wind).
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -61,24 +60,20 @@ from numpy.typing import ArrayLike, NDArray
 from motorace.errors import DataError, ModelError
 from motorace.model.atmosphere import Air, Conditions, air_along
 from motorace.model.battery import Pack, PackState, SimResult
-from motorace.model.chassis import effective_mass, normal_loads
 from motorace.model.cornering import (
     SPEED_STEP_MPS,
     lateral_speed_limit,
     rider_lateral_speed_limit,
 )
 from motorace.model.ggv import GGV, build_ggv, rear_slip
+from motorace.model.laptables import LapTables, fast_map, fast_map_source, lap_tables
 from motorace.model.laptrace import LapResult, LapTrace, Mode, battery_along_lap
 from motorace.model.powertrain import (
-    NOMINAL_CELL_VOLTAGE_V,
     DriveMap,
-    FastMap,
-    Source,
     build_drive_map,
 )
 from motorace.model.rider import FULL_EFFORT, RiderParams, brake_utilisation, rider_envelope
 from motorace.model.track import Track
-from motorace.model.tyre import tyres_of
 from motorace.model.vehicle import Vehicle
 
 __all__ = [
@@ -129,8 +124,7 @@ LIMIT_LABELS = (
     _STALLED,
 ) = range(len(LIMIT_LABELS))
 
-_DV = SPEED_STEP_MPS  # m/s, uniform speed grid of the scalar lookup tables
-_N_VDC = 10  # DC-link voltage levels of the full-mode torque envelope
+_DV = SPEED_STEP_MPS  # m/s, uniform speed grid of the scalar lookup tables (laptables)
 _MIN_STEP_SPEED = 0.5  # m/s: a stalled bike is carried on at this speed (labelled)
 _MAX_ITER = 8  # lap <-> battery rounds (full mode, penalty)
 _FULL_TOL_S = 0.2  # full mode: stop when the lap time changes less than this (s)
@@ -203,101 +197,6 @@ class LapOptions:
 
 
 @dataclass(frozen=True, eq=False)
-class _Tables:
-    """Scalar lookup tables of one vehicle on a uniform speed grid (Python lists)."""
-
-    n_v: int
-    n_theta: int
-    v_top: float
-    ay_max: list[float]
-    x_max: list[float]  # tyre/wheelie traction force X (N), row-major (v, θ)
-    x_min: list[float]  # tyre/stoppie braking force X (N, ≤ 0)
-    frr: list[float]
-    f_coast: list[float]  # rear-wheel force with zero motor torque (driveline drag)
-    f_gain: list[float]  # F = gain · T + offset for T > 0 (losses linear in T)
-    f_offset: list[float]
-    f_min: list[float]  # regen force limit (≤ 0), nominal map
-    t_max_fast: list[float]
-    t_max_full: list[float]  # (v, V_dc) row-major
-    vdc: list[float]
-    mass: float
-    m_eq: float
-    k_drag: float
-    cd_a_m2: float
-    gravity: float
-
-
-@functools.lru_cache(maxsize=16)
-def fast_map(vehicle: Vehicle) -> FastMap:
-    """The fast mode's drive map: loaded-voltage, fed by :func:`fast_map_source` (cached)."""
-    return FastMap(build_drive_map(vehicle), fast_map_source(vehicle))
-
-
-def fast_map_source(vehicle: Vehicle) -> Source:
-    """The pack as the fast map's source: at its nominal voltage, under a straight's load.
-
-    ``E`` is the thesis' nominal 3.85 V per cell; ``R`` is the pack's R0 + R1 at 25 °C there
-    (a straight lasts about τ1) plus R_DC. Each speed of the map stands at the bus voltage
-    ``E − R I`` of the drive's envelope current there (:class:`FastMap`).
-    """
-    pack = Pack.from_vehicle(vehicle)
-    par = pack.params
-    r0, r1 = pack.parameters(25.0, NOMINAL_CELL_VOLTAGE_V)[:2]
-    r_source = par.cells_series * float(r0 + r1) / par.cells_parallel + par.r_dc_ohm
-    return Source(v_open_v=NOMINAL_CELL_VOLTAGE_V * par.cells_series, r_source_ohm=r_source)
-
-
-@functools.lru_cache(maxsize=8)
-def _tables(vehicle: Vehicle) -> _Tables:
-    ggv = build_ggv(vehicle)
-    drive = build_drive_map(vehicle)
-    fast = fast_map(vehicle)
-    v_motor = float(fast.v_mps[-1])
-    v_top = min(float(ggv.speeds_mps[-1]), v_motor)
-    v = np.arange(0.0, v_top + 0.5 * _DV, _DV)
-    n_theta = 41
-    theta = np.linspace(0.0, 0.5 * np.pi, n_theta)
-    ay_max = ggv.ay_max(v)
-    vv = np.repeat(v, n_theta)
-    ay = (ay_max[:, None] * np.sin(theta)[None, :]).ravel()
-    m = vehicle.chassis.mass_kg
-    front, rear = tyres_of(vehicle.tyres)
-    fz_f, fz_r = normal_loads(vehicle, v, 0.0, 0.0)
-    frr = front.rolling_resistance(v, np.maximum(fz_f, 0.0)) + rear.rolling_resistance(
-        v, np.maximum(fz_r, 0.0)
-    )
-    f1 = drive.wheel_force_from_torque(v, 100.0)
-    f2 = drive.wheel_force_from_torque(v, 200.0)
-    gain = (f2 - f1) / 100.0
-    t_max_fast = np.interp(v, fast.v_mps, fast.t_max_nm, right=0.0)
-    v_nom = drive.v_dc_nominal_v
-    vdc = np.linspace(0.6 * v_nom, min(1.15 * v_nom, vehicle.inverter.max_dc_voltage_v), _N_VDC)
-    t_full = drive.max_torque_nm(v[:, None], vdc[None, :])
-    a = vehicle.aero
-    return _Tables(
-        n_v=v.size,
-        n_theta=n_theta,
-        v_top=float(v[-1]),
-        ay_max=ay_max.tolist(),
-        x_max=(m * ggv.ax_max(vv, ay)).tolist(),
-        x_min=(m * ggv.ax_min(vv, ay)).tolist(),
-        frr=frr.tolist(),
-        f_coast=drive.wheel_force_from_torque(v, 0.0).tolist(),
-        f_gain=gain.tolist(),
-        f_offset=(f1 - 100.0 * gain).tolist(),
-        f_min=fast.wheel_force_min(v).tolist(),
-        t_max_fast=t_max_fast.tolist(),
-        t_max_full=t_full.ravel().tolist(),
-        vdc=vdc.tolist(),
-        mass=m,
-        m_eq=float(effective_mass(vehicle)),
-        k_drag=0.5 * a.air_density_kgpm3 * (a.cd_a_m2 + a.winglet_cd_a_m2),
-        cd_a_m2=a.cd_a_m2 + a.winglet_cd_a_m2,
-        gravity=vehicle.chassis.gravity_mps2,
-    )
-
-
-@dataclass(frozen=True, eq=False)
 class _Course:
     """Per-point inputs of the run (``n`` points incl. the finish, ``n − 1`` steps)."""
 
@@ -335,7 +234,7 @@ def _per_point(name: str, value: ArrayLike | None, n_lap: int, laps: int, defaul
 
 
 def _course(
-    track: Track, opts: LapOptions, tab: _Tables, ggv: GGV, air: Air, rider: RiderParams
+    track: Track, opts: LapOptions, tab: LapTables, ggv: GGV, air: Air, rider: RiderParams
 ) -> _Course:
     laps = opts.laps
     if not track.closed and laps != 1:
@@ -392,7 +291,7 @@ def _course(
     )
 
 
-def _backward(tab: _Tables, c: _Course, v_end: float) -> list[float]:
+def _backward(tab: LapTables, c: _Course, v_end: float) -> list[float]:
     """Braking envelope (6.11–6.14): from the end (speed ``v_end``) back to the start."""
     n = c.s.size
     vb = c.v_cap.tolist()
@@ -433,7 +332,7 @@ def _backward(tab: _Tables, c: _Course, v_end: float) -> list[float]:
 
 
 def _forward(
-    tab: _Tables,
+    tab: LapTables,
     c: _Course,
     vb: list[float],
     v0: float,
@@ -533,7 +432,7 @@ def _forward(
     return vf, force, label
 
 
-def _coast_accel(tab: _Tables, c: _Course) -> Callable[[int, float], float]:
+def _coast_accel(tab: LapTables, c: _Course) -> Callable[[int, float], float]:
     """Acceleration of the bike coasting (zero motor torque) at point ``i``, speed ``v``."""
     inv_dv, kmax, coast, frr = 1.0 / _DV, tab.n_v - 2, tab.f_coast, tab.frr
     kd, wind, grad = c.k_drag.tolist(), c.headwind.tolist(), c.grad.tolist()
@@ -551,7 +450,12 @@ def _coast_accel(tab: _Tables, c: _Course) -> Callable[[int, float], float]:
 
 
 def _rider_envelope(
-    tab: _Tables, c: _Course, vb: list[float], v0: float, rider: RiderParams, penalty_speed: float
+    tab: LapTables,
+    c: _Course,
+    vb: list[float],
+    v0: float,
+    rider: RiderParams,
+    penalty_speed: float,
 ) -> tuple[list[float], NDArray[np.bool_] | None]:
     """The braking envelope ``vb`` with the rider's apex holds and lift-off coasts.
 
@@ -593,7 +497,7 @@ class LapSimulator:
         self.ggv: GGV = build_ggv(machine)
         self.drive: DriveMap = build_drive_map(machine)
         self.pack = pack or Pack.from_vehicle(vehicle)
-        self.tables = _tables(machine)
+        self.tables = lap_tables(machine)
 
     def _rotated(self, track: Track, c: _Course, lap: int) -> tuple[_Course, int, float]:
         """Lap ``lap`` of the run re-started at its slowest corner.
@@ -645,7 +549,7 @@ class LapSimulator:
         )
         return force, self.drive.battery_power(v, force, vdc)
 
-    def _in_air(self, track: Track, conditions: Conditions) -> tuple[Air, GGV, _Tables]:
+    def _in_air(self, track: Track, conditions: Conditions) -> tuple[Air, GGV, LapTables]:
         """The air along ``track`` and the GGV and tables at its mean density (cached)."""
         rho0 = self._machine.aero.air_density_kgpm3
         air = air_along(conditions, track.elevation_m, rho0)
@@ -654,7 +558,7 @@ class LapSimulator:
         rho = round(float(np.mean(air.density_kgpm3)), 3)  # 1 g/m³: cache-friendly
         aero = dataclasses.replace(self._machine.aero, air_density_kgpm3=rho)
         vehicle = dataclasses.replace(self._machine, aero=aero)
-        return air, build_ggv(vehicle), _tables(vehicle)
+        return air, build_ggv(vehicle), lap_tables(vehicle)
 
     def simulate(self, track: Track, options: LapOptions | None = None) -> LapResult:
         """Simulate ``options.laps`` laps of ``track`` (see the module docstring)."""
@@ -841,7 +745,7 @@ def hold_torque_nm(vehicle: Vehicle, v_mps: ArrayLike, gradient: ArrayLike = 0.0
     this torque, the bike's terminal speed is ``v_mps`` (still air, straight road; ``gradient``
     is sin θ, uphill positive). Never negative (downhill: 0, coast).
     """
-    tab = _tables(vehicle)
+    tab = lap_tables(vehicle)
     v = np.asarray(v_mps, dtype=float)
     grid = np.arange(tab.n_v) * _DV
     resist = (

@@ -15,10 +15,16 @@ thermal
 voltage
     ``pack_voltage``: the pack with the cell resistance, the hysteresis M1 and a series
     resistance outside the cells (``R_DC``: voltage only), read through the voltage sensor's
-    gain. The start states a log leaves unknown — SOC, hysteresis state ``h₀ ∈ [−1, 1]`` and
-    the RC current — are fitted by linear least squares on the fit part of the log (their
-    voltage sensitivities: ``n_s OCV′(SOC(t))``, ``n_s M1 Π a_h``, ``−n_s R1 Π a_1``; one
+    gain, its cells at the thermal chain's temperature without the entropic scale (no
+    thermal relaxation of its own: a voltage-only cause — a series resistance, the
+    hysteresis M1, the voltage sensor — heats no cell). The start states a log leaves
+    unknown — SOC ∈ [0, 1], hysteresis state ``h₀ ∈ [−1, 1]`` and the RC current — are
+    fitted by bounded linear least squares on the fit part of the log (their voltage
+    sensitivities: ``n_s OCV′(SOC(t))``, ``n_s M1 Π a_h``, ``−n_s R1 Π a_1``; one
     Gauss–Newton step from the rested state the first voltage implies, then re-simulated).
+
+Both chains are remembered per context under the effects they read
+(:meth:`Context.remembered <motorace.diagnosis.channels.Context.remembered>`).
 """
 
 from __future__ import annotations
@@ -35,6 +41,7 @@ from motorace.errors import DataError
 from motorace.model.battery import Pack, PackState, SimResult
 
 __all__ = [
+    'THERMAL_CAUSES',
     'VOLTAGE_CAUSES',
     'battery_predictions',
     'fit_start_state',
@@ -56,6 +63,13 @@ VOLTAGE_CAUSES = (
     'current_offset_a',
 )
 """The effects the voltage chain (and so the start SOC it reads) depends on."""
+THERMAL_CAUSES = (
+    'battery_resistance',
+    'battery_entropic_heat',
+    'current_gain',
+    'current_offset_a',
+)
+"""The effects the thermal chain depends on (with the start SOC of the accepted model)."""
 _RIDGE = 1e-6  # relative ridge on the start-state fit: an invisible state stays at its prior
 
 
@@ -125,7 +139,9 @@ def _true_current(ctx: Context, eff: Effects) -> tuple[Array, Array | None]:
     return current, current * current + ripple
 
 
-def _simulate(ctx: Context, pack: Pack, state0: PackState, current, current_ms, guess=None):
+def _simulate(ctx: Context, pack: Pack, state0: PackState, current, current_ms, *, guess=None,
+              temp=None) -> SimResult:  # fmt: skip
+    """The pack along the log: its own thermal relaxation (from ``guess``), or at ``temp``."""
     log = ctx.log
     return pack.simulate(
         state0,
@@ -135,6 +151,7 @@ def _simulate(ctx: Context, pack: Pack, state0: PackState, current, current_ms, 
         speed_mps=ctx.speed_for_cooling,
         current_ms_a2=current_ms,
         t_cell_guess_c=guess,
+        t_cell_c=temp,
     )
 
 
@@ -143,10 +160,14 @@ def fit_start_state(
 ) -> PackState:
     """Start state that best removes ``residual`` (measured − simulated voltage) on ``use``.
 
-    Linear least squares in (ΔSOC, h₀, i_RC1,0) on their voltage sensitivities along ``sim``
-    (see the module doc); h₀ is kept in [−1, 1] (refitted without it when it hits a bound),
-    SOC in [0, 1].
+    Bounded linear least squares in (ΔSOC, Δh₀, Δi_RC1,0) on their voltage sensitivities
+    along ``sim`` (see the module doc), with SOC in [0, 1] and h₀ in [−1, 1]: a pack charged
+    full and rested after it (h₀ = +1) reads a voltage above the full OCV, and a start
+    state clipped after an unbounded solve would leave the others fitted to the clipped
+    part.
     """
+    from scipy.optimize import lsq_linear
+
     p = pack.params
     dt = np.append(np.diff(sim.t_s), 0.0)
     d = 1e-3
@@ -166,30 +187,28 @@ def fit_start_state(
     if ok.sum() < 10:
         return state0
     a, b = columns[ok], residual[ok]
-    x = _ridge_solve(a, b)
-    h0 = state0.h + x[1]
-    if abs(h0) > 1.0:
-        h0 = float(np.clip(h0, -1.0, 1.0))
-        b = b - a[:, 1] * (h0 - state0.h)
-        keep = _ridge_solve(a[:, [0, 2]], b)
-        x = np.array([keep[0], h0 - state0.h, keep[1]])
+    gram = a.T @ a  # a small ridge: a column of no weight (M1 = 0) stays at zero
+    ridge = np.sqrt(_RIDGE * max(float(np.trace(gram)) / 3.0, 1e-12)) * np.eye(3)
+    lower = [-state0.soc, -1.0 - state0.h, -np.inf]
+    upper = [1.0 - state0.soc, 1.0 - state0.h, np.inf]
+    x = lsq_linear(
+        np.vstack((a, ridge)), np.concatenate((b, np.zeros(3))), bounds=(lower, upper),
+        method='bvls',
+    ).x  # fmt: skip
     return PackState(
         soc=float(np.clip(state0.soc + x[0], 0.0, 1.0)),
         i_rc=(state0.i_rc[0] + float(x[2]), state0.i_rc[1]),
-        h=float(state0.h + x[1]),
+        h=float(np.clip(state0.h + x[1], -1.0, 1.0)),
         t_cell_c=state0.t_cell_c,
     )
 
 
-def _ridge_solve(a: Array, b: Array) -> Array:
-    """Least squares with a small ridge (columns of no weight stay at zero)."""
-    gram = a.T @ a
-    scale = float(np.trace(gram)) / max(gram.shape[0], 1)
-    return np.linalg.solve(gram + _RIDGE * max(scale, 1e-12) * np.eye(gram.shape[0]), a.T @ b)
+def _voltage(ctx: Context, eff: Effects, current, current_ms, t0: float, temp) -> SimResult:
+    """Voltage chain: start states fitted on the fit part, then simulated.
 
-
-def _voltage(ctx: Context, eff: Effects, current, current_ms, t0: float, guess) -> SimResult:
-    """Voltage chain: start states fitted on the fit part, then simulated."""
+    The cells at the temperature ``temp`` (the thermal chain's), or with ``None`` at the
+    chain's own thermal relaxation.
+    """
     log = ctx.log
     pack = scaled_battery(
         ctx.pack,
@@ -202,12 +221,13 @@ def _voltage(ctx: Context, eff: Effects, current, current_ms, t0: float, guess) 
     voltage = log['voltage_v'] / gain  # the true voltage the sensor read
     k = _first_voltage_index(voltage, current)
     state0 = pack.rested_state_for(float(voltage[k]), float(current[k]), t0)
-    sim = _simulate(ctx, pack, state0, current, current_ms, guess)
+    sim = _simulate(ctx, pack, state0, current, current_ms, temp=temp)
     state0 = fit_start_state(pack, sim, state0, voltage - sim.voltage_v, ctx.fit)
-    return _simulate(ctx, pack, state0, current, current_ms, sim.t_cell_c)
+    guess = sim.t_cell_c if temp is None else None
+    return _simulate(ctx, pack, state0, current, current_ms, guess=guess, temp=temp)
 
 
-def _thermal(ctx: Context, eff: Effects, current, current_ms, t0: float) -> SimResult:
+def _thermal(ctx: Context, eff: Effects, current, current_ms, t0: float, guess) -> SimResult:
     """Thermal chain: cell resistance and entropic heat only, start SOC of the nominal model."""
     pack = scaled_battery(
         ctx.pack,
@@ -216,11 +236,11 @@ def _thermal(ctx: Context, eff: Effects, current, current_ms, t0: float) -> SimR
         eff['battery_entropic_heat'],
     )
     state0 = pack.initial_state(soc=ctx.reference_soc(), t_cell_c=t0)
-    return _simulate(ctx, pack, state0, current, current_ms)
+    return _simulate(ctx, pack, state0, current, current_ms, guess=guess)
 
 
-def reference_soc(ctx: Context, committed: Effects) -> float:
-    """Start SOC of the voltage chain of the ``committed`` effects (nominal where absent)."""
+def _nominal(ctx: Context, eff: Effects) -> dict[str, float]:
+    """The effects the battery chains read: ``eff``'s, nominal where absent."""
     nominal = {
         'battery_resistance': 1.0,
         'battery_hysteresis': ctx.pack.params.hysteresis_m1_v,
@@ -228,11 +248,56 @@ def reference_soc(ctx: Context, committed: Effects) -> float:
         'voltage_gain': 1.0,
         'current_gain': 1.0,
         'current_offset_a': 0.0,
+        'battery_entropic_heat': 1.0,
     }
-    nominal |= {k: v for k, v in committed.items() if k in nominal}
-    current, current_ms = _true_current(ctx, nominal)
+    return nominal | {k: float(v) for k, v in eff.items() if k in nominal}
+
+
+def _chains(ctx: Context, eff: Effects) -> tuple[Array, Array]:
+    """Thermal chain ``t_cell_c`` and voltage chain ``voltage_v``, remembered.
+
+    Each chain is remembered under the effects it reads (:data:`THERMAL_CAUSES` and the
+    start SOC; :data:`VOLTAGE_CAUSES` and the cell temperature), so fitting a voltage-only
+    cause never re-runs the thermal chain. The voltage chain's cells are at the thermal
+    chain's temperature without the entropic scale (a voltage-only cause heats no cell;
+    the entropic heat touches the temperature only). The thermal relaxation starts from
+    the nominal model's temperature (the same solution in fewer rounds).
+    """
+    eff = _nominal(ctx, eff)
+    current, current_ms = _true_current(ctx, eff)
     t0 = start_temperature(ctx.log.t_s, ctx.temperature)
-    return float(_voltage(ctx, nominal, current, current_ms, t0, None).soc[0])
+    soc = ctx.reference_soc()
+
+    def thermal(e: Effects) -> Array:
+        def run() -> Array:
+            guess = None if e == start else thermal(start)
+            return _thermal(ctx, e, *_true_current(ctx, e), t0, guess).t_cell_c
+
+        return ctx.remembered(('battery-thermal', *(e[k] for k in THERMAL_CAUSES), soc), run)
+
+    start = _nominal(ctx, {})
+    cells = {**eff, 'battery_entropic_heat': 1.0}
+
+    def voltage() -> Array:
+        return _voltage(ctx, eff, current, current_ms, t0, thermal(cells)).voltage_v
+
+    key = ('battery-voltage', *(eff[k] for k in VOLTAGE_CAUSES), soc)
+    return thermal(eff), ctx.remembered(key, voltage)
+
+
+def reference_soc(ctx: Context, committed: Effects) -> float:
+    """Start SOC of the voltage chain of the ``committed`` effects (nominal where absent).
+
+    That chain at its own thermal relaxation (the thermal chain starts from this SOC).
+    """
+    eff = _nominal(ctx, committed)
+    current, current_ms = _true_current(ctx, eff)
+    t0 = start_temperature(ctx.log.t_s, ctx.temperature)
+
+    def soc() -> float:
+        return float(_voltage(ctx, eff, current, current_ms, t0, None).soc[0])
+
+    return ctx.remembered(('battery-reference', *(eff[k] for k in VOLTAGE_CAUSES)), soc)
 
 
 def battery_predictions(ctx: Context, eff: Effects) -> dict[str, Prediction]:
@@ -240,16 +305,13 @@ def battery_predictions(ctx: Context, eff: Effects) -> dict[str, Prediction]:
     log = ctx.log
     if not log.has('voltage_v'):
         raise DataError(f'{log.source}: voltage_v has no finite sample')
-    current, current_ms = _true_current(ctx, eff)
     temp = ctx.temperature
-    t0 = start_temperature(log.t_s, temp)
-    thermal = _thermal(ctx, eff, current, current_ms, t0)
-    sim = _voltage(ctx, eff, current, current_ms, t0, thermal.t_cell_c)
+    t_cell, volts = _chains(ctx, eff)
     early = np.isfinite(temp) & (log.t_s <= log.t_s[0] + _T0_WINDOW_S)
-    offset = float(np.mean(temp[early] - thermal.t_cell_c[early])) if early.sum() > 2 else 0.0
+    offset = float(np.mean(temp[early] - t_cell[early])) if early.sum() > 2 else 0.0
     return {
         'pack_voltage': Prediction(
-            measured=log['voltage_v'], predicted=eff['voltage_gain'] * sim.voltage_v
+            measured=log['voltage_v'], predicted=eff['voltage_gain'] * volts
         ),
-        'cell_temperature': Prediction(measured=temp, predicted=thermal.t_cell_c + offset),
+        'cell_temperature': Prediction(measured=temp, predicted=t_cell + offset),
     }

@@ -151,6 +151,7 @@ class _Radius(Cause):
 _RESOLUTION = {
     'tyre_grip': 0.05,
     'aero_drag': 0.02,
+    'torque_gain': 0.01,
     'headwind_mps': 0.1,
     'road_gradient': 0.1,
     'imu_lever_arm_m': 0.05,

@@ -48,8 +48,10 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from collections.abc import Callable, Mapping
+from collections import OrderedDict
+from collections.abc import Callable, Hashable, Mapping
 from dataclasses import dataclass
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -84,6 +86,8 @@ _TORQUE_WINDOW_S = 10.0
 _FULL_TORQUE = 0.8  # a window's best sample above this share of the ceiling: full demand
 _LONG_WINDOW_S = 1.5  # smoothing of the road acceleration, measured and predicted
 _ERODE_S = 1.0  # driven spans lose this much at each end: the filter reaches over it
+_MEMO = 256  # forward-model results a Context remembers (see Context.remembered)
+_T = TypeVar('_T')
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -246,7 +250,24 @@ class Context:
         self.fit = np.ones(log.t_s.size, dtype=bool) if fit is None else fit
         self.committed: Mapping[str, float] = {}
         """Effects of the model the diagnosis has accepted so far (sets the thermal SOC)."""
-        self._socs: dict[tuple[float, ...], float] = {}
+        self._memo: OrderedDict[Hashable, Any] = OrderedDict()
+
+    def remembered(self, key: Hashable, compute: Callable[[], _T]) -> _T:
+        """``compute()``, remembered under ``key`` (the :data:`_MEMO` most recent keys).
+
+        A diagnosis asks the forward models again and again for effects they have seen (a
+        candidate's fitted value and its score, the base of every candidate of a round, a
+        voltage-only cause's unchanged thermal chain); ``key`` must hold every input of
+        ``compute`` that can change over the context's life.
+        """
+        if key in self._memo:
+            self._memo.move_to_end(key)
+            return self._memo[key]
+        value = compute()
+        self._memo[key] = value
+        if len(self._memo) > _MEMO:
+            self._memo.popitem(last=False)
+        return value
 
     @functools.cached_property
     def current(self) -> Array:
@@ -277,12 +298,9 @@ class Context:
         never while a candidate is fitted, so a voltage-only cause cannot move the
         temperature prediction it is scored against.
         """
-        from motorace.diagnosis.battery import VOLTAGE_CAUSES, reference_soc
+        from motorace.diagnosis.battery import reference_soc
 
-        key = tuple(float(self.committed.get(k, np.nan)) for k in VOLTAGE_CAUSES)
-        if key not in self._socs:
-            self._socs[key] = reference_soc(self, self.committed)
-        return self._socs[key]
+        return reference_soc(self, self.committed)
 
     @functools.cached_property
     def pack(self) -> Pack:
@@ -606,8 +624,11 @@ def predict(ctx: Context, eff: Effects, groups: list[str] | None = None) -> dict
     """Predictions of the channels of ``groups`` the log supports (default: all it supports)."""
     usable = available_groups(ctx.log)
     out: dict[str, Prediction] = {}
+    committed = tuple(sorted(ctx.committed.items()))  # the thermal chain's start SOC
     for group in usable if groups is None else [g for g in groups if g in usable]:
-        for name, pred in GROUPS[group](ctx, eff).items():
+        key = ('predict', group, tuple(sorted(eff.items())), committed)
+        preds = ctx.remembered(key, functools.partial(GROUPS[group], ctx, eff))
+        for name, pred in preds.items():
             if ctx.log.has(*CHANNELS[name].requires):
                 out[name] = pred
     return out

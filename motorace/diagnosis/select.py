@@ -45,7 +45,7 @@ from numpy.typing import NDArray
 from scipy.optimize import minimize, minimize_scalar
 
 from motorace.diagnosis.causes import CATALOGUE, Cause, by_name, nominal_effects
-from motorace.diagnosis.channels import Context, Prediction, available_groups, predict
+from motorace.diagnosis.channels import GROUPS, Context, Prediction, available_groups, predict
 from motorace.diagnosis.log import DiagLog
 from motorace.diagnosis.stats import channel_stats, correlation_length
 from motorace.errors import DataError
@@ -407,6 +407,20 @@ def _fit_joint(problem: _Problem, base: Mapping[str, float], causes: Sequence[Ca
     return {**base, **{c.name: float(v) for c, v in zip(causes, values, strict=True)}}
 
 
+def _moved(before: Mapping[str, float], after: Mapping[str, float]) -> set[str]:
+    """Channel groups whose predictions can differ between two sets of effects.
+
+    Those of the causes whose values differ (an effect of no catalogue cause: every group).
+    The thermal chain's start SOC (:attr:`Context.committed`) follows the battery causes.
+    """
+    groups: set[str] = set()
+    for name in set(before) | set(after):
+        if before.get(name) != after.get(name):
+            known = [c for c in CATALOGUE if c.name == name]
+            groups |= set(known[0].groups) if known else set(GROUPS)
+    return groups
+
+
 def _rmse(preds: Mapping[str, Prediction], problem: _Problem, channel: str) -> float:
     s = problem.sse({channel: preds[channel]}, problem.held).get(channel)
     return float(np.sqrt(s[0] / s[1])) if s else float('nan')
@@ -492,14 +506,16 @@ def _pair(
     Effects on one channel can mask each other part of the time (a drag increase and a
     wind that blows from behind on the held-out laps); each alone then fits the fit part
     and fails the held-out one. The :data:`_PAIR_POOL` causes that improve the fit part
-    most are refitted in pairs sharing a channel group; a pair is taken when each member is
-    significant on top of the other (its score: the sum of both).
+    most (of those sharing a channel group with another one that improves it) are refitted
+    in pairs sharing a channel group; a pair is taken when each member is significant on
+    top of the other (its score: the sum of both).
     """
     ranked = sorted(
         (c for c in pool if ratios.get(c.name, 1.0) < 0.95), key=lambda c: ratios[c.name]
     )
+    pairable = [c for c in ranked if any(set(c.groups) & set(o.groups) for o in ranked if o != c)]
     best = None
-    for a, b in itertools.combinations(ranked[:_PAIR_POOL], 2):
+    for a, b in itertools.combinations(pairable[:_PAIR_POOL], 2):
         if not set(a.groups) & set(b.groups):
             continue  # independent channels: the single-cause rounds would have found them
         trial = _fit_joint(problem, current, [*chosen, a, b])
@@ -615,10 +631,14 @@ def diagnose(
         'resolve_gain_pct': o.resolve_gain_pct,
     }
     ratios: dict[str, float] = {}
+    done: dict[str, tuple[Mapping[str, float], CandidateFit]] = {}  # last fit of each cause
 
     def round_of(base: Mapping[str, float], pool: Sequence[Cause]) -> list[CandidateFit]:
         fits = []
         for cause in pool:
+            if cause.name in done and not set(cause.groups) & _moved(done[cause.name][0], base):
+                fits.append(done[cause.name][1])  # its channels' predictions are unchanged
+                continue
             fit = _fit_one(problem, base, cause)
             ratios[cause.name] = fit.objective_ratio
             trial = {**base, cause.name: fit.value}
@@ -628,6 +648,7 @@ def diagnose(
                     **opts,
                 )
             )  # fmt: skip
+            done[cause.name] = (base, fits[-1])
         return sorted(fits, key=lambda c: (c.significant, c.score), reverse=True)
 
     candidates = round_of(effects, pool)

@@ -469,6 +469,7 @@ class Pack:
         current_ms_a2: ArrayLike | None = None,
         t_cell_guess_c: ArrayLike | None = None,
         air_density_kgpm3: ArrayLike | None = None,
+        t_cell_c: ArrayLike | None = None,
     ) -> SimResult:
         """Simulate a current profile; the same discrete solution as repeated :meth:`step`.
 
@@ -493,6 +494,9 @@ class Pack:
         air_density_kgpm3
             Air density (scalar or per sample) for the duct's Reynolds number (None: the
             300 K sea-level air of :mod:`~motorace.model.cooling`).
+        t_cell_c
+            Cell temperature per sample, prescribed (e.g. that of another simulation): the
+            electrical states at those temperatures, no thermal relaxation.
 
         The thermal waveform relaxation stops when no cell temperature changes by more than
         1e-5 K; ModelError if it needs more than 50 rounds.
@@ -520,7 +524,10 @@ class Pack:
         ocv = self.ocv(soc[:-1])
         v_hyst = self._hyst_v(h[:-1], current)
         temp = np.full(n + 1, state0.t_cell_c)
-        if t_cell_guess_c is not None:
+        if t_cell_c is not None:
+            temp[:-1] = np.broadcast_to(np.asarray(t_cell_c, dtype=float), (n,))
+            temp[-1] = temp[-2]
+        elif t_cell_guess_c is not None:
             guess = np.asarray(t_cell_guess_c, dtype=float)
             if guess.shape == (n,) and np.all(np.isfinite(guess)):
                 temp[1:] = np.append(guess[1:], guess[-1])
@@ -532,6 +539,8 @@ class Pack:
             v = _terminal(ocv, i, r0, i_rc1[:-1] * r1 + i_rc2[:-1] * r2, v_hyst)
             ohmic = i * (ocv - v) + r0 * ripple
             ent = entropic_heat_w(i, temp[:-1], docv_dt)
+            if t_cell_c is not None:
+                break
             g = self._cooling_wpk(temp[:-1], t_air, speed, rho)
             a_t, u_t = thermal_update(temp[:-1], ohmic + ent, g, t_air, dt, self.heat_capacity_jpk)
             new_temp = ltv_filter(a_t, u_t, state0.t_cell_c)

@@ -251,6 +251,8 @@ class Context:
         self.committed: Mapping[str, float] = {}
         """Effects of the model the diagnosis has accepted so far (sets the thermal SOC)."""
         self._memo: OrderedDict[Hashable, Any] = OrderedDict()
+        self.thermal_guess: Array | None = None
+        """The last cell temperature the battery model computed (its next relaxation's start)."""
 
     def remembered(self, key: Hashable, compute: Callable[[], _T]) -> _T:
         """``compute()``, remembered under ``key`` (the :data:`_MEMO` most recent keys).

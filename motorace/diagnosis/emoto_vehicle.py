@@ -46,7 +46,6 @@ ASSUMED: _Assumed = {
     'cells_parallel': 1,
 }
 """Values the log cannot show (chassis and geometry otherwise as tt2018, scaled)."""
-_START_WINDOW_S = 30.0  # the pack fit's start states (SOC, RC current) fitted on these seconds
 
 
 def _fit_part(log: DiagLog, fit_fraction: float) -> DiagLog:
@@ -141,12 +140,9 @@ def fit_pack(log: DiagLog, vehicle) -> dict[str, float]:
         raise DataError(f'{log.source}: the pack fit needs current_a and voltage_v')
 
     base_pack = Pack.from_vehicle(vehicle)
-    # The start states are fitted on the first 30 s only (the log starts at rest): fitted on
-    # the whole span, a free start SOC would take up the voltage's drift that sets the capacity.
-    start = log.t_s <= log.t_s[0] + _START_WINDOW_S
 
     def error(pack, channel: str) -> float:
-        ctx = Context(dataclasses.replace(vehicle, battery=pack.params), log, fit=start)
+        ctx = Context(dataclasses.replace(vehicle, battery=pack.params), log)
         ctx.__dict__['pack'] = pack  # the cached property, set to the trial pack
         p = predict(ctx, nominal_effects(ctx.vehicle), ['battery'])[channel]
         r = p.residual[p.mask]

@@ -115,9 +115,9 @@ inverter:
 battery:
   cells_series: 29
   cells_parallel: 1
-  cell_capacity_ah: 153.8341925033811
+  cell_capacity_ah: 327.5371820121186
   cell_mass_kg: 2.0300000000000002
-  cell_cp_jpkgk: 1407.4053776814403
+  cell_cp_jpkgk: 1449.3692539214853
   r_dc_ohm: 0.0
   hysteresis_m0_v: 0.0
   hysteresis_m1_v: 0.0
@@ -129,7 +129,7 @@ battery:
   - 1.0
   - 0.0
   - 0.0
-  - 0.0010621711253020866
+  - 0.0010668139612986889
   - 0.0
   r1_coeffs:
   - 0.0
@@ -138,7 +138,7 @@ battery:
   - 1.0
   - 0.0
   - 0.0
-  - 0.00035762585345486335
+  - 0.0005758990992348904
   - 0.0
   tau1_coeffs:
   - 0.0
@@ -147,7 +147,7 @@ battery:
   - 1.0
   - 0.0
   - 0.0
-  - 43.458001793240676
+  - 64.10671484472257
   - 0.0
   r2_coeffs:
   - 0.0008
@@ -167,11 +167,11 @@ battery:
   - 0.0
   - 60.0
   - 0.0
-  r_fixed_ohm: 0.00141979697875695
+  r_fixed_ohm: 0.0016427130605335793
   cell_table: nmc_power_pouch
   thermal:
     cell_area_m2: 0.005
-    h_conv_wpm2k: 0.5000051588682264
+    h_conv_wpm2k: 0.5000050445878099
     emissivity: 0.9
     wire_conductance_wpk: 0.02
   duct:

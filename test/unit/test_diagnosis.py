@@ -237,11 +237,6 @@ def test_hidden_effect_named_recovered_gain(tt, name):
     assert gained >= 0.9 * _SEEDS
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason='open (issue 22): since the sensor causes, an '
-    'unresolvable magnitude is blamed on torque_gain',
-)
 @pytest.mark.slow
 def test_unresolvable_magnitudes_name_no_other_cause():
     """Inside its band an effect may go unnamed, but nothing else is blamed for it."""
@@ -284,8 +279,10 @@ def test_two_hidden_effects_over_seeds():
 
 @pytest.mark.xfail(
     strict=True,
-    reason='open (issue 22): 3 of 5 pairs found jointly '
-    '(0.8 asked) since the channel-restricted scoring',
+    reason='open (issue 22): 3 of 5 pairs found jointly (0.8 asked). Resistance + hysteresis: '
+    'the synth pack heats by i M1 h (5.24) but the cause is voltage-only, so the hysteresis '
+    'contradicts the temperature through the refitted resistance; gps latency + rolling radius '
+    '1.006: motor_speed_gain 0.994 is the same on every channel but the drive force',
 )
 @pytest.mark.slow
 def test_two_effects_on_one_channel():
@@ -302,11 +299,6 @@ def test_two_effects_on_one_channel():
     assert both >= 0.8 * len(pairs)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="open (issue 22): the masking-pair test's "
-    'aero_drag key is gone from the result since DiagnoseOptions',
-)
 @pytest.mark.slow
 def test_masking_pair_found_jointly():
     """More drag and a wind that is a tailwind on the held-out lap: each alone fails there."""

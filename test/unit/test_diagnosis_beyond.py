@@ -99,16 +99,7 @@ def _written_log(tt, track, tmp_path, case: str, *, laps: int, seed: int):
     return load_log(bag)
 
 
-HYSTERESIS_OPEN = pytest.mark.xfail(
-    strict=True,
-    reason='open (issue 22): on 2 Assen laps (seed 52) hysteresis 0.071 is named with a '
-    'second cause, battery_resistance',
-)
-
-
-@pytest.mark.parametrize(
-    'case', [pytest.param(c, marks=HYSTERESIS_OPEN) if c == 'hysteresis' else c for c in CASES]
-)
+@pytest.mark.parametrize('case', list(CASES))
 def test_written_cases_are_named_alone(tt, assen, tmp_path, case):
     """The issue's three cases written into a real bag by independent code: the right cause
     (kind included), alone, within ±20 % (5 Mugello laps, more seeds: bench_diagnosis_written)."""

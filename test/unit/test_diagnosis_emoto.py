@@ -44,11 +44,6 @@ def test_gear_over_radius_is_the_median_ratio_above_5_mps():
         gear_over_radius(_log(gps_speed_mps=v[:50], motor_speed_rad_s=omega[:50]))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason='open (issue 22/25): the kiro_4 refit no longer reproduces the '
-    'shipped emoto battery parameters (capacity, cp, R0, R1 differ)',
-)
 @pytest.mark.slow
 def test_kiro_4_vehicle_is_reproducible_and_diagnosed(tmp_path):
     """Fitted on the first 20 % of kiro_4; the held-out diagnosis names the GPS latency."""

@@ -261,8 +261,8 @@ def _chains(ctx: Context, eff: Effects) -> tuple[Array, Array]:
     cause never re-runs the thermal chain. The voltage chain's cells are at the thermal
     chain's temperature without the entropic scale (a voltage-only cause heats no cell;
     the entropic heat touches the temperature only). The thermal relaxation starts from
-    the last temperature the context computed (a fit's next trial is close: the same
-    solution in fewer rounds).
+    the nominal model's temperature (fewer rounds; a start that depended on which trial
+    came before would make the objective of a fit noisy at the relaxation's tolerance).
     """
     eff = _nominal(ctx, eff)
     current, current_ms = _true_current(ctx, eff)
@@ -271,12 +271,12 @@ def _chains(ctx: Context, eff: Effects) -> tuple[Array, Array]:
 
     def thermal(e: Effects) -> Array:
         def run() -> Array:
-            t_cell = _thermal(ctx, e, *_true_current(ctx, e), t0, ctx.thermal_guess).t_cell_c
-            ctx.thermal_guess = t_cell
-            return t_cell
+            guess = None if e == start else thermal(start)
+            return _thermal(ctx, e, *_true_current(ctx, e), t0, guess).t_cell_c
 
         return ctx.remembered(('battery-thermal', *(e[k] for k in THERMAL_CAUSES), soc), run)
 
+    start = _nominal(ctx, {})
     cells = {**eff, 'battery_entropic_heat': 1.0}
 
     def voltage() -> Array:

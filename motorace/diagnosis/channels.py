@@ -251,8 +251,6 @@ class Context:
         self.committed: Mapping[str, float] = {}
         """Effects of the model the diagnosis has accepted so far (sets the thermal SOC)."""
         self._memo: OrderedDict[Hashable, Any] = OrderedDict()
-        self.thermal_guess: Array | None = None
-        """The last cell temperature the battery model computed (its next relaxation's start)."""
 
     def remembered(self, key: Hashable, compute: Callable[[], _T]) -> _T:
         """``compute()``, remembered under ``key`` (the :data:`_MEMO` most recent keys).
@@ -437,11 +435,24 @@ class Context:
         return _smooth(np.sign(wz) * np.hypot(wy, wz), log.dt_s, 0.5)
 
 
+def _road_acceleration(ctx: Context, scale: float) -> tuple[Array, Array]:
+    """Road speed ``ω r / G`` times ``scale`` and its smoothed derivative on driven spans."""
+    log = ctx.log
+    v = ctx.wheel_speed * scale
+    measured = _smooth_derivative(v, log.dt_s, _LONG_WINDOW_S)
+    torque = log['torque_nm']
+    driven = (torque > 0.05 * np.nanmax(np.abs(torque))) & (v > 5.0) & ~ctx.traction_limited
+    driven = _eroded(driven, round(_ERODE_S / log.dt_s))
+    return v, np.where(driven, measured, np.nan)
+
+
 def _longitudinal(ctx: Context, eff: Effects) -> dict[str, Prediction]:
     log, veh = ctx.log, ctx.vehicle
     radius = eff['rolling_radius']
-    v = ctx.wheel_speed * radius / eff['motor_speed_gain']
-    measured = _smooth_derivative(v, log.dt_s, _LONG_WINDOW_S)
+    scale = radius / eff['motor_speed_gain']
+    v, measured = ctx.remembered(
+        ('road-acceleration', scale), functools.partial(_road_acceleration, ctx, scale)
+    )  # the measured side moves only with the radius and the speed sensor
     frr, force, m_eq = ctx.resistances
     if eff['torque_gain'] != 1.0:  # the true torque is the logged one over the gain
         torque = _filled(log['torque_nm']) / eff['torque_gain']
@@ -454,14 +465,7 @@ def _longitudinal(ctx: Context, eff: Effects) -> dict[str, Prediction]:
     gravity = veh.chassis.mass_kg * veh.chassis.gravity_mps2 * grade
     balance = (force / radius - drag * air * np.abs(air) - frr - gravity) / m_eq
     predicted = _smooth(balance, log.dt_s, _LONG_WINDOW_S)  # as the measured derivative
-    torque = log['torque_nm']
-    driven = (torque > 0.05 * np.nanmax(np.abs(torque))) & (v > 5.0) & ~ctx.traction_limited
-    driven = _eroded(driven, round(_ERODE_S / log.dt_s))
-    return {
-        'acceleration': Prediction(
-            measured=np.where(driven, measured, np.nan), predicted=predicted
-        )
-    }
+    return {'acceleration': Prediction(measured=measured, predicted=predicted)}
 
 
 def _gps_at_truth_time(log: DiagLog, latency_s: float) -> Array:

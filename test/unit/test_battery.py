@@ -85,6 +85,21 @@ def test_thermal_guess_gives_the_same_solution_in_fewer_iterations(pack):
     assert warm.iterations < cold.iterations
 
 
+def test_prescribed_temperature_is_the_electrical_solution_at_it(pack):
+    """A run's own cell temperatures, prescribed, give its voltage in one round."""
+    _t, power, speed = tt_cycle(seed=3, duration_s=120.0, dt_s=0.1)
+    state = pack.initial_state(soc=0.9, t_cell_c=30.0)
+    free = pack.simulate(state, power / 640.0, dt_s=0.1, t_air_c=20.0, speed_mps=speed)
+    held = pack.simulate(
+        state, power / 640.0, dt_s=0.1, t_air_c=20.0, speed_mps=speed, t_cell_c=free.t_cell_c
+    )
+    np.testing.assert_allclose(held.voltage_v, free.voltage_v, atol=1e-3)
+    np.testing.assert_array_equal(held.t_cell_c, free.t_cell_c)
+    assert held.iterations == 1 < free.iterations
+    hot = pack.simulate(state, power / 640.0, dt_s=0.1, t_cell_c=free.t_cell_c + 20.0)
+    assert np.mean(hot.voltage_v) > np.mean(free.voltage_v)  # R0 falls with temperature
+
+
 def test_rested_state_for_a_loaded_voltage_reads_the_ocv_through_r0(pack):
     state = pack.initial_state(soc=0.7, t_cell_c=30.0)
     loaded = pack.terminal_voltage(state, 250.0)

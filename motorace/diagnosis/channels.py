@@ -49,8 +49,10 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from collections.abc import Callable, Mapping
+from collections import OrderedDict
+from collections.abc import Callable, Hashable, Mapping
 from dataclasses import dataclass
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -88,6 +90,8 @@ _SLIP_WINDOW_S = 1.0  # s: the logged torque smoothed for the rear slip (its noi
 _SLIP_ROUNDS = 2  # the slip's road speed: κ at the rim speed, then at rim / (1 + κ)
 _SLIP_MAX = 0.01  # motor_speed: samples of a larger nominal rear slip are left out
 _ERODE_S = 1.0  # driven spans lose this much at each end: the filter reaches over it
+_MEMO = 256  # forward-model results a Context remembers (see Context.remembered)
+_T = TypeVar('_T')
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -250,7 +254,24 @@ class Context:
         self.fit = np.ones(log.t_s.size, dtype=bool) if fit is None else fit
         self.committed: Mapping[str, float] = {}
         """Effects of the model the diagnosis has accepted so far (sets the thermal SOC)."""
-        self._socs: dict[tuple[float, ...], float] = {}
+        self._memo: OrderedDict[Hashable, Any] = OrderedDict()
+
+    def remembered(self, key: Hashable, compute: Callable[[], _T]) -> _T:
+        """``compute()``, remembered under ``key`` (the :data:`_MEMO` most recent keys).
+
+        A diagnosis asks the forward models again and again for effects they have seen (a
+        candidate's fitted value and its score, the base of every candidate of a round, a
+        voltage-only cause's unchanged thermal chain); ``key`` must hold every input of
+        ``compute`` that can change over the context's life.
+        """
+        if key in self._memo:
+            self._memo.move_to_end(key)
+            return self._memo[key]
+        value = compute()
+        self._memo[key] = value
+        if len(self._memo) > _MEMO:
+            self._memo.popitem(last=False)
+        return value
 
     @functools.cached_property
     def current(self) -> Array:
@@ -281,12 +302,9 @@ class Context:
         never while a candidate is fitted, so a voltage-only cause cannot move the
         temperature prediction it is scored against.
         """
-        from motorace.diagnosis.battery import VOLTAGE_CAUSES, reference_soc
+        from motorace.diagnosis.battery import reference_soc
 
-        key = tuple(float(self.committed.get(k, np.nan)) for k in VOLTAGE_CAUSES)
-        if key not in self._socs:
-            self._socs[key] = reference_soc(self, self.committed)
-        return self._socs[key]
+        return reference_soc(self, self.committed)
 
     @functools.cached_property
     def pack(self) -> Pack:
@@ -452,11 +470,24 @@ class Context:
         return _smooth(np.sign(wz) * np.hypot(wy, wz), log.dt_s, 0.5)
 
 
+def _road_acceleration(ctx: Context, scale: float) -> tuple[Array, Array]:
+    """Road speed ``ω r / G`` times ``scale`` and its smoothed derivative on driven spans."""
+    log = ctx.log
+    v = ctx.wheel_speed * scale
+    measured = _smooth_derivative(v, log.dt_s, _LONG_WINDOW_S)
+    torque = log['torque_nm']
+    driven = (torque > 0.05 * np.nanmax(np.abs(torque))) & (v > 5.0) & ~ctx.traction_limited
+    driven = _eroded(driven, round(_ERODE_S / log.dt_s))
+    return v, np.where(driven, measured, np.nan)
+
+
 def _longitudinal(ctx: Context, eff: Effects) -> dict[str, Prediction]:
     log, veh = ctx.log, ctx.vehicle
     radius = eff['rolling_radius']
-    v = ctx.wheel_speed * radius / eff['motor_speed_gain']
-    measured = _smooth_derivative(v, log.dt_s, _LONG_WINDOW_S)
+    scale = radius / eff['motor_speed_gain']
+    v, measured = ctx.remembered(
+        ('road-acceleration', scale), functools.partial(_road_acceleration, ctx, scale)
+    )  # the measured side moves only with the radius and the speed sensor
     frr, force, m_eq = ctx.resistances
     if eff['torque_gain'] != 1.0:  # the true torque is the logged one over the gain
         torque = _filled(log['torque_nm']) / eff['torque_gain']
@@ -469,14 +500,7 @@ def _longitudinal(ctx: Context, eff: Effects) -> dict[str, Prediction]:
     gravity = veh.chassis.mass_kg * veh.chassis.gravity_mps2 * grade
     balance = (force / radius - drag * air * np.abs(air) - frr - gravity) / m_eq
     predicted = _smooth(balance, log.dt_s, _LONG_WINDOW_S)  # as the measured derivative
-    torque = log['torque_nm']
-    driven = (torque > 0.05 * np.nanmax(np.abs(torque))) & (v > 5.0) & ~ctx.traction_limited
-    driven = _eroded(driven, round(_ERODE_S / log.dt_s))
-    return {
-        'acceleration': Prediction(
-            measured=np.where(driven, measured, np.nan), predicted=predicted
-        )
-    }
+    return {'acceleration': Prediction(measured=measured, predicted=predicted)}
 
 
 def _gps_at_truth_time(log: DiagLog, latency_s: float) -> Array:
@@ -642,8 +666,11 @@ def predict(ctx: Context, eff: Effects, groups: list[str] | None = None) -> dict
     """Predictions of the channels of ``groups`` the log supports (default: all it supports)."""
     usable = available_groups(ctx.log)
     out: dict[str, Prediction] = {}
+    committed = tuple(sorted(ctx.committed.items()))  # the thermal chain's start SOC
     for group in usable if groups is None else [g for g in groups if g in usable]:
-        for name, pred in GROUPS[group](ctx, eff).items():
+        key = ('predict', group, tuple(sorted(eff.items())), committed)
+        preds = ctx.remembered(key, functools.partial(GROUPS[group], ctx, eff))
+        for name, pred in preds.items():
             if ctx.log.has(*CHANNELS[name].requires):
                 out[name] = pred
     return out

@@ -284,8 +284,10 @@ def test_two_hidden_effects_over_seeds():
 
 @pytest.mark.xfail(
     strict=True,
-    reason='open (issue 22): 3 of 5 pairs found jointly '
-    '(0.8 asked) since the channel-restricted scoring',
+    reason='open (issue 22): 3 of 5 pairs found jointly (0.8 asked). Resistance + hysteresis: '
+    'the synth pack heats by i M1 h (5.24) but the cause is voltage-only, so the hysteresis '
+    'contradicts the temperature through the refitted resistance; gps latency + rolling radius '
+    '1.006: motor_speed_gain 0.994 is the same on every channel but the drive force',
 )
 @pytest.mark.slow
 def test_two_effects_on_one_channel():

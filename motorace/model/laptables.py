@@ -12,6 +12,7 @@ shortcut errs slow.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 
@@ -30,7 +31,7 @@ from motorace.model.powertrain import (
 from motorace.model.tyre import tyres_of
 from motorace.model.vehicle import Vehicle
 
-__all__ = ['LapTables', 'fast_map', 'fast_map_source', 'lap_tables']
+__all__ = ['LapTables', 'fast_map', 'fast_map_source', 'lap_tables', 'with_pack']
 
 _DV = SPEED_STEP_MPS  # m/s, uniform speed grid of the tables
 _N_VDC = 10  # DC-link voltage levels of the full-mode torque envelope
@@ -129,4 +130,20 @@ def lap_tables(vehicle: Vehicle) -> LapTables:
         k_drag=0.5 * a.air_density_kgpm3 * (a.cd_a_m2 + a.winglet_cd_a_m2),
         cd_a_m2=a.cd_a_m2 + a.winglet_cd_a_m2,
         gravity=vehicle.chassis.gravity_mps2,
+    )
+
+
+def with_pack(tables: LapTables, vehicle: Vehicle) -> LapTables:
+    """``tables`` with the fast-mode entries of ``vehicle``'s pack (its loaded voltage).
+
+    The fast map stands at the pack's bus voltage under load (:func:`fast_map_source`), so a
+    pack with another resistance moves the fast-mode torque envelope and regen limit; the
+    GGV, drag and driveline entries do not depend on the pack and stay.
+    """
+    fast = fast_map(vehicle)
+    v = np.arange(tables.n_v) * _DV
+    return dataclasses.replace(
+        tables,
+        t_max_fast=np.interp(v, fast.v_mps, fast.t_max_nm, right=0.0).tolist(),
+        f_min=fast.wheel_force_min(v).tolist(),
     )

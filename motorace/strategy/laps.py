@@ -22,6 +22,7 @@ from motorace.errors import ModelError
 from motorace.model.atmosphere import Conditions
 from motorace.model.battery import PackState
 from motorace.model.lapsim import LapOptions, LapResult, LapSimulator, lap_mode
+from motorace.model.laptables import with_pack
 from motorace.model.track import Track
 from motorace.model.vehicle import Vehicle
 from motorace.strategy.limits import Limits, power_capped
@@ -151,8 +152,9 @@ class LapRunner:
     def with_battery(self, vehicle: Vehicle) -> LapRunner:
         """A copy of the runner with the pack of ``vehicle`` (its battery; e.g. as measured).
 
-        Only the pack changes (resistance maps, heat capacity): the GGV, drive map and speed
-        tables are the ones built already, and the plan's power cap and cell limit stay.
+        Only the pack changes (resistance maps, heat capacity, and the fast map's loaded
+        voltage): the GGV, drive map and the other speed tables are the ones built already,
+        and the plan's power cap and cell limit stay.
         """
         battery = dataclasses.replace(vehicle.battery, max_cell_temperature_c=self.max_cell_temp_c)
         new = copy.copy(self)
@@ -160,6 +162,7 @@ class LapRunner:
         new.sim = copy.copy(self.sim)
         new.sim.vehicle = new.vehicle
         new.sim.pack = dataclasses.replace(self.sim.pack, params=battery)
+        new.sim.tables = with_pack(self.sim.tables, new.vehicle)
         return new
 
     @property

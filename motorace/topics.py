@@ -54,6 +54,7 @@ __all__ = [
     'LIVE',
     'MOTOR_STATE',
     'MOTOR_TEMPERATURE',
+    'PLAN_STAMP',
     'REGISTRY',
     'REPLAY_BATTERY_POWER',
     'REPLAY_SPEED',
@@ -146,6 +147,9 @@ TORQUE_LIMITS = Topic(
     'strategy/torque_limits', _F64_ARRAY, 'PLAN', 'labelled: torque limit N·m per straight'
 )
 TORQUE_LIMIT = Topic('strategy/torque_limit', _F64, 'PLAN', 'torque limit now, N·m')
+PLAN_STAMP = Topic(
+    'strategy/stamp', _F64, 'STATE', 'stamp s of the newest progress the planner acted on'
+)
 DIAGNOSTICS = Topic(
     '/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', 'DIAGNOSTICS', 'node health'
 )
@@ -195,6 +199,7 @@ REGISTRY: Mapping[str, Topic] = MappingProxyType(
         for t in (
             *SYNTH,
             *LIVE,
+            PLAN_STAMP,
             CLOCK,
             REPLAY_SPEED,
             REPLAY_BATTERY_POWER,

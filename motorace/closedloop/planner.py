@@ -4,9 +4,8 @@
 (:class:`~motorace.strategy.live.ReplanPolicy`: back to the start-up plan on a new lap, a
 re-plan from the live state on a new lap or a drift of SOC or cell temperature, at most once
 per ``min_interval_s``) and, on every ``/lap/progress`` and ``/battery/state``, does what
-the node's ``on_state`` does: the torque limit where the bike is now
-(:meth:`~motorace.strategy.limits.Limits.controller_torque_nm`, republished when it moves by
-:data:`~motorace.strategy.live.REPUBLISH_NM`), then the re-plan check. A re-plan is
+the node's ``on_state`` does: the torque limit where the bike is now (the node's
+:class:`~motorace.strategy.live.LiveLimit`), then the re-plan check. A re-plan is
 synchronous (the node's runs in a worker thread while the bike rides on); a failed one keeps
 the last plan, as the node does.
 """
@@ -22,7 +21,7 @@ from motorace.errors import MotoraceError
 from motorace.model.powertrain import peak_torque_nm
 from motorace.strategy.laps import MidLapState
 from motorace.strategy.learned import Race, learned_from, pack_state_of
-from motorace.strategy.live import REPUBLISH_NM, ReplanPolicy
+from motorace.strategy.live import LiveLimit, ReplanPolicy
 
 if TYPE_CHECKING:
     from motorace.model.vehicle import Vehicle
@@ -73,8 +72,8 @@ class LoopPlanner:
         )
         self.pack = (0.0, 0.0)  # the EKF's RC current and hysteresis
         self.limits: Limits = base.limits
-        self.no_limit_nm = peak_torque_nm(vehicle)
-        self.current: float | None = None
+        self.live = LiveLimit(vehicle, peak_torque_nm(vehicle))
+        self.live.plan(base.limits)
         self.progress: dict[str, float] = {}
         self.soc = math.nan
         self.cell_temp_c = math.nan
@@ -125,7 +124,8 @@ class LoopPlanner:
         except MotoraceError as exc:  # the node keeps the last plan and reports the error
             self.errors[type(exc).__name__] = self.errors.get(type(exc).__name__, 0) + 1
             return PlannerOutput(limit_nm=limit)
-        self.limits, self.current = plan.limits, None
+        self.limits = plan.limits
+        self.live.plan(plan.limits)
         self.plans_sent += 1
         return PlannerOutput(limits=plan.limits, limit_nm=self._current_limit())
 
@@ -133,12 +133,7 @@ class LoopPlanner:
         """The torque limit where the bike is, if it moved by the republish step."""
         if not self.progress:
             return None
-        limit = self.limits.controller_torque_nm(
-            self.vehicle, self.progress['distance_m'], max(self.progress['speed_mps'], 0.0)
-        )
-        limit = min(limit, self.no_limit_nm)
-        if self.current is not None and abs(limit - self.current) < REPUBLISH_NM:
-            return None
-        self.current = limit
-        self.limits_sent += 1
+        limit = self.live.at(self.progress['distance_m'], self.progress['speed_mps'])
+        if limit is not None:
+            self.limits_sent += 1
         return limit

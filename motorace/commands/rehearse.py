@@ -62,6 +62,11 @@ HELP = 'closed-loop race rehearsal: virtual bike + node suite, bag and replay re
 
 __all__ = ['HELP', 'NAME', 'add_arguments', 'render', 'run']
 
+#: Wall seconds the lock-stepped bike waits for a silent pipeline before riding past it: a
+#: re-plan of the whole lap (the planner rebased on the pack as measured) on a loaded CPU
+#: takes tens of seconds, and sim time must wait for it to give the load-free answer.
+LOCKSTEP_TIMEOUT_S = 60.0
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Register the options of ``motorace rehearse``."""
@@ -143,7 +148,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         '--timeout',
         type=number(gt=0.0),
-        help='wall seconds before giving up (default: 3 × race + 300)',
+        help='wall seconds before giving up (default: 3 × the race at --rate, with lock-step '
+        'at real time, + 300)',
     )
 
 
@@ -208,7 +214,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         return _inprocess(args, vehicle, track, energy)
     nodes = [n for n in PIPELINE if not (args.unlimited and n == 'deployment_planner')]
     bindir = Path(sys.executable).parent
-    race_wall = args.laps * track.length_m / 40.0 / args.rate
+    # lock-step: --rate is an upper bound, a loaded machine rides slower (time for real time)
+    pace = min(args.rate, 1.0) if args.pacing == 'lockstep' else args.rate
+    race_wall = args.laps * track.length_m / 40.0 / pace
     timeout = args.timeout or 3.0 * race_wall + 300.0
     procs: dict[str, subprocess.Popen] = {}
     timed_out = False
@@ -331,6 +339,7 @@ def _ros_args(args: argparse.Namespace, energy: float, work: Path) -> tuple[list
         '-p', f'imu_rate_hz:={imu_hz}',
         '-p', f'lockstep_lag_s:={float(lockstep)}',
         '-p', f'max_step_s:={float(lockstep)}',
+        '-p', f'lockstep_timeout_s:={LOCKSTEP_TIMEOUT_S}',
     ]  # fmt: skip
     return node_args, bike_args
 

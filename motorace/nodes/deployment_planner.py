@@ -62,8 +62,9 @@ from motorace.nodes._runtime import (
 from motorace.nodes.qos import publisher, subscription
 from motorace.strategy import STRATEGIES
 from motorace.strategy.limits import Limits, read_limits, write_limits
-from motorace.strategy.live import REPUBLISH_NM, plan_mismatch
-from motorace.topics import BATTERY_ESTIMATE, TORQUE_LIMIT, TORQUE_LIMITS
+from motorace.strategy.live import LiveLimit, plan_mismatch
+from motorace.topics import BATTERY_ESTIMATE, PLAN_STAMP, TORQUE_LIMIT, TORQUE_LIMITS
+from motorace.units import NS_PER_S
 
 if TYPE_CHECKING:
     from motorace.strategy.laps import MidLapState
@@ -87,13 +88,16 @@ class DeploymentPlanner(Node):
         self.plan_file = declare(self, 'plan_file', '', 'persisted current plan (limits YAML)')
         self.lock = threading.Lock()
         self.limits: Limits | None = None
-        self.current: float | None = None  # the torque limit last published
         self.pub_limits = publisher(self, TORQUE_LIMITS)
         self.pub_limit = publisher(self, TORQUE_LIMIT)
+        self.pub_stamp = publisher(self, PLAN_STAMP)
         self.inputs: RaceInputs | None = None
         self.vehicle = load_vehicle(
             declare(self, 'vehicle', 'tt2018', 'vehicle name or YAML path')
         )
+        from motorace.model.powertrain import peak_torque_nm
+
+        self.live = LiveLimit(self.vehicle, peak_torque_nm(self.vehicle))
         self.track_key = declare(self, 'track', 'isle_of_man_tt', 'track name or file')
         self.strategy = declare(self, 'strategy', 'energy', f'one of {", ".join(STRATEGIES)}')
         self._republish_persisted()
@@ -123,9 +127,6 @@ class DeploymentPlanner(Node):
             'max_cell_temp_c': t_max if t_max > 0.0 else None,
             'power_limit_w': 'default' if power < 0.0 else (power or None),
         }
-        from motorace.model.powertrain import peak_torque_nm
-
-        self.no_limit_nm = peak_torque_nm(self.vehicle)
         self.policy: ReplanPolicy | None = None  # start-up plan, active plan, what is learned
         self.plan: Plan | None = None  # the active plan (start-up or re-planned)
         self.estimate: dict[str, float] = {}
@@ -163,6 +164,7 @@ class DeploymentPlanner(Node):
             self.get_logger().error(f'planning failed: {traceback.format_exc()}')
         finally:
             self.busy = False
+            self._acted()
 
     def _plan_lap(self, delay_s: float) -> Plan:
         # the planner's heavy imports come after the persisted plan is out (restart < 1 s)
@@ -200,7 +202,7 @@ class DeploymentPlanner(Node):
         state = self._state()
         if state is None:
             return plan
-        now = time.monotonic()
+        now = self._now_s()
         self.policy.due(now, self.inputs.progress['lap'], state)
         return self.policy.replan(now, state)
 
@@ -222,7 +224,7 @@ class DeploymentPlanner(Node):
     def _publish(self, limits: Limits, *, persist: bool = True) -> None:
         with self.lock:
             self.limits = limits
-            self.current = None
+            self.live.plan(limits)
         self.pub_limits.publish(straights_msg(limits.segments))
         if persist and self.plan_file:
             self._persist(limits)
@@ -278,28 +280,44 @@ class DeploymentPlanner(Node):
         policy = self.policy
         if state is None or policy is None or self.plan is None or self.busy:
             return
-        now = time.monotonic()
+        now = self._now_s()
         if policy.due(now, self.inputs.progress['lap'], state):
             self.busy = True  # the policy's next re-plan is this one
-            self._work(self._replan, now, now, state)
+            self._work(self._replan, time.monotonic(), now, state)
+        else:
+            self._acted()
+
+    def _now_s(self) -> float:
+        """The policy's clock [s]: the node's (sim time on a rehearsal or replay).
+
+        Its intervals are those of the race, not of a loaded CPU.
+        """
+        return self.get_clock().now().nanoseconds / NS_PER_S
+
+    def _acted(self) -> None:
+        """``/strategy/stamp``: the newest progress acted on, its re-plan published.
+
+        The virtual bike's lock-step waits for it, so a re-plan costs no sim time.
+        """
+        stamp = (self.inputs.progress if self.inputs is not None else {}).get('stamp_s')
+        if stamp is not None and not self.busy:
+            self.health.publish(self.pub_stamp, PLAN_STAMP.path, Float64(data=float(stamp)))
 
     def _publish_current(self) -> None:
         if self.inputs is None:
             return
         progress = self.inputs.progress
+        if not progress:
+            return
         with self.lock:
-            limits = self.limits
-            if limits is None or not progress:
-                return
-            # the segment's torque limit; at its speed limit, the torque that holds it
-            limit = limits.controller_torque_nm(
-                self.vehicle, progress['distance_m'], max(progress['speed_mps'], 0.0)
-            )
-            limit = min(limit, self.no_limit_nm)
-            if self.current is not None and abs(limit - self.current) < REPUBLISH_NM:
-                return
-            self.current = limit
-        self.health.publish(self.pub_limit, TORQUE_LIMIT.path, Float64(data=float(limit)))
+            limit = self.live.at(progress['distance_m'], progress['speed_mps'])
+        if limit is not None:
+            self.health.publish(self.pub_limit, TORQUE_LIMIT.path, Float64(data=float(limit)))
+
+    @property
+    def current(self) -> float | None:
+        """The torque limit last published."""
+        return self.live.current
 
     @property
     def replans(self) -> int:
@@ -321,8 +339,8 @@ class DeploymentPlanner(Node):
             'heat_factor': policy.factors[1] if policy is not None else 1.0,
             'segments': len(self.limits.segments) if self.limits else 0,
         }
-        if self.current is not None:
-            values['torque_limit_nm'] = self.current
+        if self.live.current is not None:
+            values['torque_limit_nm'] = self.live.current
         if plan is not None:
             values.update(
                 predicted_lap_time_s=plan.result.lap_time_s,

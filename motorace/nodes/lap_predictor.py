@@ -4,9 +4,12 @@ Subscribes (STATE QoS): ``/lap/progress`` (telemetry: distance, speed, lap time 
 ``/battery/state`` (estimator: SOC in ``percentage``, cell temperature); (PLAN QoS)
 ``/strategy/torque_limits`` (the active plan).
 
-At ``rate_hz`` (wall clock) it calls :class:`motorace.estimation.lap_predictor.LapPredictor`:
-the rest of the lap simulated from the current distance, speed, SOC and cell temperature
-under the active plan's torque limits, compared with the whole planned lap (simulated once
+At ``rate_hz`` (wall clock), when a progress or battery state or a plan has arrived since the
+last prediction (a held rehearsal, a stopped bag: the same state and plan give the same
+prediction, so it is not computed again), it calls
+:class:`motorace.estimation.lap_predictor.LapPredictor`: the rest of the lap simulated
+from the current distance, speed, SOC and cell temperature under the active plan's torque
+limits, compared with the whole planned lap (simulated once
 per plan, from ``initial_soc`` / ``initial_cell_temp_c`` at the line). The plan's speed
 limits are not on the contract topic, so only its torque limits apply; ``power_limit_w``
 should be the planner's global cap.
@@ -78,6 +81,8 @@ class LapPredictor(Node):
             conditions=declare_conditions(self),
         )
         self.last: dict[str, float] = {}
+        self.plans = 0
+        self._predicted: tuple[float, ...] = ()  # the plan and state of the last prediction
         self.compute_s = math.nan
         self.pub = publisher(self, LAP_PREDICTION)
         required = (RaceInputs.PROGRESS, RaceInputs.BATTERY)
@@ -91,6 +96,7 @@ class LapPredictor(Node):
     def on_plan(self, msg: Float64MultiArray) -> None:
         """A new plan: its per-point torque caps, its whole lap simulated once."""
         self.core.set_plan(self.core.gates.straights(straights_in(msg)))
+        self.plans += 1
 
     def _track_lap(self) -> None:
         """SOC at the start of this lap and the hottest cell temperature since."""
@@ -102,6 +108,10 @@ class LapPredictor(Node):
         state = self.inputs.state()
         if state is None:
             return
+        key = (self.plans, self.inputs.progress['stamp_s'], state['soc'], state['cell_temp_c'])
+        if key == self._predicted:
+            return
+        self._predicted = key
         t0 = time.perf_counter()
         fields = self.core.predict(self.inputs.progress, state['soc'], state['cell_temp_c'])
         self.compute_s = time.perf_counter() - t0

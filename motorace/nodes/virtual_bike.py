@@ -18,11 +18,13 @@ topics do not carry.
 Pacing (``lockstep_lag_s`` > 0, what ``motorace rehearse`` uses): sim time advances at most
 ``max_step_s`` per tick, and not at all while the pipeline is behind — while the newest
 ``/lap/progress`` stamp trails the newest ``/gps/fix`` sent, the newest ``/battery/state``
-stamp the newest ``/battery/measured``, or the newest ``/imu/cog`` the newest
-``/imu/data_raw`` (its stamp is half a derivative window back), by more than
-``lockstep_lag_s`` of sim time (before
+stamp the newest ``/battery/measured``, the newest ``/imu/cog`` the newest
+``/imu/data_raw`` (its stamp is half a derivative window back), or, once the planner has
+sent one, the newest ``/strategy/stamp`` (the progress the planner has acted on, its re-plan
+published) the newest ``/gps/fix``, by more than ``lockstep_lag_s`` of sim time (before
 a stream's first output: ``lockstep_grace_s`` after its first input). So ``rate`` is an upper
-bound and the pipeline never falls behind the bike; a pipeline that does not answer for
+bound, the pipeline never falls behind the bike and a re-plan takes no sim time whatever
+the machine's load (as in the in-process loop); a pipeline that does not answer for
 ``lockstep_timeout_s`` wall seconds (a node restarting) is ridden past (counted,
 ``lockstep_timeouts``). ``lockstep_lag_s:=0`` rides on the wall clock alone.
 
@@ -83,6 +85,7 @@ from motorace.topics import (
     IMU_COG,
     IMU_RAW,
     LAP_PROGRESS,
+    PLAN_STAMP,
     SYNTH,
     TORQUE_LIMIT,
     TORQUE_LIMITS,
@@ -185,6 +188,7 @@ class VirtualBike(Node):
         subscription(self, LAP_PROGRESS, self._guard('progress', self._on_progress))
         subscription(self, BATTERY_STATE, self._guard('battery', self._on_battery))
         subscription(self, IMU_COG, self._guard('cog', self._on_cog))
+        subscription(self, PLAN_STAMP, self._guard('planned', self._on_planned))
         self._last_tick: float | None = None
         self._wall0: float | None = None
         self._created = time.monotonic()
@@ -220,13 +224,16 @@ class VirtualBike(Node):
         self.ride.set_torque_plan(self._gates.straights(straights_in(msg)))
 
     def _on_progress(self, msg: Float64MultiArray) -> None:
-        self._pacing.got(_FIX, labelled_in(msg).get('stamp_s', math.nan))
+        self._pacing.got(LAP_PROGRESS.path, labelled_in(msg).get('stamp_s', math.nan))
 
     def _on_battery(self, msg: BatteryState) -> None:
-        self._pacing.got(_BMS, stamp_ns(msg.header.stamp) / NS_PER_S)
+        self._pacing.got(BATTERY_STATE.path, stamp_ns(msg.header.stamp) / NS_PER_S)
 
     def _on_cog(self, msg: Imu) -> None:
-        self._pacing.got(_IMU, stamp_ns(msg.header.stamp) / NS_PER_S)
+        self._pacing.got(IMU_COG.path, stamp_ns(msg.header.stamp) / NS_PER_S)
+
+    def _on_planned(self, msg: Float64) -> None:
+        self._pacing.got(PLAN_STAMP.path, float(msg.data))
 
     def _on_limit(self, msg: Float64) -> None:
         self.limits_received += 1
@@ -360,8 +367,16 @@ class VirtualBike(Node):
 
 _FIX, _BMS, _IMU = GPS_FIX.path, BATTERY_MEASURED.path, IMU_RAW.path
 _HEADER = struct.Struct('<iI')  # builtin_interfaces/Time right after the CDR header
-_OUTPUT = {_FIX: LAP_PROGRESS.path, _BMS: BATTERY_STATE.path, _IMU: IMU_COG.path}
-"""Input stream -> the pipeline output the bike watches for it."""
+_WATCHED = {
+    LAP_PROGRESS.path: _FIX,
+    BATTERY_STATE.path: _BMS,
+    IMU_COG.path: _IMU,
+    PLAN_STAMP.path: _FIX,
+}
+"""Pipeline output the bike watches -> the input stream whose stamps it carries."""
+_INPUTS = frozenset(_WATCHED.values())
+_ONCE_HEARD = frozenset({PLAN_STAMP.path})
+"""Outputs watched from their first message on: the planner's (a rehearsal may have none)."""
 
 
 def _header_s(cdr: bytes) -> float:
@@ -386,9 +401,9 @@ class _Pacing:
         self.first: dict[str, float] = {}  # per input stream: first and last sim time sent
         self.last: dict[str, float] = {}
         self.stamps: dict[str, list[float]] = {}  # every input sent, in order
-        self.output: dict[str, float] = {}  # newest output stamp per input stream
+        self.output: dict[str, float] = {}  # newest input stamp answered per output topic
         self.ticks: list[float] = []  # sim time at the end of each tick that advanced
-        self.lags: dict[str, list[float]] = {_OUTPUT[k]: [] for k in _OUTPUT}
+        self.lags: dict[str, list[float]] = {k: [] for k in _WATCHED if k not in _ONCE_HEARD}
         self.held_since: float | None = None
         self.holds = 0
         self.timeouts = 0
@@ -400,15 +415,24 @@ class _Pacing:
 
     def sent(self, topic: str, t_s: float) -> None:
         """An input message of ``topic`` went out, stamped ``t_s`` (its header stamp)."""
-        if topic in _OUTPUT:
+        if topic in _INPUTS:
             self.first.setdefault(topic, t_s)
             self.last[topic] = t_s
             self.stamps.setdefault(topic, []).append(t_s)
 
-    def got(self, stream: str, stamp_s: float) -> None:
-        """An output for input ``stream`` (its input's stamp) arrived."""
-        if math.isfinite(stamp_s):
-            self.output[stream] = max(stamp_s, self.output.get(stream, -math.inf))
+    def got(self, output: str, stamp_s: float) -> None:
+        """An ``output`` message carrying its input's stamp ``stamp_s`` arrived."""
+        if math.isfinite(stamp_s) and output in _WATCHED:
+            self.output[output] = max(stamp_s, self.output.get(output, -math.inf))
+            self.lags.setdefault(output, [])
+
+    def _watched(self) -> list[tuple[str, str]]:
+        """``(output, input stream)`` pairs watched now (:data:`_ONCE_HEARD` once heard)."""
+        return [
+            (out, stream)
+            for out, stream in _WATCHED.items()
+            if stream in self.last and (out not in _ONCE_HEARD or out in self.output)
+        ]
 
     def _out_at(self, stamp_s: float) -> float:
         """Sim time an input stamped ``stamp_s`` went out: the end of the tick that sent it."""
@@ -417,16 +441,17 @@ class _Pacing:
 
     def sample(self, now_s: float) -> None:
         """The lag of each input stream at sim time ``now_s`` (class docstring)."""
-        for stream, sent in self.stamps.items():
-            k = bisect.bisect_right(sent, self.output.get(stream, -math.inf))
+        for out, stream in self._watched():
+            sent = self.stamps[stream]
+            k = bisect.bisect_right(sent, self.output.get(out, -math.inf))
             lag = now_s - self._out_at(sent[k]) if k < len(sent) else 0.0
-            self.lags[_OUTPUT[stream]].append(max(lag, 0.0))
+            self.lags[out].append(max(lag, 0.0))
 
     def behind(self) -> bool:
         """Whether some output trails its newest input by more than ``lag_s``."""
-        for stream, last in self.last.items():
-            done = self.output.get(stream, self.first[stream] + self.grace_s)
-            if last - done > self.lag_s:
+        for out, stream in self._watched():
+            done = self.output.get(out, self.first[stream] + self.grace_s)
+            if self.last[stream] - done > self.lag_s:
                 return True
         return False
 
@@ -444,7 +469,7 @@ class _Pacing:
             self.timeouts += 1
             self.held_wall_s += now - self.held_since
             self.held_since = None
-            self.output = dict(self.last)
+            self.output = {out: self.last[stream] for out, stream in self._watched()}
             return False
         return True
 

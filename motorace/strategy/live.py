@@ -1,6 +1,7 @@
 """Live use of a plan, as the planner and lap-predictor nodes apply it, without ROS.
 
 - :func:`plan_drift`: measured minus predicted SOC and cell temperature at a distance;
+- :class:`LiveLimit`: the torque limit where the bike is now, as the planner publishes it;
 - :func:`torque_caps`: per-point torque caps of the plan's segments (the predictor's input);
 - :class:`ReplanPolicy`: when to re-plan — a new lap (back to the start-up plan, re-planned
   from the live state) or a drift beyond the tolerances — at most once per
@@ -12,6 +13,7 @@
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import math
 from collections.abc import Iterable
@@ -32,6 +34,7 @@ if TYPE_CHECKING:  # the lap simulator loads only when a re-plan runs
 
 __all__ = [
     'REPUBLISH_NM',
+    'LiveLimit',
     'ReplanPolicy',
     'lap_start',
     'plan_drift',
@@ -41,6 +44,53 @@ __all__ = [
 
 #: The live torque limit is republished when it moves by this much [N·m].
 REPUBLISH_NM = 0.5
+
+
+@dataclass
+class LiveLimit:
+    """The torque limit where the bike is now, as the planner node and closed loop publish it.
+
+    The segment's torque limit and, once the bike is at the segment's speed
+    limit, the torque that holds that speed
+    (:meth:`~motorace.strategy.limits.Limits.controller_torque_nm`), at most the motor's peak
+    ``no_limit_nm`` (outside every segment: no limit). :meth:`at` gives it when it moved by
+    :data:`REPUBLISH_NM` from the last one given (None otherwise). It depends only on the
+    segment the bike is in and whether it is at that speed limit, so it is computed once
+    per such key. Mutable live state.
+    """
+
+    vehicle: Vehicle
+    no_limit_nm: float
+    limits: Limits | None = None
+    current: float | None = None  # the limit last given
+    _key: tuple[Any, float] | None = field(default=None, repr=False)
+    _starts: list[float] = field(default_factory=list, repr=False)
+
+    def plan(self, limits: Limits) -> None:
+        """A new plan: the next :meth:`at` gives its limit whatever the last one was."""
+        self.limits, self.current, self._key = limits, None, None
+        self._starts = [g.start_m for g in limits.segments]
+
+    def at(self, distance_m: float, speed_mps: float) -> float | None:
+        """The limit at ``distance_m`` and ``speed_mps`` if it is one to publish."""
+        if self.limits is None:
+            return None
+        v = max(speed_mps, 0.0)
+        segments = self.limits.segments
+        k = bisect.bisect_right(self._starts, distance_m) - 1
+        key = (
+            (k, v >= segments[k].speed_limit_mps)
+            if k >= 0 and distance_m < segments[k].end_m
+            else None
+        )
+        if self._key is None or key != self._key[0]:
+            limit = self.limits.controller_torque_nm(self.vehicle, distance_m, v)
+            self._key = (key, min(limit, self.no_limit_nm))
+        limit = self._key[1]
+        if self.current is not None and abs(limit - self.current) < REPUBLISH_NM:
+            return None
+        self.current = limit
+        return limit
 
 
 def plan_drift(

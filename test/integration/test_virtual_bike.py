@@ -126,11 +126,11 @@ def test_lockstep_pacing_holds_while_the_pipeline_trails_and_rides_past_a_silent
     assert p.holding(1.0)
     assert p.holds == 1
     p.sample(1.6)  # nothing answered: the first fix has been out since 1.0 s
-    p.got('/gps/fix', 1.2)  # the progress of the fix at 1.2 s: 0.3 s behind still
+    p.got('/lap/progress', 1.2)  # the progress of the fix at 1.2 s: 0.3 s behind still
     assert p.holding(2.0)
-    p.got('/gps/fix', 0.9)  # an older one, late: the newest answered stays
+    p.got('/lap/progress', 0.9)  # an older one, late: the newest answered stays
     assert p.holding(2.5)
-    p.got('/gps/fix', 1.5)  # caught up: every fix sent is answered
+    p.got('/lap/progress', 1.5)  # caught up: every fix sent is answered
     assert not p.holding(3.0)
     p.advanced(1.8)
     p.advanced(2.0)  # a GPS dropout: nothing sent, nothing to answer
@@ -144,9 +144,33 @@ def test_lockstep_pacing_holds_while_the_pipeline_trails_and_rides_past_a_silent
     assert s['lag']['/lap/progress']['p50_s'] == pytest.approx(0.4)
     assert s['lag']['/lap/progress']['count'] == 3
     p.sent('/battery/measured', 10.0)
-    p.got('/battery/measured', 8.0)
+    p.got('/battery/state', 8.0)
     assert p.holding(10.0)
     assert not p.holding(16.0)  # silent for over 5 wall s: ridden past, counted
     assert p.timeouts == 1
     assert not p.holding(16.1)
     assert not _Pacing(lag_s=0.0, grace_s=1.0, timeout_s=5.0).holding(0.0)  # off
+
+
+def test_lockstep_waits_for_a_replan_once_the_planner_has_answered():
+    """``/strategy/stamp``: a re-plan in flight holds sim time (a loaded CPU costs no race)."""
+    from motorace.nodes.virtual_bike import _Pacing
+
+    p = _Pacing(lag_s=0.2, grace_s=1.0, timeout_s=5.0)
+    p.advanced(1.0)
+    p.sent('/gps/fix', 0.9)
+    p.got('/lap/progress', 0.9)
+    assert not p.holding(0.0)  # no planner heard (a rehearsal without one): not watched
+    p.sample(1.0)
+    assert '/strategy/stamp' not in p.summary()['lag']
+    p.got('/strategy/stamp', 0.5)  # acted on the fix at 0.5 s, then began a re-plan
+    assert p.holding(0.1)
+    p.got('/strategy/stamp', 0.9)  # the re-plan is out: it acted on the newest fix
+    assert not p.holding(0.4)
+    p.sample(1.0)
+    assert p.summary()['lag']['/strategy/stamp'] == {
+        'count': 1,
+        'p50_s': 0.0,
+        'p99_s': 0.0,
+        'max_s': 0.0,
+    }

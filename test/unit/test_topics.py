@@ -103,7 +103,7 @@ def test_contract_imports_nothing_of_motorace_but_errors():
 
 def test_every_topic_once_with_a_type_a_qos_class_and_a_description():
     every = list(topics.REGISTRY.values())
-    assert len({t.name for t in every}) == len(every) == 21
+    assert len({t.name for t in every}) == len(every) == 22
     for t in every:
         assert re.fullmatch(r'[a-z_]+/msg/[A-Z][A-Za-z0-9]+', t.msgtype), t
         assert t.qos in QOS_CLASSES, t

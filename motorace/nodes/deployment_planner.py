@@ -17,8 +17,9 @@ closed loop and the replay): on a drift from the plan's prediction beyond ``soc_
 ``temperature_tolerance_c``, a new lap, or an outlook (peak cell temperature, end SOC, ρ)
 crossing the limits, the rest of the lap is re-planned from the live state with the bike as
 measured and the limits minus ``k_sigma`` σ (:mod:`motorace.strategy.learned`), in the worker
-thread, at most once per ``min_replan_interval_s``. With ``race_laps`` > 0 the lap's SOC floor
-shares what is left above ``reserve_soc`` over the laps still to ride.
+thread, at most once per ``min_replan_interval_s`` of the node's clock (sim time on a
+rehearsal or replay: the intervals of the race, not of a loaded CPU). With ``race_laps`` > 0
+the lap's SOC floor shares what is left above ``reserve_soc`` over the laps still to ride.
 
 Publishes (PLAN QoS: reliable, transient-local, depth 1, so a late subscriber gets the
 current plan at once):
@@ -28,6 +29,10 @@ current plan at once):
   (distance from the lap line) in one layout dimension;
 - ``/strategy/torque_limit`` ``std_msgs/Float64``: the limit where the bike is now (the
   motor's peak torque outside every segment), republished when it changes.
+
+Publishes (STATE QoS) ``/strategy/stamp`` ``std_msgs/Float64``: the ``stamp_s`` of the newest
+``/lap/progress`` acted on, once any re-plan it started is published (the virtual bike's
+lock-step waits for it).
 
 ``/diagnostics``: plan state, drift from the prediction, re-plan count and latency (input
 that triggered it to publication), predicted lap time and energy.

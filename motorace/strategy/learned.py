@@ -26,13 +26,16 @@ plans the rest of the lap with that:
   split between the rest of this lap (by the plan's share of the lap's SOC use still
   ahead) and the laps after it;
 - :func:`outlook`: peak cell temperature and end SOC the active plan will reach, corrected
-  by what was measured since it started: the re-plan trigger.
+  by what was measured since it started: the re-plan trigger;
+- :func:`curves`: a plan's trace as these read it (distance, energy used, peak ahead), made
+  once per plan: the policy reads it at every live state.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import weakref
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -45,11 +48,13 @@ from motorace.strategy.laps import MidLapState
 from motorace.strategy.strategies import Constraints, Plan
 
 __all__ = [
+    'Curves',
     'Learned',
     'Margins',
     'Outlook',
     'Race',
     'Span',
+    'curves',
     'energy_factor',
     'heat_factor',
     'lap_soc_floor',
@@ -125,18 +130,39 @@ class Span:
     heat: float = 1.0
 
 
+@dataclass(frozen=True)
+class Curves:
+    """A plan's trace as the live re-plan reads it (:func:`curves`)."""
+
+    s_m: np.ndarray  # distance from the line
+    energy_kwh: np.ndarray  # battery energy used from the plan's start
+    peak_ahead_c: np.ndarray  # hottest cell from each point to the plan's end
+
+
+_CURVES: weakref.WeakKeyDictionary[Plan, Curves] = weakref.WeakKeyDictionary()
+
+
+def curves(plan: Plan) -> Curves:
+    """:class:`Curves` of ``plan``, computed once per plan (plans are immutable)."""
+    got = _CURVES.get(plan)
+    if got is None:
+        r = plan.result
+        e = np.concatenate([[0.0], np.cumsum(r.battery_power_w[:-1] * np.diff(r.t_s))]) / 3.6e6
+        peak = np.maximum.accumulate(r.t_cell_c[::-1])[::-1]
+        got = _CURVES[plan] = Curves(r.s_m + plan.start_m, e, peak)
+    return got
+
+
 def predicted(plan: Plan, distance_m: float) -> tuple[float, float, float]:
     """Energy used from the plan's start [kWh], SOC and cell temperature at a distance.
 
     The distance is from the line, clamped to the plan's span.
     """
-    r = plan.result
-    s = r.s_m + plan.start_m
-    e = np.concatenate([[0.0], np.cumsum(r.battery_power_w[:-1] * np.diff(r.t_s))]) / 3.6e6
+    r, c = plan.result, curves(plan)
     return (
-        float(np.interp(distance_m, s, e)),
-        float(np.interp(distance_m, s, r.soc)),
-        float(np.interp(distance_m, s, r.t_cell_c)),
+        float(np.interp(distance_m, c.s_m, c.energy_kwh)),
+        float(np.interp(distance_m, c.s_m, r.soc)),
+        float(np.interp(distance_m, c.s_m, r.t_cell_c)),
     )
 
 
@@ -305,10 +331,10 @@ def outlook(plan: Plan, now: MidLapState, temp_scale: float, drop_scale: float) 
     The plan's rise still ahead is scaled by ``temp_scale`` (what was learned since the plan
     over what it assumed) and its SOC use ahead by ``drop_scale``, from the measured state.
     """
-    r = plan.result
+    r, c = plan.result, curves(plan)
     _, soc_pred, temp_pred = predicted(plan, now.distance_m)
-    ahead = (r.s_m + plan.start_m) >= now.distance_m
-    peak_ahead = float(r.t_cell_c[ahead].max()) if ahead.any() else temp_pred
+    k = int(np.searchsorted(c.s_m, now.distance_m, side='left'))  # the first point ahead
+    peak_ahead = float(c.peak_ahead_c[k]) if k < len(c.s_m) else temp_pred
     rise = max(peak_ahead - temp_pred, 0.0) * temp_scale
     return Outlook(
         peak_c=max(now.cell_temp_c, now.cell_temp_c + rise),

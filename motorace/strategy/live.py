@@ -98,7 +98,7 @@ def plan_drift(
 ) -> tuple[float, float]:
     """Measured minus predicted ``(SOC, cell temperature)`` at ``distance_m`` (0 outside)."""
     r = plan.result
-    s = r.s_m + plan.start_m
+    s = _learned().curves(plan).s_m
     if not s[0] <= distance_m <= s[-1]:
         return 0.0, 0.0
     return (

@@ -74,13 +74,17 @@ def test_rehearsal_with_the_planner_finishes_within_limits(tmp_path, capsys):
 def test_inprocess_and_dds_rehearsals_agree_at_real_time(tmp_path, capsys):
     """Assen, one lap, combined strategy: the in-process loop is the DDS loop.
 
-    Lock-step pacing makes the DDS answer independent of the rate; the suite runs it at 4×
-    (the acceptance figure at ``--rate 1`` is measured by hand: identical).
+    Lock-step pacing (the pipeline's outputs and the planner's re-plans hold sim time) and
+    the planner's intervals on sim time make the DDS answer independent of the rate and of
+    the machine's load; the suite runs it at 20× (IMU 50 Hz, BMS 20 Hz: a quarter of the
+    messages of 4×; the acceptance figure at ``--rate 1`` is measured by hand: identical).
+    The timeout is the race's wall time on a machine so loaded it rides at 0.1× real time.
     """
     figures = {}
     for engine in ('inprocess', 'dds'):
         report = tmp_path / f'{engine}-report'
-        args = ['--track', 'assen', '--rate', '4', '--engine', engine, '--report', str(report)]
+        args = ['--track', 'assen', '--rate', '20', '--engine', engine, '--report', str(report)]
+        args += ['--timeout', '1500']
         code = main(['--json', 'rehearse', *args, '--out', str(tmp_path / f'{engine}.mcap')])
         result = json.loads(capsys.readouterr().out)
         assert code == 0, result['violations']

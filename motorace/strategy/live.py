@@ -226,7 +226,7 @@ class ReplanPolicy:
             or abs(self.drift[1]) > self.temperature_tolerance_c
         )
         since = now_s - self.last_s
-        self.reason = 'new lap' if new_lap else 'drift' if drifted else self._outlook(state)
+        self.reason = 'new lap' if new_lap else 'drift' if drifted else self._outlook(state, since)
         if self.reason.endswith(('outlook', 'headroom')) and self.margins is not None:
             return since >= max(self.margins.outlook_interval_s, self.min_interval_s)
         return bool(self.reason) and since >= self.min_interval_s
@@ -344,8 +344,12 @@ class ReplanPolicy:
         sure_heat = d_heat > m.rebase and d_heat > 3.0 * heat_std
         return sure_rho or sure_heat
 
-    def _outlook(self, state: MidLapState) -> str:
-        """Why the outlook re-plans ('' if it does not): ρ moved, a limit crossed or unused."""
+    def _outlook(self, state: MidLapState, since_s: float) -> str:
+        """Why the outlook re-plans ('' if it does not): ρ moved, a limit crossed or unused.
+
+        The limits' outlook is not computed ``since_s`` after the last re-plan when it could
+        not re-plan yet (:meth:`due`).
+        """
         m, plan = self.margins, self._active()
         if m is None or self.start is None:
             return ''
@@ -354,6 +358,8 @@ class ReplanPolicy:
         moved = max(m.resistance_change, 3.0 * learned.resistance_factor_std)
         if abs(rho - self.factors[0]) > moved:
             return 'resistance'
+        if since_s < max(m.outlook_interval_s, self.min_interval_s):
+            return ''
         _, (heat, heat_std), (use, _) = self._factors(state)
         out = self._outlook_of(plan, state, heat, use)
         want = self._targets(state, out.rise_ahead_c, heat_std, 1.0)

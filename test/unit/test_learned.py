@@ -9,6 +9,7 @@ hysteresis) is carried exactly, as the EKF hands it to the planner.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 
 import numpy as np
@@ -233,3 +234,26 @@ def test_outlook_replans_when_the_resistance_moves_and_best_effort_is_not_parked
     assert rest < best.result.lap_time_s < 1.5 * rest
     nominal = replan(plan, over)  # the nominal re-plan: nothing meets 43 °C
     assert not nominal.feasible
+
+
+def test_live_limit_is_the_controllers_and_republished_when_it_moves(plan, hot):
+    """``LiveLimit`` (planner node and in-process loop): the controller's limit, once per key."""
+    from motorace.model.powertrain import peak_torque_nm
+    from motorace.strategy.live import REPUBLISH_NM, LiveLimit
+
+    peak = peak_torque_nm(hot)
+    live = LiveLimit(hot, peak)
+    assert live.at(100.0, 30.0) is None  # no plan yet
+    live.plan(plan.limits)
+    for s in np.linspace(-10.0, plan.limits.lap_length_m + 10.0, 300):
+        for v in (-1.0, 20.0, 90.0):  # at rest, under and over the segments' speed limits
+            live.current = None  # give it whatever the last one was
+            want = min(plan.limits.controller_torque_nm(hot, float(s), max(v, 0.0)), peak)
+            assert live.at(float(s), v) == pytest.approx(want, abs=1e-9)
+    live.at(500.0, 20.0)
+    assert live.at(500.0, 20.0) is None  # unchanged: not republished
+    live.plan(plan.limits)  # a new plan: republished at once
+    assert live.at(500.0, 20.0) == pytest.approx(live.current)
+    moved = [live.at(float(s), 20.0) for s in np.linspace(0.0, plan.limits.lap_length_m, 500)]
+    given = [x for x in moved if x is not None]
+    assert all(abs(b - a) >= REPUBLISH_NM for a, b in itertools.pairwise(given))

@@ -42,6 +42,7 @@ __all__ = [
     'Setting',
     'draw_runs',
     'evaluate_run',
+    'prepare',
     'score',
     'summarize',
 ]
@@ -134,8 +135,8 @@ def _spec(run: CampaignRun, nominal: bool = False) -> Any:
     )
 
 
-def _oracle_time_s(run: CampaignRun, true_vehicle: bool) -> float:
-    """Race time of the start-up plan made with the true (or the nominal) vehicle."""
+def _oracle_time_s(run: CampaignRun) -> float:
+    """Race time of the start-up plan made with the true vehicle."""
     from motorace.closedloop.engine import energy_target_kwh
     from motorace.io.params import load_vehicle
     from motorace.io.tracks import load_track
@@ -144,8 +145,7 @@ def _oracle_time_s(run: CampaignRun, true_vehicle: bool) -> float:
 
     spec = _spec(run)
     vehicle, track = load_vehicle(spec.vehicle), load_track(spec.track)
-    if true_vehicle:
-        vehicle = apply_effects(vehicle, parse_effects(list(run.effects))).vehicle
+    vehicle = apply_effects(vehicle, parse_effects(list(run.effects))).vehicle
     plan = make_plan(
         vehicle,
         track,
@@ -167,7 +167,7 @@ def evaluate_run(context: Any, run: CampaignRun) -> dict[str, Any]:
     del context
     result = run_closed_loop(_spec(run))
     nominal = _nominal(dataclasses.replace(run, effects=()))
-    oracle = _oracle_time_s(run, True)
+    oracle = _oracle_time_s(run)
     row = {
         'effects': list(run.effects),
         'label': run.label,
@@ -191,16 +191,27 @@ def evaluate_run(context: Any, run: CampaignRun) -> dict[str, Any]:
 
 def _nominal(run: CampaignRun) -> dict[str, float]:
     """The setting's race with no effect and its nominal plan: the race's own overhead."""
-    from motorace.closedloop.engine import run_closed_loop
+    from motorace.closedloop.engine import run_closed_loop, start_plan
 
     key = run.setting  # one nominal race per setting (the first seed met) in a worker
     if key not in _NOMINAL:
-        race = run_closed_loop(_spec(run, nominal=True))
+        spec = _spec(run, nominal=True)
+        race = run_closed_loop(spec)
         _NOMINAL[key] = {
             'nominal_race_time_s': race.race_time_s,
-            'nominal_plan_time_s': _oracle_time_s(run, False),
+            # the nominal vehicle's plan is the race's start-up plan (cached)
+            'nominal_plan_time_s': float(start_plan(spec).result.lap_time_s) * spec.laps,
         }
     return _NOMINAL[key]
+
+
+def prepare(runs: Sequence[CampaignRun]) -> None:
+    """Make each setting's start-up plan and nominal race here, once (in this process).
+
+    Workers forked after it inherit them, instead of each making its own (minutes a plan).
+    """
+    for run in {r.setting: r for r in runs}.values():
+        _nominal(dataclasses.replace(run, effects=()))
 
 
 _NOMINAL: dict[Setting, dict[str, float]] = {}

@@ -59,7 +59,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Draw the races, ride them on the executor, score, write the table and plot."""
     from motorace import atomic
-    from motorace.closedloop.campaign import draw_runs, evaluate_run, summarize
+    from motorace.closedloop.campaign import draw_runs, evaluate_run, prepare, summarize
     from motorace.sweep.executors import DaskExecutor, LocalExecutor, run_points
 
     atomic.check_outputs({'--out': args.out, '--plot': args.plot})
@@ -70,6 +70,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         if args.scheduler
         else LocalExecutor(args.workers or os.cpu_count() or 1)
     )
+    if isinstance(executor, LocalExecutor):  # forked workers inherit the plans
+        prepare(runs)
     try:
         outcomes = run_points(runs, evaluate_run, executor=executor, desc='races')
     finally:

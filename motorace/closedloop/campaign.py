@@ -43,6 +43,7 @@ __all__ = [
     'draw_runs',
     'evaluate_run',
     'prepare',
+    'run_key',
     'score',
     'summarize',
 ]
@@ -203,6 +204,13 @@ def _nominal(run: CampaignRun) -> dict[str, float]:
             'nominal_plan_time_s': float(start_plan(spec).result.lap_time_s) * spec.laps,
         }
     return _NOMINAL[key]
+
+
+def run_key(run: CampaignRun) -> str:
+    """The result-cache key of ``run``: its setting, effects and seed."""
+    import hashlib
+
+    return hashlib.sha256(repr(run).encode()).hexdigest()
 
 
 def prepare(runs: Sequence[CampaignRun]) -> None:

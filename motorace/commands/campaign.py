@@ -53,13 +53,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--workers', type=integer(ge=1, le=256), help='local processes')
     parser.add_argument('--scheduler', metavar='ADDRESS', help='Dask scheduler, tcp://HOST:8786')
     parser.add_argument('--out', help='table of every run (JSON)')
+    parser.add_argument(
+        '--cache',
+        metavar='DIR',
+        help='each race written here as it finishes; the same campaign again resumes',
+    )
     parser.add_argument('--plot', help='overshoot and regret per effect (PNG)')
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Draw the races, ride them on the executor, score, write the table and plot."""
     from motorace import atomic
-    from motorace.closedloop.campaign import draw_runs, evaluate_run, prepare, summarize
+    from motorace.closedloop.campaign import draw_runs, evaluate_run, prepare, run_key, summarize
+    from motorace.sweep.cache import PointCache
     from motorace.sweep.executors import DaskExecutor, LocalExecutor, run_points
 
     atomic.check_outputs({'--out': args.out, '--plot': args.plot})
@@ -70,10 +76,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         if args.scheduler
         else LocalExecutor(args.workers or os.cpu_count() or 1)
     )
-    if isinstance(executor, LocalExecutor):  # forked workers inherit the plans
-        prepare(runs)
+    cache = PointCache(args.cache) if args.cache else None
+    todo = [r for r in runs if cache is None or cache.get(run_key(r)) is None]
+    if isinstance(executor, LocalExecutor) and todo:  # forked workers inherit the plans
+        prepare(todo)
     try:
-        outcomes = run_points(runs, evaluate_run, executor=executor, desc='races')
+        outcomes = run_points(
+            runs, evaluate_run, executor=executor, desc='races', cache=cache, key=run_key
+        )
     finally:
         if isinstance(executor, DaskExecutor):
             executor.close()

@@ -1,6 +1,7 @@
 """Live use of a plan, as the planner and lap-predictor nodes apply it, without ROS.
 
 - :func:`plan_drift`: measured minus predicted SOC and cell temperature at a distance;
+- :class:`LiveLimit`: the torque limit where the bike is now, as the planner publishes it;
 - :func:`torque_caps`: per-point torque caps of the plan's segments (the predictor's input);
 - :class:`ReplanPolicy`: when to re-plan — a new lap (back to the start-up plan, re-planned
   from the live state) or a drift beyond the tolerances — at most once per
@@ -12,6 +13,7 @@
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import math
 from collections.abc import Iterable
@@ -32,6 +34,7 @@ if TYPE_CHECKING:  # the lap simulator loads only when a re-plan runs
 
 __all__ = [
     'REPUBLISH_NM',
+    'LiveLimit',
     'ReplanPolicy',
     'lap_start',
     'plan_drift',
@@ -43,12 +46,59 @@ __all__ = [
 REPUBLISH_NM = 0.5
 
 
+@dataclass
+class LiveLimit:
+    """The torque limit where the bike is now, as the planner node and closed loop publish it.
+
+    The segment's torque limit and, once the bike is at the segment's speed
+    limit, the torque that holds that speed
+    (:meth:`~motorace.strategy.limits.Limits.controller_torque_nm`), at most the motor's peak
+    ``no_limit_nm`` (outside every segment: no limit). :meth:`at` gives it when it moved by
+    :data:`REPUBLISH_NM` from the last one given (None otherwise). It depends only on the
+    segment the bike is in and whether it is at that speed limit, so it is computed once
+    per such key. Mutable live state.
+    """
+
+    vehicle: Vehicle
+    no_limit_nm: float
+    limits: Limits | None = None
+    current: float | None = None  # the limit last given
+    _key: tuple[Any, float] | None = field(default=None, repr=False)
+    _starts: list[float] = field(default_factory=list, repr=False)
+
+    def plan(self, limits: Limits) -> None:
+        """A new plan: the next :meth:`at` gives its limit whatever the last one was."""
+        self.limits, self.current, self._key = limits, None, None
+        self._starts = [g.start_m for g in limits.segments]
+
+    def at(self, distance_m: float, speed_mps: float) -> float | None:
+        """The limit at ``distance_m`` and ``speed_mps`` if it is one to publish."""
+        if self.limits is None:
+            return None
+        v = max(speed_mps, 0.0)
+        segments = self.limits.segments
+        k = bisect.bisect_right(self._starts, distance_m) - 1
+        key = (
+            (k, v >= segments[k].speed_limit_mps)
+            if k >= 0 and distance_m < segments[k].end_m
+            else None
+        )
+        if self._key is None or key != self._key[0]:
+            limit = self.limits.controller_torque_nm(self.vehicle, distance_m, v)
+            self._key = (key, min(limit, self.no_limit_nm))
+        limit = self._key[1]
+        if self.current is not None and abs(limit - self.current) < REPUBLISH_NM:
+            return None
+        self.current = limit
+        return limit
+
+
 def plan_drift(
     plan: Plan, distance_m: float, soc: float, cell_temp_c: float
 ) -> tuple[float, float]:
     """Measured minus predicted ``(SOC, cell temperature)`` at ``distance_m`` (0 outside)."""
     r = plan.result
-    s = r.s_m + plan.start_m
+    s = _learned().curves(plan).s_m
     if not s[0] <= distance_m <= s[-1]:
         return 0.0, 0.0
     return (
@@ -176,7 +226,7 @@ class ReplanPolicy:
             or abs(self.drift[1]) > self.temperature_tolerance_c
         )
         since = now_s - self.last_s
-        self.reason = 'new lap' if new_lap else 'drift' if drifted else self._outlook(state)
+        self.reason = 'new lap' if new_lap else 'drift' if drifted else self._outlook(state, since)
         if self.reason.endswith(('outlook', 'headroom')) and self.margins is not None:
             return since >= max(self.margins.outlook_interval_s, self.min_interval_s)
         return bool(self.reason) and since >= self.min_interval_s
@@ -294,8 +344,12 @@ class ReplanPolicy:
         sure_heat = d_heat > m.rebase and d_heat > 3.0 * heat_std
         return sure_rho or sure_heat
 
-    def _outlook(self, state: MidLapState) -> str:
-        """Why the outlook re-plans ('' if it does not): ρ moved, a limit crossed or unused."""
+    def _outlook(self, state: MidLapState, since_s: float) -> str:
+        """Why the outlook re-plans ('' if it does not): ρ moved, a limit crossed or unused.
+
+        The limits' outlook is not computed ``since_s`` after the last re-plan when it could
+        not re-plan yet (:meth:`due`).
+        """
         m, plan = self.margins, self._active()
         if m is None or self.start is None:
             return ''
@@ -304,6 +358,8 @@ class ReplanPolicy:
         moved = max(m.resistance_change, 3.0 * learned.resistance_factor_std)
         if abs(rho - self.factors[0]) > moved:
             return 'resistance'
+        if since_s < max(m.outlook_interval_s, self.min_interval_s):
+            return ''
         _, (heat, heat_std), (use, _) = self._factors(state)
         out = self._outlook_of(plan, state, heat, use)
         want = self._targets(state, out.rise_ahead_c, heat_std, 1.0)

@@ -127,11 +127,9 @@ class DeploymentPlanner(Node):
         stale = declare_positive(self, 'stale_after_s', 3.0, 'input silence that is STALE [s]')
         if self.strategy not in STRATEGIES:
             raise ConfigError('deployment_planner', 'strategy', f'{self.strategy!r} unknown')
-        self.plan_args = {
-            'energy_kwh': energy if energy > 0.0 else None,
-            'max_cell_temp_c': t_max if t_max > 0.0 else None,
-            'power_limit_w': 'default' if power < 0.0 else (power or None),
-        }
+        self.energy_kwh = energy if energy > 0.0 else None
+        self.max_cell_temp_c = t_max if t_max > 0.0 else None
+        self.power_limit_w: float | str | None = 'default' if power < 0.0 else (power or None)
         self.policy: ReplanPolicy | None = None  # start-up plan, active plan, what is learned
         self.plan: Plan | None = None  # the active plan (start-up or re-planned)
         self.estimate: dict[str, float] = {}
@@ -190,7 +188,9 @@ class DeploymentPlanner(Node):
                 initial_cell_temp_c=self.temp0,
                 conditions=self.conditions,
                 workers=self.workers,
-                **self.plan_args,
+                energy_kwh=self.energy_kwh,
+                max_cell_temp_c=self.max_cell_temp_c,
+                power_limit_w=self.power_limit_w,
             ),
         )
         race = None
@@ -205,7 +205,7 @@ class DeploymentPlanner(Node):
             race=race,
         )
         state = self._state()
-        if state is None:
+        if state is None or self.inputs is None:
             return plan
         now = self._now_s()
         self.policy.due(now, self.inputs.progress['lap'], state)
@@ -282,11 +282,11 @@ class DeploymentPlanner(Node):
         """New progress or battery state: current limit, re-plan check, maybe a re-plan."""
         self._publish_current()
         state = self._state()
-        policy = self.policy
-        if state is None or policy is None or self.plan is None or self.busy:
+        policy, inputs = self.policy, self.inputs
+        if state is None or policy is None or inputs is None or self.plan is None or self.busy:
             return
         now = self._now_s()
-        if policy.due(now, self.inputs.progress['lap'], state):
+        if policy.due(now, inputs.progress['lap'], state):
             self.busy = True  # the policy's next re-plan is this one
             self._work(self._replan, time.monotonic(), now, state)
         else:

@@ -82,7 +82,7 @@ class LapPredictor(Node):
         )
         self.last: dict[str, float] = {}
         self.plans = 0
-        self._predicted: tuple[float, ...] = ()  # the plan and state of the last prediction
+        self._predicted: tuple[object, ...] = ()  # the plan and state of the last prediction
         self.compute_s = math.nan
         self.pub = publisher(self, LAP_PREDICTION)
         required = (RaceInputs.PROGRESS, RaceInputs.BATTERY)

@@ -290,8 +290,8 @@ class VirtualBike(Node):
             self._pubs[m.topic].publish(m.data)
             self._pacing.sent(m.topic, _header_s(m.data))
         self.published += len(msgs)
-        if self.ride.finished:
-            self._pacing.sample(self.ride.t_s)  # what the pipeline still owes at the flag
+        if self.ride.finished:  # advance() may have finished the ride
+            self._pacing.sample(self.ride.t_s)  # type: ignore[unreachable]  # what the pipeline still owes at the flag
             self._finish()
 
     def _status(self) -> DiagnosticStatus:
@@ -353,7 +353,8 @@ class VirtualBike(Node):
         outputs = [(self._summary, summary)]
         if self._truth:
             truth = self.ride.truth()
-            outputs.append((self._truth, {**summary, 'truth': truth_columns(truth)}))
+            columns = truth_columns(truth) if truth is not None else {}
+            outputs.append((self._truth, {**summary, 'truth': columns}))
         for path, data in outputs:
             if path:
                 try:

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -364,7 +364,7 @@ class _Template:
     data: bytes
     fields: dict[str, tuple[int, str, int]]
 
-    def fill(self, stamps: NDArray[np.int64], values: dict[str, ArrayLike]) -> list[bytes]:
+    def fill(self, stamps: NDArray[np.int64], values: Mapping[str, ArrayLike]) -> list[bytes]:
         """Payloads with these stamps and field values (one row per message)."""
         n = stamps.size
         blob = np.tile(np.frombuffer(self.data, dtype=np.uint8), (n, 1))

@@ -45,6 +45,14 @@ def _stamp(msg) -> float:
     return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
 
 
+def _on_grid(stamps_s, period_s: float) -> None:
+    """Stamps increasing by whole numbers of ``period_s``, the smallest step one period."""
+    steps = np.diff(stamps_s) / period_s
+    assert steps.size > 10
+    np.testing.assert_allclose(steps, np.round(steps), atol=1e-3)
+    assert steps.min() == pytest.approx(1.0, abs=1e-3)
+
+
 def test_rides_a_lap_on_sim_time(tmp_path):
     got = {k: [] for k in ('imu', 'fix', 'battery', 'motor', 'clock', 'diag')}
     with ros_node('bike_watch') as (node, executor):
@@ -72,17 +80,16 @@ def test_rides_a_lap_on_sim_time(tmp_path):
     clock = np.array([c.clock.sec + 1e-9 * c.clock.nanosec for c in got['clock']])
     assert np.all(np.diff(clock) >= 0.0)
     assert 0.95 * summary['race_time_s'] < clock[-1] <= summary['race_time_s'] + 1e-3
-    imu = np.array([_stamp(m) for m in got['imu']])
-    # best effort: a loaded Python subscriber drops some; the stamps keep the rate
-    assert len(imu) > 0.5 * IMU_HZ * lap['lap_time_s']
-    assert np.median(np.diff(imu)) == pytest.approx(1 / IMU_HZ, abs=1e-6)
+    # best effort: a loaded Python subscriber drops some (over half at load 15-20), but what
+    # arrives keeps the rate: every spacing of the stamps is a whole number of periods
+    assert len(got['imu']) > 0.2 * IMU_HZ * lap['lap_time_s']
+    _on_grid([_stamp(m) for m in got['imu']], 1 / IMU_HZ)
     assert {m.header.frame_id for m in got['imu']} == {'imu_link'}
-    bms = np.diff([_stamp(m) for m in got['battery']])
-    assert np.median(bms) == pytest.approx(1 / BMS_HZ, abs=1e-6)
-    assert np.median(np.diff([_stamp(m) for m in got['fix']])) == pytest.approx(0.1, abs=1e-6)
+    _on_grid([_stamp(m) for m in got['battery']], 1 / BMS_HZ)
+    _on_grid([_stamp(m) for m in got['fix']], 0.1)
     assert np.mean([m.current for m in got['battery']]) < 0.0  # discharging
     assert len(got['battery'][0].cell_voltage) == 171
-    assert len(got['motor']) > 0.5 * BMS_HZ * lap['lap_time_s']
+    assert len(got['motor']) > 0.2 * BMS_HZ * lap['lap_time_s']
     assert any(s.name == 'virtual_bike' for d in got['diag'] for s in d.status)
 
 

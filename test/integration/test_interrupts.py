@@ -299,6 +299,7 @@ def _check(
     return problems
 
 
+@pytest.mark.timeout(1800)  # rehearse: 8 DDS pipelines, 2 at a time; 740 s at load 22
 @pytest.mark.parametrize('name', list(COMMANDS))
 def test_interrupts_leave_nothing_truncated_and_inputs_untouched(name, inputs, tmp_path):
     command = COMMANDS[name]

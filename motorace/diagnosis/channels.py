@@ -39,10 +39,10 @@ in groups that share one computation (:data:`GROUPS`):
     least once in 10 s of racing); the winding temperature is logged.
 
 Approximations: rolling resistance at static loads; the rear slip is that of the logged
-torque on the nominal tyre (:attr:`Context.rear_slip`); the lean is the steady
-crown-corrected lean of the measured yaw rate; the rider takes a steady apex at the lateral
-limit (a rider a few % off it, or a path tighter than the course file's smoothed curvature,
-reads as grip: see ``Cause.resolution``).
+torque on the nominal tyre (:attr:`Context.rear_slip`, lateral force of the de-biased gyro);
+the lean is the steady crown-corrected lean of the measured yaw rate; the rider takes a
+steady apex at the lateral limit (a rider a few % off it, or a path tighter than the course
+file's smoothed curvature, reads as grip: see ``Cause.resolution``).
 """
 
 from __future__ import annotations
@@ -86,7 +86,9 @@ _GRIPS = np.linspace(0.5, 1.3, 9)
 _TORQUE_WINDOW_S = 10.0
 _FULL_TORQUE = 0.8  # a window's best sample above this share of the ceiling: full demand
 _LONG_WINDOW_S = 1.5  # smoothing of the road acceleration, measured and predicted
-_SLIP_WINDOW_S = 1.0  # s: the logged torque smoothed for the rear slip (its noise is white)
+_SLIP_WINDOW_S = 0.5  # s: the logged torque smoothed for the rear slip (its noise is white)
+_SLIP_YAW_WINDOW_S = 1.5  # s: the de-biased yaw rate smoothed for the slip's lateral force
+_STRAIGHT_RATE = 0.01  # rad/s: GPS course rates below this are straights (gyro bias read there)
 _SLIP_ROUNDS = 2  # the slip's road speed: κ at the rim speed, then at rim / (1 + κ)
 _SLIP_MAX = 0.01  # motor_speed: samples of a larger nominal rear slip are left out
 _ERODE_S = 1.0  # driven spans lose this much at each end: the filter reaches over it
@@ -362,10 +364,29 @@ class Context:
             lean: Array | float = 0.0
             if self.log.has('imu_wy_radps', 'imu_wz_radps'):
                 crown, h_cg = SensorParams().crown_radius_m, self.vehicle.chassis.h_cg_m
-                ay = v * _filled(self.yaw_rate)
-                lean = kinematic_lean(v, _filled(self.yaw_rate), crown, h_cg)
+                ay = v * self._slip_yaw_rate
+                lean = kinematic_lean(v, self._slip_yaw_rate, crown, h_cg)
             kappa = rear_slip(self.vehicle, v, ay, lean, force)
         return kappa
+
+    @functools.cached_property
+    def _slip_yaw_rate(self) -> Array:
+        """Yaw rate of the slip's lateral force: :attr:`yaw_rate` of the gyro less its bias.
+
+        The bias of each gyro axis is its median on the straights (GPS course rate below
+        :data:`_STRAIGHT_RATE`; none without GPS); smoothed over :data:`_SLIP_YAW_WINDOW_S`.
+        A bias of 0.005 rad/s reads as 0.25 m/s² of lateral force at 50 m/s, and the slip's
+        rate of change as road acceleration.
+        """
+        log = self.log
+        wy, wz = log['imu_wy_radps'], log['imu_wz_radps']
+        if log.has('gps_ve_mps', 'gps_vn_mps'):
+            straight = np.abs(self.course_rate) < _STRAIGHT_RATE
+            if np.count_nonzero(straight & np.isfinite(wy + wz)) > 10:
+                wy = wy - np.nanmedian(wy[straight])
+                wz = wz - np.nanmedian(wz[straight])
+        rate = _filled(np.sign(wz) * np.hypot(wy, wz))
+        return _smooth(rate, log.dt_s, _SLIP_YAW_WINDOW_S)
 
     @functools.cached_property
     def track_index(self) -> NDArray[np.intp] | None:

@@ -127,12 +127,6 @@ def _unmapped_hill(track, peak: float = 0.03):
     return dataclasses.replace(track, gradient=grad, elevation_m=elev, has_elevation=True)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason='open (issue 24): with the rear slip in /motor/state the acceleration channel '
-    "reads the road speed as rim / (1 + κ) of the logged torque, not the ride's κ: its "
-    'null-log rmse 0.026 → 0.054 m/s², and the hill no longer stands 5× over the noise',
-)
 def test_unmapped_hill_is_unexplained_acceleration_never_another_cause(tt, assen):
     log = synth_log(tt, _unmapped_hill(assen), {}, laps=2, seed=71, imu_rate_hz=20.0)
     result = diagnose(tt, log, track=assen)

@@ -552,7 +552,7 @@ def _prune(
     weakest first, and the rest refitted.
     """
     dropped: list[dict[str, Any]] = []
-    while len(chosen) >= 2:
+    while chosen:  # a lone survivor of a pair too: it was not significant alone
         weakest = None
         for c in chosen:  # only causes sharing a channel with c can take over from it
             rest = [o for o in chosen if o is not c and set(o.touches) & set(c.touches)]

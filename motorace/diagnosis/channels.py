@@ -87,6 +87,7 @@ _TORQUE_WINDOW_S = 10.0
 _FULL_TORQUE = 0.8  # a window's best sample above this share of the ceiling: full demand
 _LONG_WINDOW_S = 1.5  # smoothing of the road acceleration, measured and predicted
 _SLIP_WINDOW_S = 0.5  # s: the logged torque smoothed for the rear slip (its noise is white)
+_STEADY_SLIP_WINDOW_S = 1.0  # s: the same for the motor-speed channel's steady slip
 _SLIP_YAW_WINDOW_S = 1.5  # s: the de-biased yaw rate smoothed for the slip's lateral force
 _STRAIGHT_RATE = 0.01  # rad/s: GPS course rates below this are straights (gyro bias read there)
 _SLIP_ROUNDS = 2  # the slip's road speed: κ at the rim speed, then at rim / (1 + κ)
@@ -345,17 +346,34 @@ class Context:
 
     @functools.cached_property
     def rear_slip(self) -> Array:
-        """Nominal rear slip κ of the logged drive force (:func:`~motorace.model.ggv.rear_slip`).
+        """Nominal rear slip κ of the road speed: the lateral force of :attr:`_slip_yaw_rate`.
 
-        At the rim speed and the steady lean of the measured yaw rate; the front rolls free, so
-        the drive force is the tyres' whole longitudinal force. NaN where the torque is.
+        The logged torque smoothed over :data:`_SLIP_WINDOW_S` (see :meth:`_slip`). The road
+        acceleration differentiates ``rim / (1 + κ)``: a gyro bias in κ reads as acceleration.
+        """
+        return self._slip(self._slip_yaw_rate, _SLIP_WINDOW_S)
+
+    @functools.cached_property
+    def steady_slip(self) -> Array:
+        """Rear slip κ of the ``motor_speed`` channel: the smoothed :attr:`yaw_rate`, 1 s torque.
+
+        That channel compares speed scales (κ < :data:`_SLIP_MAX` only): the smoother
+        estimate of a steady turn, whose residual the speed-scale causes' fits were sized on.
+        """
+        return self._slip(_filled(self.yaw_rate), _STEADY_SLIP_WINDOW_S)
+
+    def _slip(self, yaw_rate: Array, torque_window_s: float) -> Array:
+        """Rear slip κ of the logged drive force (:func:`~motorace.model.ggv.rear_slip`).
+
+        At the rim speed and the steady lean of ``yaw_rate``; the front rolls free, so the
+        drive force is the tyres' whole longitudinal force. NaN where the torque is.
         """
         from motorace.estimation.roll import kinematic_lean
         from motorace.model.ggv import rear_slip
         from motorace.model.sensors import SensorParams
 
         rim = _filled(self._rim_speed)
-        torque = _smooth(_filled(self.log['torque_nm']), self.log.dt_s, _SLIP_WINDOW_S)
+        torque = _smooth(_filled(self.log['torque_nm']), self.log.dt_s, torque_window_s)
         force = self.drive.wheel_force_from_torque(rim, np.maximum(torque, 0.0))  # drive only
         kappa = np.zeros(rim.size)
         for _ in range(_SLIP_ROUNDS):  # the lean and the loads at the road speed rim/(1 + κ)
@@ -364,8 +382,8 @@ class Context:
             lean: Array | float = 0.0
             if self.log.has('imu_wy_radps', 'imu_wz_radps'):
                 crown, h_cg = SensorParams().crown_radius_m, self.vehicle.chassis.h_cg_m
-                ay = v * self._slip_yaw_rate
-                lean = kinematic_lean(v, self._slip_yaw_rate, crown, h_cg)
+                ay = v * yaw_rate
+                lean = kinematic_lean(v, yaw_rate, crown, h_cg)
             kappa = rear_slip(self.vehicle, v, ay, lean, force)
         return kappa
 
@@ -544,9 +562,9 @@ def _speed(ctx: Context, eff: Effects) -> dict[str, Prediction]:
     shifted = _gps_at_truth_time(log, eff['gps_latency_s']) / eff['gps_speed_gain']
     gain = veh.driveline.gear_ratio / (veh.tyres.rear_rolling_radius_m * eff['rolling_radius'])
     gain *= eff['motor_speed_gain']
-    grip = ctx.rear_slip < _SLIP_MAX  # where the slip would dominate the residual: left out
+    grip = ctx.steady_slip < _SLIP_MAX  # where the slip would dominate the residual: left out
     measured = np.where(grip, np.abs(log['motor_speed_rad_s']), np.nan)
-    predicted = np.where(shifted > 3.0, shifted * gain * (1.0 + ctx.rear_slip), np.nan)
+    predicted = np.where(shifted > 3.0, shifted * gain * (1.0 + ctx.steady_slip), np.nan)
     return {'motor_speed': Prediction(measured=measured, predicted=predicted)}
 
 

@@ -351,7 +351,7 @@ class Context:
         The logged torque smoothed over :data:`_SLIP_WINDOW_S` (see :meth:`_slip`). The road
         acceleration differentiates ``rim / (1 + κ)``: a gyro bias in κ reads as acceleration.
         """
-        return self._slip(self._slip_yaw_rate, _SLIP_WINDOW_S)
+        return self._slip(self._slip_yaw_rate if self._has_gyro else None, _SLIP_WINDOW_S)
 
     @functools.cached_property
     def steady_slip(self) -> Array:
@@ -360,13 +360,19 @@ class Context:
         That channel compares speed scales (κ < :data:`_SLIP_MAX` only): the smoother
         estimate of a steady turn, whose residual the speed-scale causes' fits were sized on.
         """
-        return self._slip(_filled(self.yaw_rate), _STEADY_SLIP_WINDOW_S)
+        yaw = _filled(self.yaw_rate) if self._has_gyro else None
+        return self._slip(yaw, _STEADY_SLIP_WINDOW_S)
 
-    def _slip(self, yaw_rate: Array, torque_window_s: float) -> Array:
+    @property
+    def _has_gyro(self) -> bool:
+        return self.log.has('imu_wy_radps', 'imu_wz_radps')
+
+    def _slip(self, yaw_rate: Array | None, torque_window_s: float) -> Array:
         """Rear slip κ of the logged drive force (:func:`~motorace.model.ggv.rear_slip`).
 
-        At the rim speed and the steady lean of ``yaw_rate``; the front rolls free, so the
-        drive force is the tyres' whole longitudinal force. NaN where the torque is.
+        At the rim speed and the steady lean of ``yaw_rate`` (upright without a gyro); the
+        front rolls free, so the drive force is the tyres' whole longitudinal force. NaN where
+        the torque is.
         """
         from motorace.estimation.roll import kinematic_lean
         from motorace.model.ggv import rear_slip
@@ -380,7 +386,7 @@ class Context:
             v = rim / (1.0 + kappa)
             ay: Array | float = 0.0
             lean: Array | float = 0.0
-            if self.log.has('imu_wy_radps', 'imu_wz_radps'):
+            if yaw_rate is not None:
                 crown, h_cg = SensorParams().crown_radius_m, self.vehicle.chassis.h_cg_m
                 ay = v * yaw_rate
                 lean = kinematic_lean(v, yaw_rate, crown, h_cg)

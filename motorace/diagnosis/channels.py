@@ -39,10 +39,10 @@ in groups that share one computation (:data:`GROUPS`):
     least once in 10 s of racing); the winding temperature is logged.
 
 Approximations: rolling resistance at static loads; the rear slip is that of the logged
-torque on the nominal tyre (:attr:`Context.rear_slip`); the lean is the steady
-crown-corrected lean of the measured yaw rate; the rider takes a steady apex at the lateral
-limit (a rider a few % off it, or a path tighter than the course file's smoothed curvature,
-reads as grip: see ``Cause.resolution``).
+torque on the nominal tyre (:attr:`Context.rear_slip`, lateral force of the de-biased gyro);
+the lean is the steady crown-corrected lean of the measured yaw rate; the rider takes a
+steady apex at the lateral limit (a rider a few % off it, or a path tighter than the course
+file's smoothed curvature, reads as grip: see ``Cause.resolution``).
 """
 
 from __future__ import annotations
@@ -86,7 +86,10 @@ _GRIPS = np.linspace(0.5, 1.3, 9)
 _TORQUE_WINDOW_S = 10.0
 _FULL_TORQUE = 0.8  # a window's best sample above this share of the ceiling: full demand
 _LONG_WINDOW_S = 1.5  # smoothing of the road acceleration, measured and predicted
-_SLIP_WINDOW_S = 1.0  # s: the logged torque smoothed for the rear slip (its noise is white)
+_SLIP_WINDOW_S = 0.5  # s: the logged torque smoothed for the rear slip (its noise is white)
+_STEADY_SLIP_WINDOW_S = 1.0  # s: the same for the motor-speed channel's steady slip
+_SLIP_YAW_WINDOW_S = 1.5  # s: the de-biased yaw rate smoothed for the slip's lateral force
+_STRAIGHT_RATE = 0.01  # rad/s: GPS course rates below this are straights (gyro bias read there)
 _SLIP_ROUNDS = 2  # the slip's road speed: κ at the rim speed, then at rim / (1 + κ)
 _SLIP_MAX = 0.01  # motor_speed: samples of a larger nominal rear slip are left out
 _ERODE_S = 1.0  # driven spans lose this much at each end: the filter reaches over it
@@ -343,29 +346,71 @@ class Context:
 
     @functools.cached_property
     def rear_slip(self) -> Array:
-        """Nominal rear slip κ of the logged drive force (:func:`~motorace.model.ggv.rear_slip`).
+        """Nominal rear slip κ of the road speed: the lateral force of :attr:`_slip_yaw_rate`.
 
-        At the rim speed and the steady lean of the measured yaw rate; the front rolls free, so
-        the drive force is the tyres' whole longitudinal force. NaN where the torque is.
+        The logged torque smoothed over :data:`_SLIP_WINDOW_S` (see :meth:`_slip`). The road
+        acceleration differentiates ``rim / (1 + κ)``: a gyro bias in κ reads as acceleration.
+        """
+        return self._slip(self._slip_yaw_rate if self._has_gyro else None, _SLIP_WINDOW_S)
+
+    @functools.cached_property
+    def steady_slip(self) -> Array:
+        """Rear slip κ of the ``motor_speed`` channel: the smoothed :attr:`yaw_rate`, 1 s torque.
+
+        That channel compares speed scales (κ < :data:`_SLIP_MAX` only): the smoother
+        estimate of a steady turn, whose residual the speed-scale causes' fits were sized on.
+        """
+        yaw = _filled(self.yaw_rate) if self._has_gyro else None
+        return self._slip(yaw, _STEADY_SLIP_WINDOW_S)
+
+    @property
+    def _has_gyro(self) -> bool:
+        return self.log.has('imu_wy_radps', 'imu_wz_radps')
+
+    def _slip(self, yaw_rate: Array | None, torque_window_s: float) -> Array:
+        """Rear slip κ of the logged drive force (:func:`~motorace.model.ggv.rear_slip`).
+
+        At the rim speed and the steady lean of ``yaw_rate`` (upright without a gyro); the
+        front rolls free, so the drive force is the tyres' whole longitudinal force. NaN where
+        the torque is.
         """
         from motorace.estimation.roll import kinematic_lean
         from motorace.model.ggv import rear_slip
         from motorace.model.sensors import SensorParams
 
         rim = _filled(self._rim_speed)
-        torque = _smooth(_filled(self.log['torque_nm']), self.log.dt_s, _SLIP_WINDOW_S)
+        torque = _smooth(_filled(self.log['torque_nm']), self.log.dt_s, torque_window_s)
         force = self.drive.wheel_force_from_torque(rim, np.maximum(torque, 0.0))  # drive only
         kappa = np.zeros(rim.size)
         for _ in range(_SLIP_ROUNDS):  # the lean and the loads at the road speed rim/(1 + κ)
             v = rim / (1.0 + kappa)
             ay: Array | float = 0.0
             lean: Array | float = 0.0
-            if self.log.has('imu_wy_radps', 'imu_wz_radps'):
+            if yaw_rate is not None:
                 crown, h_cg = SensorParams().crown_radius_m, self.vehicle.chassis.h_cg_m
-                ay = v * _filled(self.yaw_rate)
-                lean = kinematic_lean(v, _filled(self.yaw_rate), crown, h_cg)
+                ay = v * yaw_rate
+                lean = kinematic_lean(v, yaw_rate, crown, h_cg)
             kappa = rear_slip(self.vehicle, v, ay, lean, force)
         return kappa
+
+    @functools.cached_property
+    def _slip_yaw_rate(self) -> Array:
+        """Yaw rate of the slip's lateral force: :attr:`yaw_rate` of the gyro less its bias.
+
+        The bias of each gyro axis is its median on the straights (GPS course rate below
+        :data:`_STRAIGHT_RATE`; none without GPS); smoothed over :data:`_SLIP_YAW_WINDOW_S`.
+        A bias of 0.005 rad/s reads as 0.25 m/s² of lateral force at 50 m/s, and the slip's
+        rate of change as road acceleration.
+        """
+        log = self.log
+        wy, wz = log['imu_wy_radps'], log['imu_wz_radps']
+        if log.has('gps_ve_mps', 'gps_vn_mps'):
+            straight = np.abs(self.course_rate) < _STRAIGHT_RATE
+            if np.count_nonzero(straight & np.isfinite(wy + wz)) > 10:
+                wy = wy - np.nanmedian(wy[straight])
+                wz = wz - np.nanmedian(wz[straight])
+        rate = _filled(np.sign(wz) * np.hypot(wy, wz))
+        return _smooth(rate, log.dt_s, _SLIP_YAW_WINDOW_S)
 
     @functools.cached_property
     def track_index(self) -> NDArray[np.intp] | None:
@@ -523,9 +568,9 @@ def _speed(ctx: Context, eff: Effects) -> dict[str, Prediction]:
     shifted = _gps_at_truth_time(log, eff['gps_latency_s']) / eff['gps_speed_gain']
     gain = veh.driveline.gear_ratio / (veh.tyres.rear_rolling_radius_m * eff['rolling_radius'])
     gain *= eff['motor_speed_gain']
-    grip = ctx.rear_slip < _SLIP_MAX  # where the slip would dominate the residual: left out
+    grip = ctx.steady_slip < _SLIP_MAX  # where the slip would dominate the residual: left out
     measured = np.where(grip, np.abs(log['motor_speed_rad_s']), np.nan)
-    predicted = np.where(shifted > 3.0, shifted * gain * (1.0 + ctx.rear_slip), np.nan)
+    predicted = np.where(shifted > 3.0, shifted * gain * (1.0 + ctx.steady_slip), np.nan)
     return {'motor_speed': Prediction(measured=measured, predicted=predicted)}
 
 

@@ -47,6 +47,7 @@ SEED = 19
 MOTORACE = os.environ.get('MOTORACE_CLI') or str(Path(sys.executable).parent / 'motorace')
 EMOTO = Path(__file__).parents[2] / 'motorace' / 'data' / 'emoto' / 'kiro_4.txt'
 STARTUP_S = 0.4  # the interpreter's own start-up: an interrupt there is not motorace's
+EXIT_S = 2.0  # a run that ends this soon after a Ctrl-C with exit 0 had finished its work
 _PNG_END = b'IEND\xaeB`\x82'
 
 
@@ -290,6 +291,8 @@ def _check(
     done = all((cwd / name).exists() for name in command.outputs)  # and complete (above)
     if kill[1] < STARTUP_S or (done and run['rc'] == -signal.SIGINT and not traceback):
         return problems  # in the interpreter's own start-up or exit: not motorace's code
+    if done and run['rc'] == 0 and not traceback and run['wall_s'] - kill[1] < EXIT_S:
+        return problems  # the command had finished: the signal came in the interpreter's exit
     if run['rc'] != 130:
         problems.append(f'Ctrl-C exit {run["rc"]}, not 130')
     if not lines or lines[-1] != 'motorace: interrupted':

@@ -172,7 +172,7 @@ class Pipeline:
         elif kind == _VEL:
             tel.gps_speed_update(t_ns, e[3], e[4])
         elif kind == _MOTOR:
-            tel.wheel_update(t_ns, e[3])
+            tel.wheel_update(t_ns, e[3], e[4])
         elif kind == _FIX:
             self._fix(log_ns, t_ns, e[3], e[4])
         else:
@@ -242,7 +242,8 @@ def _rows(kind: int, s: Any, track: Track, joint: str) -> list[tuple]:
     elif kind == _MOTOR:
         if joint not in s.name:
             return []
-        cols = [s.velocity[ok, s.name.index(joint)].tolist()]
+        j = s.name.index(joint)
+        cols = [s.velocity[ok, j].tolist(), s.effort[ok, j].tolist()]
     elif kind == _FIX:
         east, north = azimuthal_equidistant(
             s.latitude_deg[ok], s.longitude_deg[ok], track.centre_lat_deg, track.centre_lon_deg

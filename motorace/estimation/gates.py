@@ -15,7 +15,8 @@ margins, so no real sample of the bike is ever rejected:
   ± ``accel_range_mps2`` (the range of a motorsport IMU with margin);
 - GPS latitude/longitude in [−90, 90] / [−180, 180] degrees, a position on the track's
   ENU plane within half the Earth's circumference of the course centre;
-- SOC in [0, 1]; torque limits in [0, ``torque_factor`` × the motor's peak torque];
+- SOC in [0, 1]; torque limits in [0, ``torque_factor`` × the motor's peak torque], the
+  motor's torque within ± that;
   distances along the course in [0, ``max_distance_m``].
 
 :meth:`Gate.check` returns the value or raises :class:`RejectedError` with ``reason``
@@ -118,6 +119,7 @@ class InputGates:
     plane_m: Gate
     soc: Gate
     torque_limit_nm: Gate
+    motor_torque_nm: Gate
     distance_m: Gate
 
     @classmethod
@@ -131,6 +133,7 @@ class InputGates:
         w_max = o.speed_factor * vehicle.motor.max_speed_rpm * _RPM
         v_max = w_max * vehicle.tyres.rear_rolling_radius_m / vehicle.driveline.gear_ratio
         g, a = o.gyro_range_radps, o.accel_range_mps2
+        t_max = o.torque_factor * float(max(vehicle.motor.demand_torque_nm))
         return cls(
             pack_voltage_v=Gate(
                 field='pack voltage',
@@ -148,12 +151,8 @@ class InputGates:
             longitude_deg=Gate(field='longitude', unit='°', lo=-180.0, hi=180.0),
             plane_m=Gate(field='track-plane position', unit='m', lo=-_HALF_EARTH, hi=_HALF_EARTH),
             soc=Gate(field='SOC', unit='', lo=0.0, hi=1.0),
-            torque_limit_nm=Gate(
-                field='torque limit',
-                unit='N·m',
-                lo=0.0,
-                hi=o.torque_factor * float(max(vehicle.motor.demand_torque_nm)),
-            ),
+            torque_limit_nm=Gate(field='torque limit', unit='N·m', lo=0.0, hi=t_max),
+            motor_torque_nm=Gate(field='motor torque', unit='N·m', lo=-t_max, hi=t_max),
             distance_m=Gate(field='distance', unit='m', lo=0.0, hi=o.max_distance_m),
         )
 

@@ -4,7 +4,9 @@
 :class:`~motorace.estimation.roll.RollEstimator` and
 :class:`~motorace.estimation.trackpos.TrackPosition` the way the ``telemetry`` node's
 callbacks do (IMU → CoG → lean EKF; GPS speed into the lean and track filters; motor speed
-as wheel speed; fixes map-matched into ``/lap/progress``). :class:`BatteryCore` is the
+and torque as road speed, the rear slip taken out
+(:class:`~motorace.estimation.wheel.WheelOdometry`); fixes map-matched into
+``/lap/progress``). :class:`BatteryCore` is the
 ``battery_estimator`` callback on :class:`~motorace.estimation.battery_ekf.BatteryEKF`
 (previous current held over the interval, a longer gap than ``dropout_after_s`` is a current
 dropout, start SOC from the first voltage read through the R0 drop at its current). Both take
@@ -46,8 +48,9 @@ from motorace.estimation.battery_ekf import (
 from motorace.estimation.gates import InputGates
 from motorace.estimation.imu import ImuToCog
 from motorace.estimation.kalman import StateBox
-from motorace.estimation.roll import PITCH, ROLL, RollEstimator, RollState
+from motorace.estimation.roll import BQ, BR, PITCH, ROLL, RollEstimator, RollState
 from motorace.estimation.trackpos import CoursePath, TrackPosition, TrackPosState
+from motorace.estimation.wheel import WheelOdometry
 from motorace.model.atmosphere import Conditions
 from motorace.model.battery import Pack, PackState
 from motorace.model.powertrain import peak_torque_nm
@@ -181,6 +184,13 @@ def _track_box(v_max: float) -> StateBox:
     )
 
 
+def _course_rate(gyro_radps: np.ndarray, x: np.ndarray) -> float:
+    """Course rate ψ̇ = (q sin φ + r cos φ) / cos θ of bias-corrected CoG rates (roll EKF)."""
+    q, r = gyro_radps[1] - x[BQ], gyro_radps[2] - x[BR]
+    phi, theta = x[ROLL], x[PITCH]
+    return float((q * math.sin(phi) + r * math.cos(phi)) / math.cos(theta))
+
+
 class CogChunks:
     """Whole-array ``ImuToCog.transform`` over consecutive chunks, continuous across them.
 
@@ -222,7 +232,8 @@ class TelemetryCore:
     sensors
         IMU/GPS rates, mounting and noise (the IMU rate must be the rate of the samples fed).
     vehicle
-        CoG height, rear rolling radius and gear ratio (motor speed to road speed).
+        CoG height; rear rolling radius, gear ratio, losses and rear tyre (motor speed and
+        torque to road speed, :class:`~motorace.estimation.wheel.WheelOdometry`).
     track
         The course to map-match on.
     """
@@ -233,7 +244,8 @@ class TelemetryCore:
         self.roll_ekf = RollEstimator(sensors, vehicle.chassis.h_cg_m)
         self.path = CoursePath.from_track(track)
         self.trackpos = TrackPosition(self.path, sensors.gps)
-        self.wheel_m_per_rad = vehicle.tyres.rear_rolling_radius_m / vehicle.driveline.gear_ratio
+        self.odometry = WheelOdometry.from_vehicle(vehicle)
+        self.wheel_m_per_rad = self.odometry.rim_m_per_rad
         self.gyro_std = sensors.imu.gyro_noise_radps
         self.gates = InputGates.from_vehicle(vehicle)
         v_max = self.gates.road_speed_mps.hi
@@ -245,6 +257,8 @@ class TelemetryCore:
         self.gps_speed: float | None = None
         self.yaw = 0.0
         self.yaw_rate = 0.0
+        self.course_rate = 0.0  # ψ̇ of the lean filter's attitude, bias-corrected
+        self.rear_slip = 0.0  # κ of the last wheel update
 
     def imu(self, t_ns: int, gyro: np.ndarray, accel: np.ndarray) -> dict[str, Any] | None:
         """One IMU sample (``imu_link``); the CoG sample with the lean estimate, or None.
@@ -289,6 +303,7 @@ class TelemetryCore:
             return None
         self.yaw_rate = float(gyro_radps[2])
         filt = self.roll.filt
+        self.course_rate = _course_rate(gyro_radps, filt.x)
         out = {
             't_ns': round(t_s * NS_PER_S),
             'gyro_radps': gyro_radps,
@@ -330,12 +345,18 @@ class TelemetryCore:
                 self._reset_roll(fault)
         self._track_step(t_ns, self.trackpos.update_gps_speed, speed_mps)
 
-    def wheel_update(self, t_ns: int, motor_speed_radps: float) -> None:
-        """Motor speed (through the gearing and rolling radius) as wheel speed."""
+    def wheel_update(self, t_ns: int, motor_speed_radps: float, torque_nm: float) -> None:
+        """Motor speed and torque (``/motor/state``) as road speed into the track filter.
+
+        The rim speed ``ω r / G`` less the rear slip of the drive torque at the course rate
+        of the last lean estimate (:meth:`WheelOdometry.road_speed`).
+        """
         motor_speed_radps = self.gates.motor_speed_radps.check(motor_speed_radps)
-        self._track_step(
-            t_ns, self.trackpos.update_wheel_speed, motor_speed_radps * self.wheel_m_per_rad
+        torque_nm = self.gates.motor_torque_nm.check(torque_nm)
+        speed, self.rear_slip = self.odometry.road_speed(
+            motor_speed_radps, torque_nm, self.course_rate
         )
+        self._track_step(t_ns, self.trackpos.update_wheel_speed, speed)
 
     def _track_step(self, t_ns: int, update: Any, value: float) -> None:
         """Predict the track filter to ``t_ns`` and apply ``update(state, value)``."""

@@ -156,10 +156,10 @@ class Telemetry(Node):
             self.core.gps_speed_update(t_ns, speed, v_enu)
 
     def on_motor(self, msg: JointState) -> None:
-        """Motor speed as wheel speed into the track filter."""
-        t_ns, omega, _ = motor_in(msg, self.joint)
+        """Motor speed and torque as road speed (the rear slip out) into the track filter."""
+        t_ns, omega, torque = motor_in(msg, self.joint)
         if self.health.accept(_MOTOR, t_ns):
-            self.core.wheel_update(t_ns, omega)
+            self.core.wheel_update(t_ns, omega, torque)
 
     def on_fix(self, msg: NavSatFix) -> None:
         """Map-match the fix; publish ``/vehicle/odom`` and ``/lap/progress``."""

@@ -79,12 +79,6 @@ def _telemetry(imu_hz):
     return node, topics
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason='open (issue 24): the virtual bike now reports motor speed with the rear slip '
-    '(rim = road speed (1 + κ), κ 2-7 % under power) and the telemetry still reads it as road '
-    'speed: /vehicle/odom speed 1.07 m/s RMS off on this Assen stretch (0.5 asked)',
-)
 @pytest.mark.slow
 def test_telemetry_follows_the_ride_across_the_lap_line():
     items, truth = race_session(20.0, start_s=104.0, imu_hz=200.0, seed=3)

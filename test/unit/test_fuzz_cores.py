@@ -120,7 +120,7 @@ VEC = st.tuples(value(-5.0, 5.0), value(-5.0, 5.0), value(-5.0, 15.0))
 TELEMETRY = st.one_of(
     st.tuples(st.just('imu'), stamp_offset_ns(), VEC, VEC),
     st.tuples(st.just('vel'), stamp_offset_ns(), value(0.0, 80.0), VEC),
-    st.tuples(st.just('motor'), stamp_offset_ns(), value(-100.0, 1200.0), st.none()),
+    st.tuples(st.just('motor'), stamp_offset_ns(), value(-100.0, 1200.0), value(-300.0, 300.0)),
     st.tuples(st.just('fix'), stamp_offset_ns(), value(-3000.0, 3000.0), value(-3000.0, 3000.0)),
 )
 
@@ -144,7 +144,7 @@ def _feed(core: TelemetryCore, kind: str, t_ns: int, a, b) -> list[dict]:
         core.gps_speed_update(t_ns, a, np.asarray(b, float))
         outs = []
     elif kind == 'motor':
-        core.wheel_update(t_ns, a)
+        core.wheel_update(t_ns, a, b)
         outs = []
     else:
         res = core.fix(t_ns, a, b)
@@ -161,7 +161,7 @@ def _good(core: TelemetryCore, ride: Ride) -> tuple[bool, bool]:
     fix = False
     if ride.k % 10 == 0:
         _feed(core, 'vel', t, 30.0, ride.velocity())
-        _feed(core, 'motor', t, 30.0 / core.wheel_m_per_rad, None)
+        _feed(core, 'motor', t, 30.0 / core.wheel_m_per_rad, 0.0)
         fix = bool(_feed(core, 'fix', t, *ride.east_north()))
     return cog, fix
 

@@ -119,10 +119,14 @@ class TelemetryStage(LapStage):
         motor = window.series.get(MOTOR)
         if motor is not None and len(motor) and self.setup.motor_joint in motor.name:
             j = motor.name.index(self.setup.motor_joint)
-            w = motor.velocity[:, j]
+            w, tq = motor.velocity[:, j], motor.effort[:, j]
             ok = np.isfinite(w)
-            t, w = self._motor.push(motor.stamp_ns[ok], w[ok])
-            ev += [(ti, 2, wi) for ti, wi in zip(t.tolist(), w.tolist(), strict=True)]
+            tq = np.where(np.isfinite(tq), tq, 0.0)  # a log without torque: no drive slip
+            t, w, tq = self._motor.push(motor.stamp_ns[ok], w[ok], tq[ok])
+            ev += [
+                (ti, 2, wi, qi)
+                for ti, wi, qi in zip(t.tolist(), w.tolist(), tq.tolist(), strict=True)
+            ]
         fix = window.series.get(FIX)
         if fix is not None and len(fix):
             ok = fix.valid
@@ -164,7 +168,7 @@ class TelemetryStage(LapStage):
                 elif kind == 1:
                     core.gps_speed_update(t_ns, ev[2], ev[3])
                 elif kind == 2:
-                    core.wheel_update(t_ns, ev[2])
+                    core.wheel_update(t_ns, ev[2], ev[3])
                 else:
                     matched = core.fix(t_ns, ev[2], ev[3])
                     if matched is None:  # the track filter re-initialises (core.faults)

@@ -11,15 +11,18 @@ CSV files have a header line; columns in SI units, current positive = discharge:
 from __future__ import annotations
 
 import argparse
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from motorace.commands._args import CELL_TEMP_C, SOC, number
 from motorace.commands._figures import pyplot, save_figure
 
+if TYPE_CHECKING:
+    from motorace.model.battery import ModelName
+
 NAME = 'battery'
 HELP = 'fit cell parameters from pulse tests, simulate a cycle, compare cell models'
 
-_VARIANTS = (
+_VARIANTS: tuple[tuple[str, ModelName, bool, bool], ...] = (
     ('0RC-fixed', '0RC-fixed', False, False),
     ('RC-0', 'RC-0', False, False),
     ('RC-1', 'RC-1', False, False),

@@ -116,7 +116,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         resolve_gain_pct=args.resolve_gain,
     )
     result = diagnose(vehicle, log, track=track, options=options)
-    out = {'log': str(args.log), 'vehicle': vehicle.name, 'damage': log.damage}
+    out: dict[str, Any] = {'log': str(args.log), 'vehicle': vehicle.name, 'damage': log.damage}
     out |= result.as_dict()
     if args.track:
         out['lap_time'] = _lap_time(vehicle, log, track)

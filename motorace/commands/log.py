@@ -3,10 +3,15 @@
 from __future__ import annotations
 
 import argparse
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from motorace.commands import render_default
 from motorace.units import NS_PER_S
+
+if TYPE_CHECKING:  # the importers load on demand (start-up time of the CLI)
+    from motorace.io.canlog import CanImport
+    from motorace.io.csvlog import CsvImport
+    from motorace.io.emoto import EmotoImport
 
 NAME = 'log'
 HELP = 'import data-logger files into rosbag2 (MCAP/sqlite3) and describe bags'
@@ -45,6 +50,8 @@ def _import(args: argparse.Namespace) -> dict[str, Any]:
 
     if args.dbc and args.format != 'can':
         raise UsageError('--dbc is only for --format can')
+    result: EmotoImport | CanImport | CsvImport
+    extra: dict[str, Any]
     if args.format == 'emoto':
         if args.map:
             raise UsageError('--map is only for --format csv and can')

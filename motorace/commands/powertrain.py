@@ -66,7 +66,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     )
     point = drive.operating_point(rpm, torque, v_dc, args.winding_c)
     wheel_kw = drive.wheel_force_from_torque(v, torque) * v / 1e3
-    result = {
+    curve = {
+        'rpm': rpm.round(1).tolist(),
+        'torque_nm': torque.round(2).tolist(),
+        'wheel_power_kw': wheel_kw.round(2).tolist(),
+        'dc_power_kw': (point.dc_power_w / 1e3).round(2).tolist(),
+        'efficiency': point.efficiency.round(4).tolist(),
+        'region': point.region_names.tolist(),
+    }
+    result: dict[str, Any] = {
         'vehicle': drive.vehicle.name,
         'v_dc_v': v_dc,
         'v_dc_source': source,
@@ -74,17 +82,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         'max_speed_rpm': max_rpm,
         'peak_wheel_power_kw': round(float(np.max(wheel_kw)), 2),
         'fw_knee_rpm': round(drive.knee_rpm(v_dc, args.winding_c), 1),
-        'curve': {
-            'rpm': rpm.round(1).tolist(),
-            'torque_nm': torque.round(2).tolist(),
-            'wheel_power_kw': wheel_kw.round(2).tolist(),
-            'dc_power_kw': (point.dc_power_w / 1e3).round(2).tolist(),
-            'efficiency': point.efficiency.round(4).tolist(),
-            'region': point.region_names.tolist(),
-        },
+        'curve': curve,
     }
     if args.plot:
-        result['plot'] = _plot(drive, v_dc, args.winding_c, result['curve'], args.plot)
+        result['plot'] = _plot(drive, v_dc, args.winding_c, curve, args.plot)
     return result
 
 

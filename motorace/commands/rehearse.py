@@ -228,8 +228,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                     cmd = [str(bindir / name), *node_args]
                     procs[name] = spawn(cmd)
                 time.sleep(1.0)
-                bike = [str(bindir / 'virtual_bike'), *bike_args]
-                procs['virtual_bike'] = spawn(bike)
+                bike_cmd = [str(bindir / 'virtual_bike'), *bike_args]
+                procs['virtual_bike'] = spawn(bike_cmd)
                 end = time.monotonic() + timeout
                 while procs['virtual_bike'].poll() is None:
                     if time.monotonic() > end:

@@ -257,7 +257,8 @@ def _run_processes(args: argparse.Namespace, setup: Setup) -> dict[str, Any]:
     try:
         with stop_requests() as stop:
             sup.start()
-            _note(f'started {", ".join(f"{c.name} ({c.proc.pid})" for c in children)}')
+            pids = (f'{c.name} ({c.proc.pid if c.proc else "-"})' for c in children)
+            _note(f'started {", ".join(pids)}')
             try:
                 reason = _supervise(args, sup, stop, watch)
             finally:  # also after a bug: never leave a node running

@@ -236,7 +236,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         initial_soc=args.soc,
         initial_cell_temp_c=args.cell_temp,
         conditions=conditions_of(args),
-        **limits,
+        torque_limit_nm=limits.get('torque_limit_nm'),
+        speed_limit_mps=limits.get('speed_limit_mps'),
     )
     result = LapSimulator(vehicle).simulate(track, options)
     summary = result.summary()

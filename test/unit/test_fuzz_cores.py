@@ -213,7 +213,7 @@ def test_telemetry_core_restarts_the_track_filter_after_a_far_future_stamp(kind)
     assert core.fix(10**12, east, north) is not None
     assert core.pos.filt.x[1] == pytest.approx(v_top)
     later = 10**12 + 10**15
-    a, b = {'fix': (east, north), 'vel': (v_top, np.zeros(3)), 'motor': (1.0, None)}[kind]
+    a, b = {'fix': (east, north), 'vel': (v_top, np.zeros(3)), 'motor': (1.0, 0.0)}[kind]
     outs = _feed(core, kind, later, a, b)
     assert len(outs) == (2 if kind == 'fix' else 0)  # a fix starts it again at once
     assert core.faults.counts['track_position'] == 1

@@ -17,7 +17,8 @@ plans the rest of the lap with that:
 - :class:`Margins` / :func:`rest_constraints`: the constraints of the rest of the lap, the
   limit minus ``k σ``: ``σ_T² = σ_cell² + (ΔT_rest σ_rel)²`` with
   ``σ_rel² = (σ_ρ/ρ)² + σ_κ²`` and ``ΔT_rest`` the rise still ahead; SOC floor plus
-  ``k σ_SOC``, the SOC use ahead divided by ε. Best effort: above the temperature limit
+  ``k σ_SOC`` plus the energy trigger's dead band (:func:`soc_margin`), the SOC use ahead
+  divided by ε. Best effort: above the temperature limit
   already, the rest may not get hotter than now + ``slack_c`` (the slowest safe plan would
   park the bike); :func:`~motorace.strategy.replan.replan` keeps the least-violating
   deployment when nothing meets them;
@@ -65,6 +66,7 @@ __all__ = [
     'predicted',
     'rebased',
     'rest_constraints',
+    'soc_margin',
     'span',
     'temperature_sigma',
 ]
@@ -262,7 +264,8 @@ class Margins:
         Best effort above the temperature limit: the rest may reach now + ``slack_c``.
     temperature_tolerance_c, soc_tolerance
         Outlook past the planned limit (or, on a binding limit, short of it by
-        ``under_use`` times this) that re-plans.
+        ``under_use`` times this) that re-plans; the end-SOC shortfall that re-plans is at
+        most half the SOC margin (:func:`soc_margin`).
     under_use
         Factor on the tolerances for a binding limit left unused.
     resistance_change
@@ -289,6 +292,20 @@ class Margins:
     outlook_interval_s: float = 20.0
     rebase: float = 0.05
     max_rebases: int = 2
+
+
+def soc_margin(margins: Margins, soc_std: float) -> tuple[float, float]:
+    """SOC the target keeps above the floor, and the outlook shortfall under it that re-plans.
+
+    ``(k σ + band, band)`` with ``band = min(soc_tolerance, k σ / 2)`` and ``σ`` at least
+    ``min_soc_std``: the energy trigger's dead band lies inside the target's margin, so a
+    plan the trigger leaves running ends, as predicted, at least ``k σ`` above the floor
+    (the reserve on a race's last lap). A band wider than the margin (0.003 under a target
+    0.002 above the reserve, issue 21) let a race end under the reserve unnoticed.
+    """
+    k_sigma = margins.k_sigma * max(soc_std, margins.min_soc_std)
+    band = min(margins.soc_tolerance, 0.5 * k_sigma)
+    return k_sigma + band, band
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -300,11 +300,10 @@ class ReplanPolicy:
         L = _learned()
         assert self.margins is not None
         learned = self.learned or L.Learned()
-        # over a race the SOC margin is kept back with the reserve (it matters at the end)
-        soc_std = max(learned.soc_std, self.margins.min_soc_std)
-        floor = self._floor(state, self.margins.k_sigma * soc_std)
-        sigma_soc = 0.0 if self.race else soc_std
-        sigma = (L.temperature_sigma(learned, heat_std, rise), sigma_soc)
+        # the SOC margin (k σ and the trigger's band) is in the floor; over a race it is
+        # kept back with the reserve (it matters at the end)
+        floor = self._floor(state, L.soc_margin(self.margins, learned.soc_std)[0])
+        sigma = (L.temperature_sigma(learned, heat_std, rise), 0.0)
         limit = self.base.constraints.max_cell_temp_c
         cons = L.rest_constraints(limit, floor, state, sigma, self.margins, use)
         target = self._active().constraints.energy_kwh
@@ -316,7 +315,7 @@ class ReplanPolicy:
     def _floor(self, state: MidLapState, margin_soc: float) -> float:
         """SOC floor at the end of this lap: the plan's, or the race budget's share."""
         if self.race is None:
-            return self.base.constraints.min_soc
+            return self.base.constraints.min_soc + margin_soc
         r = self.base.result
         _, soc_b, _ = _learned().predicted(self.base, state.distance_m)
         lap_use = max(float(r.soc[0]) - r.final_soc, 1e-9)
@@ -371,7 +370,7 @@ class ReplanPolicy:
                 return 'temperature outlook'
             temp_room = more and -over > m.under_use * m.temperature_tolerance_c
         short = want.min_soc - out.end_soc
-        if short > m.soc_tolerance:
+        if short > _learned().soc_margin(m, learned.soc_std)[1]:
             return 'energy outlook'
         if temp_room and -short > m.under_use * m.soc_tolerance:
             return 'headroom'

@@ -30,6 +30,7 @@ from motorace.strategy.learned import (
     measured_vehicle,
     pack_state_of,
     rest_constraints,
+    soc_margin,
     temperature_sigma,
 )
 from motorace.strategy.live import ReplanPolicy
@@ -90,6 +91,20 @@ def test_margins_from_the_covariances_and_best_effort():
     best = rest_constraints(73.0, 0.3, hot, (0.5, 0.0), Margins())
     assert best.max_cell_temp_c == pytest.approx(73.6)
     assert rest_constraints(None, 0.6, now, (0.5, 0.0), Margins()).min_soc == 0.5
+
+
+def test_the_energy_triggers_band_lies_inside_the_soc_margin():
+    """Known answers: k σ 0.002 (the σ floor), band 0.001 (half of it, under the 0.003
+    tolerance), the target 0.003 over the floor; a plan left running ends ≥ k σ over it.
+    Issue 21: target 0.002 over the reserve and a 0.003 band ended a race 0.0006 under it."""
+    assert soc_margin(Margins(), 0.0) == pytest.approx((0.003, 0.001))
+    assert soc_margin(Margins(), 0.01) == pytest.approx((0.013, 0.003))  # band capped
+    assert soc_margin(Margins(k_sigma=2.0), 0.004) == pytest.approx((0.011, 0.003))
+    for k, std, tol in itertools.product((0.5, 1.0, 2.0), (0.0, 0.001, 0.02), (0.001, 0.01)):
+        m = Margins(k_sigma=k, soc_tolerance=tol)
+        margin, band = soc_margin(m, std)
+        assert 0.0 < band <= tol
+        assert margin - band == pytest.approx(k * max(std, m.min_soc_std))
 
 
 def test_estimate_fields_are_gated():
@@ -234,6 +249,28 @@ def test_outlook_replans_when_the_resistance_moves_and_best_effort_is_not_parked
     assert rest < best.result.lap_time_s < 1.5 * rest
     nominal = replan(plan, over)  # the nominal re-plan: nothing meets 43 °C
     assert not nominal.feasible
+
+
+def test_the_energy_outlook_replans_before_the_reserve_margin_is_eaten(plan):
+    """A one-lap race, reserve at the plan's end SOC: the re-plan ends ≥ reserve + 0.003
+    (k σ + band); an outlook ending under reserve + k σ re-plans, one above it does not."""
+    r = plan.result
+    i = int(np.searchsorted(r.s_m, 2000.0))
+    on_plan = MidLapState(
+        distance_m=float(r.s_m[i]), speed_mps=float(r.v_mps[i]), soc=float(r.soc[i]),
+        cell_temp_c=float(r.t_cell_c[i]),
+    )  # fmt: skip
+    reserve = float(r.final_soc)
+    policy = ReplanPolicy(base=plan, min_interval_s=0.0, race=Race(laps=1, reserve_soc=reserve))
+    end = policy.replan(0.0, on_plan).result.final_soc
+    margin, band = soc_margin(policy.margins, 0.0)
+    assert margin == pytest.approx(0.003)
+    assert reserve + margin - 1e-9 <= end <= reserve + margin + plan.settings.tol
+    for delta, due in ((-1e-4, True), (1e-4, False)):
+        # the same place with less charge: the outlook ends at reserve + k σ + delta
+        low = dataclasses.replace(on_plan, soc=on_plan.soc - (end - reserve - 0.002 - delta))
+        assert policy.due(100.0, 0.0, low) is due
+        assert policy.reason == ('energy outlook' if due else '')
 
 
 def test_live_limit_is_the_controllers_and_republished_when_it_moves(plan, hot):

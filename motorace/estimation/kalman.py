@@ -14,6 +14,7 @@ Every estimator in :mod:`motorace.estimation` keeps an explicit, frozen :class:`
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
@@ -100,13 +101,14 @@ def ekf_update(
     """
     z = np.atleast_1d(np.asarray(z, dtype=float))
     y = z - np.atleast_1d(z_pred)
-    if not np.all(np.isfinite(y)):
+    if not np.isfinite(y).all():
         return state, UpdateInfo(status='nan', innovation=y, nis=float('nan'))
     if wrap is not None:
         period = np.where(wrap > 0, wrap, 1.0)
         y = np.where(wrap > 0, (y + period / 2) % period - period / 2, y)
-    H = np.atleast_2d(H)
-    R = np.atleast_2d(R)
+    H, R = np.asarray(H), np.asarray(R)
+    H = H if H.ndim == 2 else np.atleast_2d(H)
+    R = R if R.ndim == 2 else np.atleast_2d(R)
     PHt = state.P @ H.T
     if y.size == 1:  # scalar fast path: Joseph form as rank-one updates
         s_var = float(H[0] @ PHt[:, 0]) + float(R[0, 0])
@@ -115,7 +117,8 @@ def ekf_update(
             return state, UpdateInfo(status='gated', innovation=y, nis=nis)
         k = PHt[:, 0] / s_var
         hp = PHt[:, 0]  # P Hᵀ = (H P)ᵀ
-        P = state.P - np.outer(k, hp) - np.outer(hp, k) + np.outer(k, k) * s_var
+        kc, hc = k[:, None], hp[:, None]  # the outer products (np.outer) without its wrapper
+        P = state.P - kc * hp - hc * k + kc * k * s_var
         return Gaussian(x=state.x + k * y[0], P=0.5 * (P + P.T)), UpdateInfo(
             status='ok', innovation=y, nis=nis
         )
@@ -149,7 +152,10 @@ class StateBox:
     def fault(self, state: Gaussian) -> str | None:
         """Why ``state`` is unusable (non-finite, outside the box, a bad variance), or None."""
         x, P = state.x, state.P
-        if not (np.isfinite(x).all() and np.isfinite(P).all()):
+        # a finite sum has no NaN/inf term (an overflowing one is checked element-wise)
+        if not math.isfinite(x.sum() + P.sum()) and not (
+            np.isfinite(x).all() and np.isfinite(P).all()
+        ):
             return 'non-finite state'
         lo, hi, max_var = self._arrays
         out = (x < lo) | (x > hi)

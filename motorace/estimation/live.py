@@ -299,7 +299,9 @@ class TelemetryCore:
             'pitch_rad': float(filt.x[PITCH]),
             'roll_pitch_cov': filt.P[:2, :2],
         }
-        bad = finite_values(out, frozenset())
+        # the filter passed its box (finite); a finite sum of the inputs has no NaN/inf term
+        sums = float(gyro_radps.sum() + accel_mps2.sum() + accel_std.sum())
+        bad = '' if math.isfinite(sums) else finite_values(out, frozenset())
         if bad:  # a CoG sample out of a finite window: restart it (and the lean filter)
             self.buf = self.cog.initial()
             self._reset_roll(f'non-finite {bad}')

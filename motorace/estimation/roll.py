@@ -28,7 +28,8 @@ slip, suspension pitch.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+import math
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -46,6 +47,8 @@ __all__ = [
 
 G = 9.81
 ROLL, PITCH, SPEED, BP, BQ, BR = range(6)
+_EYE6 = np.eye(6)
+_EYE6.flags.writeable = False
 
 
 def _crown_lean(
@@ -59,6 +62,16 @@ def _crown_lean(
         (h_cg_m - crown_radius_m) * np.sqrt(1.0 - ratio**2)
     )
     return phi_eff + np.arcsin(ratio), -gain * G / (G**2 + a_y**2)
+
+
+def _crown_lean_scalar(a_y: float, crown_radius_m: float, h_cg_m: float) -> tuple[float, float]:
+    """:func:`_crown_lean` of one Python float (the same operations, without numpy)."""
+    phi_eff = math.atan2(-a_y, G)
+    ratio = crown_radius_m * math.sin(phi_eff) / (h_cg_m - crown_radius_m)
+    gain = 1.0 + crown_radius_m * math.cos(phi_eff) / (
+        (h_cg_m - crown_radius_m) * math.sqrt(1.0 - ratio * ratio)
+    )
+    return phi_eff + math.asin(ratio), -gain * G / (G**2 + a_y * a_y)
 
 
 def kinematic_lean(
@@ -150,6 +163,14 @@ class RollTrack:
         return self.x[:, PITCH]
 
 
+def _with_filt(state: RollState, filt: Gaussian, n_gated: int | None = None) -> RollState:
+    """``state`` with a new Gaussian (``dataclasses.replace`` without its per-call cost)."""
+    n = state.n_gated if n_gated is None else n_gated
+    return RollState(
+        t_s=state.t_s, filt=filt, hist_t=state.hist_t, hist_gain=state.hist_gain, n_gated=n
+    )
+
+
 class RollEstimator:
     """EKF for lean, pitch, speed and gyro biases; see the module docstring.
 
@@ -172,6 +193,7 @@ class RollEstimator:
         imu = sensors.imu
         self.latency_s = sensors.gps.latency_s if self.opt.latency_compensation else 0.0
         self.n_hist = int(np.ceil(self.latency_s * imu.rate_hz * 1.5)) + 3
+        self._walk = np.eye(3) * imu.gyro_bias_walk_radps2**2
 
     def initial(
         self,
@@ -204,9 +226,6 @@ class RollEstimator:
             hist_gain=np.zeros(self.n_hist),
         )
 
-    def _rates(self, x: np.ndarray, gyro: np.ndarray) -> np.ndarray:
-        return gyro - x[BP:]
-
     def predict(
         self, state: RollState, dt_s: float, gyro: ArrayLike, accel: ArrayLike
     ) -> RollState:
@@ -215,7 +234,9 @@ class RollEstimator:
         accel = np.asarray(accel, dtype=float)
         x, P = state.filt.x, state.filt.P
         imu = self.sensors.imu
-        finite = np.all(np.isfinite(gyro)) and np.all(np.isfinite(accel))
+        finite = math.isfinite(gyro.sum() + accel.sum()) or (
+            np.isfinite(gyro).all() and np.isfinite(accel).all()
+        )
         if not finite or dt_s > self.opt.max_dt_s or dt_s <= 0.0:
             dt = max(dt_s, 0.0)
             q = (self.opt.dropout_rate_radps * dt) ** 2
@@ -223,39 +244,35 @@ class RollEstimator:
             Q[BP:, BP:] = np.eye(3) * imu.gyro_bias_walk_radps2**2 * dt
             filt = Gaussian(x=x, P=P + Q)
             return self._advance(state, filt, dt, 0.0)
-        phi, th = x[ROLL], x[PITCH]
-        p, q_, r = self._rates(x, gyro)
-        sf, cf, tt, ct = np.sin(phi), np.cos(phi), np.tan(th), np.cos(th)
-        vdot = accel[0] + G * np.sin(th)
-        xdot = np.zeros(6)
-        xdot[ROLL] = p + (q_ * sf + r * cf) * tt
-        xdot[PITCH] = q_ * cf - r * sf
-        xdot[SPEED] = vdot
+        # scalar arithmetic on Python floats: the same IEEE operations as on numpy scalars
+        phi, th, _, bp, bq, br = x.tolist()
+        wp, wq, wr = gyro.tolist()
+        p, q_, r = wp - bp, wq - bq, wr - br
+        sf, cf, tt, ct = math.sin(phi), math.cos(phi), math.tan(th), math.cos(th)
+        vdot = float(accel[0]) + G * math.sin(th)
+        xdot = np.array([p + (q_ * sf + r * cf) * tt, q_ * cf - r * sf, vdot, 0.0, 0.0, 0.0])
         A = np.zeros((6, 6))
-        A[ROLL, ROLL] = (q_ * cf - r * sf) * tt
-        A[ROLL, PITCH] = (q_ * sf + r * cf) / ct**2
-        A[ROLL, BP:] = [-1.0, -sf * tt, -cf * tt]
-        A[PITCH, ROLL] = -q_ * sf - r * cf
-        A[PITCH, BP:] = [0.0, -cf, sf]
+        A[ROLL] = [(q_ * cf - r * sf) * tt, (q_ * sf + r * cf) / ct**2, 0.0, -1.0,
+                   -sf * tt, -cf * tt]  # fmt: skip
+        A[PITCH] = [-q_ * sf - r * cf, 0.0, 0.0, 0.0, -cf, sf]
         A[SPEED, PITCH] = G * ct
-        F = np.eye(6) + A * dt_s
+        F = _EYE6 + A * dt_s
         # gyro and accelerometer noise enter through the rate and v̇ inputs
         Gw = -A[:, BP:] * dt_s
         Q = Gw @ Gw.T * imu.gyro_noise_radps**2
         Q[SPEED, SPEED] += (imu.accel_noise_mps2 * dt_s) ** 2 + (0.05 * dt_s) ** 2
-        Q[BP:, BP:] += np.eye(3) * imu.gyro_bias_walk_radps2**2 * dt_s
+        Q[BP:, BP:] += self._walk * dt_s
         P = F @ P @ F.T + Q
         filt = Gaussian(x=x + xdot * dt_s, P=0.5 * (P + P.T))
         return self._advance(state, filt, dt_s, vdot * dt_s)
 
     def _advance(self, state: RollState, filt: Gaussian, dt: float, gain: float) -> RollState:
         t = state.t_s + dt
+        hist_t, hist_gain = np.empty(self.n_hist), np.empty(self.n_hist)
+        hist_t[:-1], hist_t[-1] = state.hist_t[1:], t
+        hist_gain[:-1], hist_gain[-1] = state.hist_gain[1:], state.hist_gain[-1] + gain
         return RollState(
-            t_s=t,
-            filt=filt,
-            hist_t=np.append(state.hist_t[1:], t),
-            hist_gain=np.append(state.hist_gain[1:], state.hist_gain[-1] + gain),
-            n_gated=state.n_gated,
+            t_s=t, filt=filt, hist_t=hist_t, hist_gain=hist_gain, n_gated=state.n_gated
         )
 
     def update_attitude(
@@ -270,13 +287,13 @@ class RollEstimator:
         x = state.filt.x
         gyro = np.asarray(gyro, dtype=float)
         accel = np.asarray(accel, dtype=float)
-        phi, th, v = x[ROLL], x[PITCH], x[SPEED]
-        _, q_, r = self._rates(x, gyro)
-        sf, cf, st, ct = np.sin(phi), np.cos(phi), np.sin(th), np.cos(th)
+        phi, th, v, _, bq, br = x.tolist()
+        q_, r = float(gyro[1]) - bq, float(gyro[2]) - br
+        sf, cf, st, ct = math.sin(phi), math.cos(phi), math.sin(th), math.cos(th)
         imu = self.sensors.imu
         z, z_pred, H, J, var = [], [], [], [], []
         if self.opt.use_gravity:
-            z += [accel[1], accel[2]]
+            z += [float(accel[1]), float(accel[2])]
             z_pred += [v * r + G * sf * ct, -v * q_ + G * cf * ct]
             Hg = np.zeros((2, 6))
             Hg[0, [ROLL, PITCH, SPEED, BR]] = [G * cf * ct, -G * sf * st, r, -v]
@@ -286,14 +303,14 @@ class RollEstimator:
             var += [imu.accel_noise_mps2**2 + self.opt.accel_model_noise_mps2**2] * 2
         if self.opt.use_kinematic:
             yaw_rate = (q_ * sf + r * cf) / ct
-            phi_kin, d_ay = _crown_lean(v * yaw_rate, self.sensors.crown_radius_m, self.h_cg_m)
+            phi_kin, d_ay = _crown_lean_scalar(
+                v * yaw_rate, self.sensors.crown_radius_m, self.h_cg_m
+            )
             d_yaw, d_v = d_ay * v, d_ay * yaw_rate  # d φ_kin / d ψ̇, d φ_kin / d v
             jq, jr = d_yaw * sf / ct, d_yaw * cf / ct
             Hk = np.zeros(6)
-            Hk[ROLL] = 1.0 - d_yaw * (q_ * cf - r * sf) / ct
-            Hk[PITCH] = -d_yaw * yaw_rate * np.tan(th)
-            Hk[SPEED] = -d_v
-            Hk[BQ], Hk[BR] = jq, jr
+            Hk[:] = [1.0 - d_yaw * (q_ * cf - r * sf) / ct, -d_yaw * yaw_rate * math.tan(th),
+                     -d_v, 0.0, jq, jr]  # fmt: skip
             z.append(0.0)
             z_pred.append(phi - phi_kin)
             H.append(Hk)
@@ -301,13 +318,13 @@ class RollEstimator:
             var.append(self.opt.kinematic_noise_rad**2)
         if not z:
             return state, UpdateInfo(status='ok', innovation=np.zeros(0), nis=0.0)
-        Jm = np.asarray(J)
+        Jm = np.array(J)
         R = np.diag(var) + Jm @ Jm.T * imu.gyro_noise_radps**2
         filt, info = ekf_update(
-            state.filt, np.asarray(z), np.asarray(z_pred), np.asarray(H), R,
+            state.filt, np.array(z), np.array(z_pred), np.array(H), R,
             gate_prob=self.opt.gate_prob,
         )  # fmt: skip
-        return replace(state, filt=filt), info
+        return _with_filt(state, filt), info
 
     def update_gps_speed(
         self, state: RollState, speed_mps: float, speed_std: float | None = None
@@ -330,7 +347,7 @@ class RollEstimator:
             np.array([[std**2]]), gate_prob=gate,
         )  # fmt: skip
         n_gated = state.n_gated + 1 if info.status == 'gated' else 0
-        return replace(state, filt=filt, n_gated=n_gated), info
+        return _with_filt(state, filt, n_gated), info
 
     def step(self, state: RollState, dt_s: float, gyro: ArrayLike, accel: ArrayLike) -> RollState:
         """Predict with one IMU sample, then apply the enabled attitude updates."""

@@ -35,6 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from motorace.config import load_params, param
 from motorace.errors import DataError, ModelError
+from motorace.model import kernels
 from motorace.model.cooling import DuctParams, duct_conductance_wpk
 from motorace.model.thermal import (
     ThermalParams,
@@ -148,10 +149,15 @@ def ltv_filter(a: ArrayLike, u: ArrayLike, x0: float) -> NDArray[np.float64]:
     """Vectorised ``x[k+1] = a[k] x[k] + u[k]`` for ``0 < a ≤ 1``; returns x[0 … n].
 
     Closed form ``x[k+1] = P_k (x0 + Σ_{j≤k} u_j / P_j)`` with ``P_k = Π_{j≤k} a_j``,
-    evaluated in blocks whose decay ``−log P`` stays below 30 so no term overflows.
+    evaluated in blocks whose decay ``−log P`` stays below 30 so no term overflows: the
+    reference of the compiled scan (:func:`motorace.model.kernels.ltv_scan`, the recursion
+    itself), which runs instead when there is one.
     """
     a = np.asarray(a, dtype=float)
     u = np.asarray(u, dtype=float)
+    scanned = kernels.ltv_scan(a, u, x0)
+    if scanned is not None:
+        return scanned
     n = a.size
     out = np.empty(n + 1)
     out[0] = x0

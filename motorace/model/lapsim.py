@@ -50,6 +50,7 @@ the aerodynamic load in the GGV uses road speed, drag uses air speed (wind).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -58,6 +59,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from motorace.errors import DataError, ModelError
+from motorace.model import kernels
 from motorace.model.atmosphere import Air, Conditions, air_along
 from motorace.model.battery import Pack, PackState, SimResult
 from motorace.model.cornering import (
@@ -124,6 +126,8 @@ LIMIT_LABELS = (
     _STALLED,
 ) = range(len(LIMIT_LABELS))
 
+#: The labels the compiled forward pass sets (:func:`motorace.model.kernels.lap_forward`).
+_LABEL_CODES = (_PART, _COAST, _REGEN, _BRAKING, _STALLED, _MOTOR, _TORQUE_LIMIT, _TYRE)
 _DV = SPEED_STEP_MPS  # m/s, uniform speed grid of the scalar lookup tables (laptables)
 _MIN_STEP_SPEED = 0.5  # m/s: a stalled bike is carried on at this speed (labelled)
 _MAX_ITER = 8  # lap <-> battery rounds (full mode, penalty)
@@ -213,6 +217,13 @@ class _Course:
     air: Air
     brake_scale: Array | None = None  # the rider's braking utilisation (None: full)
 
+    @functools.cached_property
+    def rows(self) -> Array:
+        """The course as rows of one array, for the compiled passes (:mod:`.kernels`)."""
+        scale = np.ones(self.s.size) if self.brake_scale is None else self.brake_scale
+        fields = (np.append(self.ds, 0.0), self.kappa, self.grad, self.headwind, self.k_drag)
+        return np.stack([*fields, self.v_cap, self.torque_cap, scale]).astype(float)
+
 
 def _per_point(name: str, value: ArrayLike | None, n_lap: int, laps: int, default: float) -> Array:
     """Expand a scalar / per-lap / per-run array to the run's ``n_lap · laps`` points."""
@@ -292,7 +303,13 @@ def _course(
 
 
 def _backward(tab: LapTables, c: _Course, v_end: float) -> list[float]:
-    """Braking envelope (6.11–6.14): from the end (speed ``v_end``) back to the start."""
+    """Braking envelope (6.11–6.14), compiled (:mod:`~motorace.model.kernels`) or reference."""
+    vb = kernels.lap_backward(tab.arrays, c.rows, v_end)
+    return _backward_reference(tab, c, v_end) if vb is None else vb
+
+
+def _backward_reference(tab: LapTables, c: _Course, v_end: float) -> list[float]:
+    """:func:`_backward` in Python: the reference of the compiled pass."""
     n = c.s.size
     vb = c.v_cap.tolist()
     vb[-1] = min(vb[-1], v_end)
@@ -340,7 +357,25 @@ def _forward(
     penalty_from: int | None,
     penalty_speed: float,
 ) -> tuple[list[float], list[float], list[int]]:
-    """Traction pass (6.15–6.19); returns speeds, step forces and step labels."""
+    """Traction pass (6.15–6.19), compiled (:mod:`~motorace.model.kernels`) or reference."""
+    stop = c.s.size if penalty_from is None else penalty_from
+    start = (float(v0), stop, float(penalty_speed), _MIN_STEP_SPEED)
+    out = kernels.lap_forward(tab.arrays, c.rows, vb, vdc, start, _LABEL_CODES)
+    if out is None:
+        return _forward_reference(tab, c, vb, v0, vdc, penalty_from, penalty_speed)
+    return out
+
+
+def _forward_reference(
+    tab: LapTables,
+    c: _Course,
+    vb: list[float],
+    v0: float,
+    vdc: Array | None,
+    penalty_from: int | None,
+    penalty_speed: float,
+) -> tuple[list[float], list[float], list[int]]:
+    """:func:`_forward` in Python: the reference of the compiled pass."""
     n = c.s.size
     vf = [0.0] * n
     force = [0.0] * n

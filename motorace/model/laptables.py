@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,6 +61,34 @@ class LapTables:
     k_drag: float
     cd_a_m2: float
     gravity: float
+
+    @functools.cached_property
+    def arrays(self) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
+        """The tables as arrays for the compiled passes (:mod:`motorace.model.kernels`).
+
+        ``(ay_max, x_min, x_max, frr, f_coast, f_gain, f_offset, f_min, t_max_fast,
+        t_max_full, vdc)`` and the scalars ``1/Δv, k_max, n_θ, m, m_eq, m g, θ scale,
+        V_dc,0, 1/ΔV_dc, n_Vdc``, each computed as the reference passes compute it.
+        """
+        names = ('ay_max', 'x_min', 'x_max', 'frr', 'f_coast', 'f_gain', 'f_offset', 'f_min')
+        names += ('t_max_fast', 't_max_full', 'vdc')
+        lut = tuple(np.asarray(getattr(self, name), dtype=float) for name in names)
+        n_vdc = len(self.vdc)
+        scalars = np.array(
+            [
+                1.0 / _DV,
+                self.n_v - 2,
+                self.n_theta,
+                self.mass,
+                self.m_eq,
+                self.mass * self.gravity,
+                (self.n_theta - 1) / (0.5 * math.pi),
+                self.vdc[0],
+                (n_vdc - 1) / (self.vdc[-1] - self.vdc[0]),
+                n_vdc,
+            ]
+        )
+        return lut, scalars
 
 
 @functools.lru_cache(maxsize=16)

@@ -719,7 +719,9 @@ class LapSimulator:
         ax = np.append((v[1:] ** 2 - v[:-1] ** 2) / (2.0 * c.ds), 0.0)
         ax[-1] = ax[-2]
         drive = np.maximum(f, 0.0)  # regen and brakes: no slip (their split is not modelled)
-        slip = rear_slip(ggv.vehicle, v, ay, ggv.roll_rad(ay), drive)
+        slip = kernels.rear_slip(ggv.vehicle, v, ay, ggv.roll_rad(ay), drive)
+        if slip is None:
+            slip = rear_slip(ggv.vehicle, v, ay, ggv.roll_rad(ay), drive)
         torque = self.drive.torque_for_wheel_force(v, f)
         if penalty is not None:
             torque[penalty:] = 0.0

@@ -21,6 +21,7 @@ from motorace.io.tracks import load_track
 from motorace.model import kernels
 from motorace.model import lapsim as ls
 from motorace.model.battery import ltv_filter
+from motorace.model.ggv import rear_slip
 from motorace.model.lapsim import LapOptions, LapSimulator
 from motorace.model.rider import RiderParams
 
@@ -132,3 +133,19 @@ def test_numba_is_imported_only_when_a_kernel_runs():
     )
     done = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True)
     assert done.stdout.split() == ['False', 'True']
+
+
+def test_rear_slip_agrees_with_the_reference(monkeypatch, sim):
+    """The MF inverses of the rear slip, drive and braking, upright and leaned, no load."""
+    rng = np.random.default_rng(7)
+    v = rng.uniform(5.0, 80.0, 400)
+    ay = rng.uniform(-14.0, 14.0, v.size)
+    fx = rng.uniform(-3000.0, 4000.0, v.size)
+    fx[::50] = 0.0
+    fx[1::50] = 3e4  # beyond the tyre: clipped at the peak slip; the wheel may lift
+    roll = sim.ggv.roll_rad(ay)
+    got = kernels.rear_slip(sim.ggv.vehicle, v, ay, roll, fx)
+    want = _reference(monkeypatch, lambda: rear_slip(sim.ggv.vehicle, v, ay, roll, fx))
+    assert got is not None
+    np.testing.assert_allclose(got, want, rtol=RTOL, atol=1e-15)
+    assert np.any(want > 0.05) and np.any(want < 0.0) and np.any(want == 0.0)

@@ -24,11 +24,15 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from types import ModuleType
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ['ENV_VAR', 'compiled', 'lap_backward', 'lap_forward', 'ltv_scan']
+if TYPE_CHECKING:
+    from motorace.model.vehicle import Vehicle
+
+__all__ = ['ENV_VAR', 'compiled', 'lap_backward', 'lap_forward', 'ltv_scan', 'rear_slip']
 
 Array = NDArray[np.float64]
 Tables = tuple[tuple[Array, ...], Array]
@@ -99,6 +103,38 @@ def ltv_scan(a: Array, u: Array, x0: float) -> Array | None:
     out: Array = jit.ltv_scan(
         np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(u, dtype=float), float(x0)
     )
+    return out
+
+
+def rear_slip(
+    vehicle: Vehicle, v_mps: Array, ay_mps2: Array, roll_rad: Array, fx_rear_n: Array
+) -> Array | None:
+    """:func:`motorace.model.ggv.rear_slip`, compiled; None: run that reference.
+
+    The loads as the reference takes them, then the MF inverses (bisections of the same
+    brackets and counts) point by point.
+    """
+    jit = compiled()
+    if jit is None:
+        return None
+    from motorace.model.chassis import normal_loads
+    from motorace.model.tyre import _ALPHA_CAP_RAD, tyres_of
+
+    _, rear = tyres_of(vehicle.tyres)
+    fields = jit.TYRE_FIELDS
+    coeffs = np.array(
+        [getattr(rear, f) for f in fields[:2]] + [getattr(rear.coeffs, f) for f in fields[2:]]
+    )
+    phi = np.abs(np.asarray(roll_rad, dtype=float))
+    fx = np.asarray(fx_rear_n, dtype=float)
+    _, fz_r = normal_loads(vehicle, v_mps, phi, fx)
+    fz_r = np.maximum(fz_r, 0.0)
+    fy_r = fz_r * np.abs(np.asarray(ay_mps2, dtype=float)) / vehicle.chassis.gravity_mps2
+    shape = np.broadcast(fz_r, fy_r, phi, fx).shape
+    fz, fy, lean, force = (
+        np.broadcast_to(x, shape).astype(float).ravel() for x in (fz_r, fy_r, phi, fx)
+    )
+    out: Array = jit.rear_slip(coeffs, fz, fy, lean, force, _ALPHA_CAP_RAD).reshape(shape)
     return out
 
 

@@ -176,3 +176,147 @@ def ltv_scan(a, u, x0):
         x = a[k] * x + u[k]
         out[k + 1] = x
     return out
+
+
+#: The tyre's coefficients in the order of the array the slip kernel takes (``Tyre`` fields
+#: ``lambda_mu_x``, ``lambda_mu_y``, then ``TyreCoefficients`` fields).
+TYRE_FIELDS = (
+    'lambda_mu_x', 'lambda_mu_y', 'fz0_n', 'p_dx1', 'p_dx2', 'p_dy1', 'p_dy2', 'p_dy3',
+    'p_kx1', 'p_kx2', 'p_kx3', 'p_ex1', 'p_ex2', 'p_ex3', 'p_ex4', 'p_cx1',
+    'p_ky1', 'p_ky2', 'p_ky3', 'p_ky4', 'p_ky5', 'p_ky6', 'p_ky7',
+    'p_ey1', 'p_ey2', 'p_ey3', 'p_ey4', 'p_ey5', 'p_cy1', 'p_cy2',
+    'r_bx1', 'r_bx2', 'r_cx1',
+)  # fmt: skip
+(LMX, LMY, FZ0, PDX1, PDX2, PDY1, PDY2, PDY3, PKX1, PKX2, PKX3, PEX1, PEX2, PEX3, PEX4) = range(15)
+(PCX1, PKY1, PKY2, PKY3, PKY4, PKY5, PKY6, PKY7, PEY1, PEY2, PEY3, PEY4, PEY5) = range(15, 28)
+(PCY1, PCY2, RBX1, RBX2, RCX1) = range(28, 33)
+_HALF_PI = 0.5 * math.pi
+
+
+@_jit
+def _mf(b, c, e, x):
+    """Magic Formula argument C·atan(Bx − E(Bx − atan Bx)) (4.1, 4.2)."""
+    bx = b * x
+    return c * math.atan(bx - e * (bx - math.atan(bx)))
+
+
+_PEAK, _LATERAL, _LONGITUDINAL = 0, 1, 2  # the functions _excess solves
+
+
+@_jit
+def _excess(kind, x, q):
+    """The increasing function whose root :func:`_root` finds, at ``x``.
+
+    ``_PEAK``: ``u − E(u − atan u) − ψ``, q = (E, ψ). ``_LATERAL``: ``Fy0(α) − Fy`` (4.2),
+    q = (By, Dy, Ey+, Ey−, camber, C_y, Fy): only Ey depends on the sign of α (at α = 0
+    its term vanishes). ``_LONGITUDINAL``: ``Gxα Fx0(κ) − |Fx|`` (4.1 combined) for κ of
+    the force's sign s, q = (Bx, Dx, Ex, C_x, α, r_Bx1, r_Bx2, r_Cx1, s, |Fx|).
+    """
+    if kind == _PEAK:
+        return x - q[0] * (x - math.atan(x)) - q[1]
+    if kind == _LATERAL:
+        ey = q[2] if x >= 0.0 else q[3]
+        return q[1] * math.sin(_mf(q[0], q[5], ey, x) + q[4]) - q[6]
+    kappa = q[8] * x
+    b_xa = q[5] * math.cos(math.atan(q[6] * kappa))
+    g_xa = math.cos(q[7] * math.atan(b_xa * q[4]))
+    return q[8] * (g_xa * (q[1] * math.sin(_mf(q[0], q[3], q[2], kappa)))) - q[9]
+
+
+@_jit
+def _root(kind, q, lo, hi):
+    """Root of the increasing :func:`_excess` on [lo, hi] (Illinois regula falsi).
+
+    Where it does not change sign in the bracket, the nearer end (as the reference's
+    bisection, ``tyre.solve_increasing``, returns it); converged to 1e-14 relative.
+    """
+    f_lo, f_hi = _excess(kind, lo, q), _excess(kind, hi, q)
+    if f_lo >= 0.0:
+        return lo
+    if f_hi < 0.0:
+        return hi
+    x, side = lo, 0
+    for _ in range(200):
+        prev = x
+        x = hi - f_hi * (hi - lo) / (f_hi - f_lo)
+        if not lo < x < hi:
+            x = 0.5 * (lo + hi)
+        fx = _excess(kind, x, q)
+        if fx < 0.0:
+            lo, f_lo = x, fx
+            if side < 0:
+                f_hi *= 0.5
+            side = -1
+        else:
+            hi, f_hi = x, fx
+            if side > 0:
+                f_lo *= 0.5
+            side = 1
+        if fx == 0.0 or abs(x - prev) <= 1e-14 * abs(x) or hi - lo <= 1e-15 * abs(x):
+            break
+    return x
+
+
+@_jit
+def _peak_argument(c, e, target):
+    """The u ≥ 0 of C·atan(u − E(u − atan u)) = target, on [0, 1e3] (``tyre``)."""
+    psi = math.tan(min(max(target / c, 0.0), _HALF_PI - 1e-6))
+    return _root(_PEAK, np.array([e, psi]), 0.0, 1e3)
+
+
+@_jit
+def _x_shape(c, sign, fz):
+    """(Bx, Dx, Ex) of the longitudinal curve at load ``fz`` (> 0)."""
+    dfz = (fz - c[FZ0]) / c[FZ0]
+    dx = c[LMX] * (c[PDX1] + c[PDX2] * dfz) * fz
+    kx = fz * (c[PKX1] + c[PKX2] * dfz) * math.exp(c[PKX3] * dfz)
+    ex = (c[PEX1] + c[PEX2] * dfz + c[PEX3] * dfz**2) * (1.0 - c[PEX4] * sign)
+    return kx / (c[PCX1] * dx), dx, min(ex, 1.0)
+
+
+@_jit
+def _y_shape(c, gamma, fz):
+    """(By, Dy, Ey+, Ey−, camber argument) of the lateral curve (4.2) at load ``fz`` (> 0)."""
+    dfz = (fz - c[FZ0]) / c[FZ0]
+    g2 = gamma**2
+    dy = c[LMY] * c[PDY1] * math.exp(c[PDY2] * dfz) / (1.0 + c[PDY3] * g2) * fz
+    load = math.atan(fz / ((c[PKY3] + c[PKY4] * g2) * c[FZ0]))
+    ky = c[PKY1] * c[FZ0] * math.sin(c[PKY2] * load) / (1.0 + c[PKY5] * g2)
+    ey = c[PEY1] + c[PEY2] * g2
+    side = c[PEY3] + c[PEY4] * gamma
+    kyg = (c[PKY6] + c[PKY7] * dfz) * fz
+    camber = _mf(kyg / (c[PCY2] * dy), c[PCY2], c[PEY5], gamma)
+    return ky / (c[PCY1] * dy), dy, min(ey + side, 1.0), min(ey - side, 1.0), camber
+
+
+@_jit
+def _alpha_for_force(c, fy, gamma, fz, cap):
+    """Side slip on the stable branch of (4.2) giving ``fy`` (``Tyre.alpha_for_force``)."""
+    by, dy, ey_pos, ey_neg, camber = _y_shape(c, gamma, fz)
+    hi = cap
+    if _HALF_PI - camber < c[PCY1] * (_HALF_PI - 1e-3):
+        hi = min(_peak_argument(c[PCY1], ey_pos, _HALF_PI - camber) / by, cap)
+    q = np.array([by, dy, ey_pos, ey_neg, camber, c[PCY1], fy])
+    return _root(_LATERAL, q, -cap, hi)
+
+
+@_jit
+def _kappa_for_combined_force(c, fx, alpha, fz):
+    """Slip κ of combined force ``fx`` at side slip α (``Tyre.kappa_for_combined_force``)."""
+    signed = -1.0 if fx < 0.0 else 1.0
+    bx, dx, ex = _x_shape(c, signed, fz)
+    peak = _peak_argument(c[PCX1], ex, _HALF_PI) / bx
+    q = np.array([bx, dx, ex, c[PCX1], alpha, c[RBX1], c[RBX2], c[RCX1], signed, abs(fx)])
+    return signed * _root(_LONGITUDINAL, q, 0.0, peak)
+
+
+@_jit
+def rear_slip(c, fz, fy, phi, fx, cap):
+    """κ of the rear tyre at each point (``ggv.rear_slip`` after the loads; 4.1–4.2)."""
+    out = np.zeros(fz.size)
+    for i in range(fz.size):
+        if fz[i] > 0.0 and fx[i] != 0.0:
+            load = max(fz[i], 1e-6)  # as the reference's shapes take it
+            alpha = _alpha_for_force(c, fy[i], phi[i], load, cap)
+            out[i] = _kappa_for_combined_force(c, fx[i], alpha, load)
+    return out

@@ -31,6 +31,12 @@ RTOL = 1e-9
 _RIDER = RiderParams(brake_utilisation=0.85, liftoff_s=0.8, throttle_pickup_s=0.5)
 
 
+@pytest.fixture(autouse=True)
+def _kernels_on(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The kernels at any size (``auto`` leaves short courses to the reference)."""
+    monkeypatch.setenv(kernels.ENV_VAR, 'compiled')
+
+
 @pytest.fixture(scope='module')
 def sim() -> LapSimulator:
     return LapSimulator(load_vehicle('tt2018'))
@@ -122,13 +128,23 @@ def test_without_numba_the_reference_runs(monkeypatch, sim, tracks):
     assert 100.0 < res.lap_time_s < 130.0
 
 
+def test_auto_runs_the_kernels_on_large_calls_only(monkeypatch):
+    """Unset: by the size of the call alone (the same numbers in any process)."""
+    monkeypatch.delenv(kernels.ENV_VAR)
+    assert kernels.compiled(kernels.AUTO_MIN_POINTS - 1) is None
+    assert kernels.compiled(kernels.AUTO_MIN_POINTS) is not None
+    a = np.full(10, 0.5)
+    assert kernels.ltv_scan(a, a, 0.0) is None
+    assert kernels.ltv_scan(np.full(kernels.AUTO_MIN_POINTS, 0.5), np.zeros(5000), 1.0) is not None
+
+
 def test_numba_is_imported_only_when_a_kernel_runs():
     """The CLI's start and the model's import leave numba out (``--help`` stays fast)."""
     code = (
         'import sys\nfrom motorace.cli import build_parser\nbuild_parser()\n'
         'import motorace.model.lapsim, motorace.model.battery\n'
         "print('numba' in sys.modules)\n"
-        'from motorace.model import kernels\nkernels.compiled()\n'
+        'from motorace.model import kernels\nkernels.compiled(10**6)\n'
         "print('numba' in sys.modules)"
     )
     done = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True)
@@ -148,4 +164,6 @@ def test_rear_slip_agrees_with_the_reference(monkeypatch, sim):
     want = _reference(monkeypatch, lambda: rear_slip(sim.ggv.vehicle, v, ay, roll, fx))
     assert got is not None
     np.testing.assert_allclose(got, want, rtol=RTOL, atol=1e-15)
-    assert np.any(want > 0.05) and np.any(want < 0.0) and np.any(want == 0.0)
+    assert np.any(want > 0.05)
+    assert np.any(want < 0.0)
+    assert np.any(want == 0.0)

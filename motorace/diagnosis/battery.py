@@ -5,11 +5,13 @@ Driven by the logged pack current with the current sensor's calibration undone
 channels it declares (:attr:`~motorace.diagnosis.causes.Cause.touches`):
 
 thermal
-    ``cell_temperature``: the RC-1 pack (5.22–5.29) with the cell resistance and the entropic
-    scale; hysteresis at its nominal M1 and the start SOC fixed at the one the nominal model
-    reads from the log (:attr:`Context.reference_soc
-    <motorace.diagnosis.channels.Context.reference_soc>`). A voltage-only cause (series
-    resistance, hysteresis, the voltage sensor) never moves it. The start temperature is
+    ``cell_temperature``: the RC-1 pack (5.22–5.29) with the cell resistance, the hysteresis
+    M1 and the entropic scale, its start SOC and hysteresis state fixed at those the accepted
+    model reads from the log (:meth:`Context.reference_start
+    <motorace.diagnosis.channels.Context.reference_start>`). The heat (5.24) is
+    ``i (V − OCV + T dOCV/dT)`` with the terminal voltage V of (5.27), which holds
+    ``V_hyst = M1 h``: the hysteresis voltage times the current is cell heat, so M1 moves the
+    temperature. A voltage-only cause (series resistance, the voltage sensor) never moves it. The start temperature is
     matched over the first 10 s; the air is at the start temperature (a thermistor offset
     therefore moves nothing the log can see: there is no cause for it).
 voltage
@@ -17,7 +19,7 @@ voltage
     resistance outside the cells (``R_DC``: voltage only), read through the voltage sensor's
     gain, its cells at the thermal chain's temperature without the entropic scale (no
     thermal relaxation of its own: a voltage-only cause — a series resistance, the
-    hysteresis M1, the voltage sensor — heats no cell). The start states a log leaves
+    voltage sensor — heats no cell; the hysteresis heats through the thermal chain). The start states a log leaves
     unknown — SOC ∈ [0, 1], hysteresis state ``h₀ ∈ [−1, 1]`` and the RC current — are
     fitted by bounded linear least squares on the fit part of the log (their voltage
     sensitivities: ``n_s OCV′(SOC(t))``, ``n_s M1 Π a_h``, ``−n_s R1 Π a_1``; one
@@ -45,7 +47,7 @@ __all__ = [
     'VOLTAGE_CAUSES',
     'battery_predictions',
     'fit_start_state',
-    'reference_soc',
+    'reference_start',
     'scaled_battery',
     'start_temperature',
 ]
@@ -65,11 +67,12 @@ VOLTAGE_CAUSES = (
 """The effects the voltage chain (and so the start SOC it reads) depends on."""
 THERMAL_CAUSES = (
     'battery_resistance',
+    'battery_hysteresis',
     'battery_entropic_heat',
     'current_gain',
     'current_offset_a',
 )
-"""The effects the thermal chain depends on (with the start SOC of the accepted model)."""
+"""The effects the thermal chain depends on (with the start state of the accepted model)."""
 _RIDGE = 1e-6  # relative ridge on the start-state fit: an invisible state stays at its prior
 
 
@@ -228,14 +231,12 @@ def _voltage(ctx: Context, eff: Effects, current, current_ms, t0: float, temp) -
 
 
 def _thermal(ctx: Context, eff: Effects, current, current_ms, t0: float, guess) -> SimResult:
-    """Thermal chain: cell resistance and entropic heat only, start SOC of the nominal model."""
+    """Thermal chain: cell resistance, hysteresis M1 and entropic heat; the reference start."""
     pack = scaled_battery(
-        ctx.pack,
-        eff['battery_resistance'],
-        ctx.pack.params.hysteresis_m1_v,
-        eff['battery_entropic_heat'],
+        ctx.pack, eff['battery_resistance'], eff['battery_hysteresis'], eff['battery_entropic_heat']
     )
-    state0 = pack.initial_state(soc=ctx.reference_soc(), t_cell_c=t0)
+    soc, h0 = ctx.reference_start()
+    state0 = pack.initial_state(soc=soc, t_cell_c=t0, h=h0)
     return _simulate(ctx, pack, state0, current, current_ms, guess=guess)
 
 
@@ -257,7 +258,7 @@ def _chains(ctx: Context, eff: Effects) -> tuple[Array, Array]:
     """Thermal chain ``t_cell_c`` and voltage chain ``voltage_v``, remembered.
 
     Each chain is remembered under the effects it reads (:data:`THERMAL_CAUSES` and the
-    start SOC; :data:`VOLTAGE_CAUSES` and the cell temperature), so fitting a voltage-only
+    start state; :data:`VOLTAGE_CAUSES` and the cell temperature), so fitting a voltage-only
     cause never re-runs the thermal chain. The voltage chain's cells are at the thermal
     chain's temperature without the entropic scale (a voltage-only cause heats no cell;
     the entropic heat touches the temperature only). The thermal relaxation starts from
@@ -267,14 +268,14 @@ def _chains(ctx: Context, eff: Effects) -> tuple[Array, Array]:
     eff = _nominal(ctx, eff)
     current, current_ms = _true_current(ctx, eff)
     t0 = start_temperature(ctx.log.t_s, ctx.temperature)
-    soc = ctx.reference_soc()
+    ref = ctx.reference_start()
 
     def thermal(e: Effects) -> Array:
         def run() -> Array:
             guess = None if e == start else thermal(start)
             return _thermal(ctx, e, *_true_current(ctx, e), t0, guess).t_cell_c
 
-        return ctx.remembered(('battery-thermal', *(e[k] for k in THERMAL_CAUSES), soc), run)
+        return ctx.remembered(('battery-thermal', *(e[k] for k in THERMAL_CAUSES), ref), run)
 
     start = _nominal(ctx, {})
     cells = {**eff, 'battery_entropic_heat': 1.0}
@@ -282,23 +283,25 @@ def _chains(ctx: Context, eff: Effects) -> tuple[Array, Array]:
     def voltage() -> Array:
         return _voltage(ctx, eff, current, current_ms, t0, thermal(cells)).voltage_v
 
-    key = ('battery-voltage', *(eff[k] for k in VOLTAGE_CAUSES), soc)
+    key = ('battery-voltage', *(eff[k] for k in VOLTAGE_CAUSES), ref)
     return thermal(eff), ctx.remembered(key, voltage)
 
 
-def reference_soc(ctx: Context, committed: Effects) -> float:
-    """Start SOC of the voltage chain of the ``committed`` effects (nominal where absent).
+def reference_start(ctx: Context, committed: Effects) -> tuple[float, float]:
+    """Start SOC and hysteresis state ``h₀`` of the voltage chain of the ``committed`` effects.
 
-    That chain at its own thermal relaxation (the thermal chain starts from this SOC).
+    That chain at its own thermal relaxation, nominal where an effect is absent (the
+    thermal chain starts from this state).
     """
     eff = _nominal(ctx, committed)
     current, current_ms = _true_current(ctx, eff)
     t0 = start_temperature(ctx.log.t_s, ctx.temperature)
 
-    def soc() -> float:
-        return float(_voltage(ctx, eff, current, current_ms, t0, None).soc[0])
+    def start() -> tuple[float, float]:
+        sim = _voltage(ctx, eff, current, current_ms, t0, None)
+        return float(sim.soc[0]), float(sim.h[0])
 
-    return ctx.remembered(('battery-reference', *(eff[k] for k in VOLTAGE_CAUSES)), soc)
+    return ctx.remembered(('battery-reference', *(eff[k] for k in VOLTAGE_CAUSES)), start)
 
 
 def battery_predictions(ctx: Context, eff: Effects) -> dict[str, Prediction]:

@@ -9,7 +9,8 @@ leaves exactly as it is), the channel its gain is measured on, its kind (``physi
 ``sensor``: a mis-calibrated logged channel) and how to write it into a vehicle file
 (:meth:`Cause.extend`). Physics that differ in what they change are separate causes: cell
 resistance (``battery_resistance``: voltage and cell heat) against a resistance outside the
-cells (``series_resistance_ohm``: voltage only).
+cells (``series_resistance_ohm``: voltage only). The hysteresis M1 touches both: the heat
+(5.24) is ``i (V − OCV + T dOCV/dT)`` with the terminal voltage (5.27) holding ``M1 h``.
 
 Sensor causes that no log can see are left out: a thermistor offset (the air is at the
 start temperature, so the whole thermal chain moves with it), a pack-voltage offset (the
@@ -167,7 +168,7 @@ _CHANNEL_OF: dict[str, tuple[str, tuple[str, ...], tuple[str, ...], type[Cause]]
     'headwind_mps': ('acceleration', ('longitudinal',), ('acceleration',), Cause),
     'battery_resistance': (_V, ('battery',), (_V, _T), _Resistance),
     'series_resistance_ohm': (_V, ('battery',), (_V,), _Series),
-    'battery_hysteresis': (_V, ('battery',), (_V,), _Hysteresis),
+    'battery_hysteresis': (_V, ('battery',), (_V, _T), _Hysteresis),  # V_hyst i heats (5.24)
     'battery_entropic_heat': (_T, ('battery',), (_T,), Cause),
     'motor_derate_c': ('motor_torque', ('torque',), ('motor_torque',), Cause),
     'rolling_radius': (

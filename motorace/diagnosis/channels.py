@@ -298,16 +298,16 @@ class Context:
         log = self.log
         return _filled(log['gps_speed_mps']) if log.has('gps_speed_mps') else 0.0
 
-    def reference_soc(self) -> float:
-        """Start SOC the accepted model (:attr:`committed`) reads from the log's voltage.
+    def reference_start(self) -> tuple[float, float]:
+        """Start SOC and hysteresis state the accepted model (:attr:`committed`) reads.
 
-        The thermal chain's start SOC: it changes only when the diagnosis accepts a cause,
-        never while a candidate is fitted, so a voltage-only cause cannot move the
-        temperature prediction it is scored against.
+        From the log's voltage; the thermal chain's start state: it changes only when the
+        diagnosis accepts a cause, never while a candidate is fitted, so a voltage-only
+        cause cannot move the temperature prediction it is scored against.
         """
-        from motorace.diagnosis.battery import reference_soc
+        from motorace.diagnosis.battery import reference_start
 
-        return reference_soc(self, self.committed)
+        return reference_start(self, self.committed)
 
     @functools.cached_property
     def pack(self) -> Pack:

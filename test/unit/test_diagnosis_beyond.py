@@ -57,13 +57,14 @@ def test_catalogue_kinds_channels_and_ranges():
         assert c.kind == ('sensor' if c.name in SENSOR_RANGES else 'physical')
     by = {c.name: c for c in CATALOGUE}
     assert by['series_resistance_ohm'].touches == ('pack_voltage',)
+    assert set(by['battery_hysteresis'].touches) == {'pack_voltage', 'cell_temperature'}
     assert set(by['battery_resistance'].touches) == {'pack_voltage', 'cell_temperature'}
 
 
 @pytest.mark.parametrize(
     ('name', 'value'),
-    [('series_resistance_ohm', 0.08), ('battery_hysteresis', 0.09), ('voltage_gain', 1.015)],
-)
+    [('series_resistance_ohm', 0.08), ('voltage_gain', 1.015)],
+)  # not the hysteresis: its voltage times the current is cell heat (5.24), see below
 def test_a_voltage_only_cause_never_moves_the_temperature(tt, assen, assen_log, name, value):
     """Exactly the same temperature prediction, through the start SOC too, voltage changed."""
     ctx = Context(tt, assen_log, assen)
@@ -78,6 +79,24 @@ def test_a_voltage_only_cause_never_moves_the_temperature(tt, assen, assen_log, 
     change = after['pack_voltage'].predicted - before['pack_voltage'].predicted
     assert np.sqrt(np.nanmean(change**2)) > 0.2  # V: it does move the voltage (the start
     # SOC, fitted, takes up most of a voltage gain)
+
+
+def test_the_hysteresis_heats_the_cells_as_5_24_says(tt, assen, assen_log):
+    """Heat ``i (V − OCV)`` holds ``−i M1 h``: discharging drives h to −1, so a larger M1
+    heats the cells by about ``i ΔM1`` per cell (as the synth pack does), not the voltage only."""
+    from motorace.diagnosis.causes import nominal_effects
+
+    ctx = Context(tt, assen_log, assen)
+    nominal = nominal_effects(tt)
+    before = predict(ctx, nominal, ['battery'])['cell_temperature'].predicted
+    hot = {**nominal, 'battery_hysteresis': 0.09}
+    after = predict(ctx, hot, ['battery'])['cell_temperature'].predicted
+    rise = after - before
+    assert np.nanmax(rise) > 0.1  # K on one Assen lap: the extra i·0.06 V per cell
+    assert np.nanmean(rise[-100:]) > 0.0
+    clean = synth_log(tt, assen, {'battery_hysteresis': 0.09}, laps=1, seed=41, imu_rate_hz=20.0)
+    logged = clean['temperature_c'] - assen_log['temperature_c']  # the synth pack heats too
+    assert np.nanmean(logged[-100:]) == pytest.approx(np.nanmean(rise[-100:]), rel=0.3)
 
 
 def test_sensor_synth_reads_through_the_calibration(tt, assen):

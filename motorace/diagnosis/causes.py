@@ -195,7 +195,7 @@ _CHANNEL_OF: dict[str, tuple[str, tuple[str, ...], tuple[str, ...], type[Cause]]
         _SPEED_CHANNELS,
         Cause,
     ),
-    'gps_speed_gain': ('motor_speed', ('speed',), ('motor_speed',), Cause),
+    'gps_speed_gain': ('motor_speed', ('gps', 'speed'), ('gps_speed', 'motor_speed'), Cause),
 }
 _INVISIBLE = ('temperature_offset_c', 'voltage_offset_v', 'imu_ay_gain')  # see the module doc
 

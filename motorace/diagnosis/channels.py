@@ -21,6 +21,11 @@ in groups that share one computation (:data:`GROUPS`):
 ``speed``
     ``motor_speed``: motor speed against ``G v_GPS(t + τ) (1 + κ) / r`` (a GPS fix stamped τ
     after its measurement; κ the nominal rear slip, samples of κ > 1 % left out).
+``gps``
+    ``gps_speed``: the GPS (Doppler) velocity against that of its own positions, along the
+    track (both through one Savitzky–Golay derivative over 3 s, the velocity integrated
+    first, so that the two see the same filter): a GPS speed scale moves the one and not
+    the other, a wheel scale (motor speed sensor, rolling radius) neither.
 ``imu``
     ``lateral_acceleration``: body-frame lateral specific force of the leaning bike at the
     IMU (:func:`_imu`).
@@ -93,6 +98,7 @@ _STRAIGHT_RATE = 0.01  # rad/s: GPS course rates below this are straights (gyro 
 _SLIP_ROUNDS = 2  # the slip's road speed: κ at the rim speed, then at rim / (1 + κ)
 _SLIP_MAX = 0.01  # motor_speed: samples of a larger nominal rear slip are left out
 _ERODE_S = 1.0  # driven spans lose this much at each end: the filter reaches over it
+_GPS_WINDOW_S = 3.0  # gps_speed: the derivative's window (3 m position noise at 5 Hz)
 _MEMO = 256  # forward-model results a Context remembers (see Context.remembered)
 _T = TypeVar('_T')
 
@@ -138,6 +144,13 @@ CHANNELS: dict[str, Channel] = {
             group='speed',
             requires=('motor_speed_rad_s', 'gps_speed_mps'),
             doc='motor speed from GPS speed (rolling radius, GPS latency)',
+        ),
+        Channel(
+            name='gps_speed',
+            unit='m/s',
+            group='gps',
+            requires=('gps_ve_mps', 'gps_vn_mps', 'east_m', 'north_m'),
+            doc='GPS velocity against the rate of the GPS positions, along the track',
         ),
         Channel(
             name='lateral_acceleration',
@@ -574,6 +587,35 @@ def _speed(ctx: Context, eff: Effects) -> dict[str, Prediction]:
     return {'motor_speed': Prediction(measured=measured, predicted=predicted)}
 
 
+def _gps(ctx: Context, eff: Effects) -> dict[str, Prediction]:
+    """GPS velocity along the track against ``gps_speed_gain`` × the rate of the positions.
+
+    Each axis: the Savitzky–Golay derivative over :data:`_GPS_WINDOW_S` of the position and
+    of the integrated velocity (one filter for both: a derivative of positions is not a
+    smoothing of velocities, and differs from it by ~1 % where the speed peaks); both
+    projected on the direction of the filtered velocity, above 10 m/s.
+    """
+
+    def along() -> tuple[Array, Array]:
+        log, dt = ctx.log, ctx.log.dt_s
+        pos = [_smooth_derivative(log[k], dt, _GPS_WINDOW_S) for k in ('east_m', 'north_m')]
+        vel = [
+            _smooth_derivative(
+                np.where(np.isfinite(log[k]), np.cumsum(_bridged(log[k])) * dt, np.nan),
+                dt,
+                _GPS_WINDOW_S,
+            )
+            for k in ('gps_ve_mps', 'gps_vn_mps')
+        ]
+        speed = np.hypot(*vel)
+        unit = [np.divide(v, speed, out=np.zeros_like(v), where=speed > 0.0) for v in vel]
+        measured = vel[0] * unit[0] + vel[1] * unit[1]
+        return np.where(speed > 10.0, measured, np.nan), pos[0] * unit[0] + pos[1] * unit[1]
+
+    measured, rate = ctx.remembered('gps-along-track', along)
+    return {'gps_speed': Prediction(measured=measured, predicted=eff['gps_speed_gain'] * rate)}
+
+
 def _road_speed(ctx: Context, eff: Effects) -> Array:
     """Road speed: the wheel speed when the motor speed is logged, else the GPS speed."""
     log = ctx.log
@@ -692,6 +734,7 @@ GROUPS: dict[str, Callable[[Context, Effects], dict[str, Prediction]]] = {
     'battery': battery_predictions,
     'longitudinal': _longitudinal,
     'speed': _speed,
+    'gps': _gps,
     'imu': _imu,
     'grip': _grip,
     'torque': _torque,

@@ -2,7 +2,9 @@
 
 ``motorace diagnose --log LOG --vehicle tt2018 [--track T] [--report DIR] [--extend Y]``
 fits every candidate cause on the first part of the log and scores it on the rest
-(:mod:`motorace.diagnosis.select`). ``--fit-rider`` (with ``--track``) also fits the
+(:mod:`motorace.diagnosis.select`; a selected ``tyre_grip`` the log's speeds call the
+rider's corner margin is named ``rider_corner_utilisation`` instead, and that rider goes
+into the ``--extend`` file). ``--fit-rider`` (with ``--track``) also fits the
 rider to the log's speeds (:mod:`motorace.diagnosis.rider`): ``rider`` in the result, the
 rider's ``rider:`` section in the ``--extend`` file when the speeds call it significant
 (a value at the far bound of its range is not written), ``rider_utilisation.png`` in the
@@ -120,7 +122,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     out |= result.as_dict()
     if args.track:
         out['lap_time'] = _lap_time(vehicle, log, track)
-    rider, written, selected = None, None, result.selected
+    rider, written, selected = None, _checked_rider(result), result.selected
     if args.fit_rider:
         attribution = _fit_rider(args, vehicle, log, track)
         rider = attribution.rider
@@ -132,6 +134,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if args.report:
         out['report'] = _report(vehicle, log, result, Path(args.report), out, rider)
     return out
+
+
+def _checked_rider(result):
+    """The corner utilisation the default diagnosis named instead of ``tyre_grip``, or None."""
+    check = result.rider_check
+    return check.rider if check is not None and check.verdict == 'rider' else None
 
 
 def _rider_not_grip(out: dict[str, Any], selected: list, attribution) -> list:
@@ -365,9 +373,22 @@ def render(result: dict[str, Any]) -> str:
         lines.append('diagnosis: no significant cause')
     for d in result.get('dropped', []):
         lines.append(f'dropped {d["cause"]} {d["parameters"]}: {d["reason"]}')
+    lines.extend(_check_lines(result.get('rider_check')))
     lines.extend(_unexplained_lines(result.get('unexplained', [])))
     lines.extend(_rider_lines(result.get('rider')))
     return '\n'.join(lines)
+
+
+def _check_lines(check: dict[str, Any] | None) -> list[str]:
+    """A selected ``tyre_grip`` against the rider's corner margin, on the held-out speeds."""
+    if not check:
+        return []
+    r = check['heldout_speed_rmse_mps']
+    return [
+        f'tyre_grip against the rider: {check["verdict"]} (held-out speed rmse: nominal '
+        f'{r["nominal"]:.3g}, corner utilisation {check["corner_utilisation"]:.3g} '
+        f'{r["rider"]:.3g}, tyre_grip {check["tyre_grip"]:.3g} {r["grip"]:.3g} m/s)'
+    ]
 
 
 def _unexplained_lines(entries: list[dict[str, Any]]) -> list[str]:

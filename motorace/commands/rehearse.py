@@ -15,7 +15,10 @@ asked: with neither ``--out`` nor ``--report``, both go into a new run directory
 names its bags), printed when the rehearsal starts; with only one of them, only that one is
 written. Both are written atomically: Ctrl-C stops the nodes, discards the recording and
 exits 130, leaving no bag or report (and no empty run directory). ``--unlimited`` leaves
-the planner out (a rider without limits), for comparison.
+the planner out (a rider without limits), for comparison. ``--rider`` (a rider file, as
+``simulate --rider``: ``params/riders/``) replaces the vehicle file's ``rider:`` for the
+whole loop: the vehicle with that rider is written into the run's work directory and every
+part (the virtual bike, the planner, the lap predictor; in process, the same cores) loads it.
 
 Two engines give the same race (``--engine``): ``dds`` (default) runs the real node
 processes over DDS with sim time paced by the bike (lock-step: ``/clock`` waits while the
@@ -52,7 +55,14 @@ import time
 from pathlib import Path
 from typing import Any
 
-from motorace.commands._args import CELL_TEMP_C, add_conditions, conditions_of, integer, number
+from motorace.commands._args import (
+    CELL_TEMP_C,
+    add_conditions,
+    add_rider,
+    conditions_of,
+    integer,
+    number,
+)
 from motorace.nodes import PIPELINE
 from motorace.processes import spawn, stop_processes
 from motorace.topics import LAP_PROGRESS
@@ -145,6 +155,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument('--force', action='store_true', help='overwrite an existing --out')
     add_conditions(parser)
+    add_rider(parser, 'the rider of the virtual bike, the planner and the lap predictor')
     parser.add_argument(
         '--timeout',
         type=number(gt=0.0),
@@ -168,7 +179,7 @@ def _spec(args: argparse.Namespace, energy: float | None = None) -> Any:
 
     imu_hz, bms_hz = _rates(args)
     return LoopSpec(
-        vehicle=args.vehicle,
+        vehicle=getattr(args, 'vehicle_file', args.vehicle),
         track=args.track,
         laps=args.laps,
         seed=args.seed,
@@ -201,7 +212,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from motorace.nodes.recorder import recording
     from motorace.topics import LIVE, SYNTH, type_map
 
-    vehicle = load_vehicle(args.vehicle)
+    vehicle = load_vehicle(args.vehicle, args.rider)
     track = load_track(args.track)
     energy = energy_target_kwh(vehicle, track, _spec(args))
     if args.engine == 'inprocess':
@@ -218,7 +229,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     with contextlib.ExitStack() as stack:
         work = Path(tempfile.mkdtemp(prefix='rehearse-'))
         stack.callback(shutil.rmtree, work, ignore_errors=True)
-        args = _outputs(args, work, stack)
+        args = _with_rider(_outputs(args, work, stack), vehicle, work)
         node_args, bike_args = _ros_args(args, energy, work)
         with recording(args.bag, topics, name='rehearsal', overwrite=args.force) as recorder:
             try:
@@ -250,7 +261,7 @@ def _inprocess(args: argparse.Namespace, vehicle: Any, track: Any, energy: float
     with contextlib.ExitStack() as stack:
         work = Path(tempfile.mkdtemp(prefix='rehearse-'))
         stack.callback(shutil.rmtree, work, ignore_errors=True)
-        args = _outputs(args, work, stack)
+        args = _with_rider(_outputs(args, work, stack), vehicle, work)
         loop = run_closed_loop(_spec(args, energy), bag=args.bag, overwrite=args.force)
         result = _result(args, vehicle, track, loop.bike_summary(), {}, loop.messages)
         return result | {'wall_s': round(loop.wall_s, 2), 'planner_replans': loop.planner_replans}
@@ -288,6 +299,24 @@ def _outputs(
     return argparse.Namespace(**{**vars(args), 'out': out, 'report': report, 'bag': bag})
 
 
+def _with_rider(args: argparse.Namespace, vehicle: Any, work: Path) -> argparse.Namespace:
+    """``args`` with ``vehicle_file``: the vehicle with the ``--rider`` written into ``work``.
+
+    Every part of the loop loads its vehicle by name or path; without ``--rider`` that is
+    ``--vehicle`` itself.
+    """
+    if args.rider is None:
+        return argparse.Namespace(**{**vars(args), 'vehicle_file': args.vehicle})
+    import yaml
+
+    from motorace.config import as_dict
+
+    path = work / 'vehicle.yaml'
+    text = yaml.safe_dump(as_dict(vehicle), sort_keys=False, allow_unicode=True)
+    path.write_text(f'# {vehicle.name} with the rider {args.rider}\n{text}', encoding='utf-8')
+    return argparse.Namespace(**{**vars(args), 'vehicle_file': str(path)})
+
+
 def _remove_if_empty(directory: Path) -> None:
     with contextlib.suppress(OSError):
         directory.rmdir()
@@ -301,7 +330,7 @@ def _ros_args(args: argparse.Namespace, energy: float, work: Path) -> tuple[list
     plan_file = work / 'plan.yaml'
     common = [
         '--ros-args',
-        '-p', f'vehicle:={args.vehicle}',
+        '-p', f'vehicle:={args.vehicle_file}',
         '-p', f'track:={args.track}',
         '-p', f'initial_soc:={float(args.soc)}',
         '-p', f'initial_cell_temp_c:={float(args.cell_temp)}',
@@ -417,6 +446,7 @@ def _result(args, vehicle, track, bike, codes, messages) -> dict[str, Any]:
         crossings = _report(args, vehicle, track, lag, violations)
     return {
         'vehicle': vehicle.name,
+        'rider': args.rider or 'vehicle file',
         'track': track.name,
         'laps': args.laps,
         'engine': args.engine,

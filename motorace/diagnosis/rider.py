@@ -20,6 +20,8 @@ longitudinal capacity to spare on the way in and out. On the lap simulator the t
 different speed profiles: the model that predicts the held-out speeds best (a rider, a grip
 scale, both, or neither; the simpler one unless the other is better by ``margin``) is the
 verdict, and ``diagnose --fit-rider`` drops a ``tyre_grip`` the speeds call the rider's.
+The default diagnosis runs the same test, cheaper (:func:`rider_or_grip`: the corner
+utilisation alone against the grip scale alone), whenever it selects ``tyre_grip``.
 
 :func:`utilisation_profile` gives, per course point, the speed used (median over the log's
 passes) against the envelope's speed (the full-effort lap): the report's "rider
@@ -47,10 +49,12 @@ __all__ = [
     'DEFAULT_PARAMETERS',
     'FIT_RANGES',
     'Attribution',
+    'GripCheck',
     'RiderFit',
     'attribute_corners',
     'fit_rider',
     'lap_positions',
+    'rider_or_grip',
     'utilisation_profile',
 ]
 
@@ -333,3 +337,55 @@ def attribute_corners(
         rider=chosen,
         rmse_mps=rmse,
     )
+
+
+@dataclass(frozen=True, kw_only=True)
+class GripCheck:
+    """Rider or grip for a selected ``tyre_grip``: held-out speed RMSE of each, the verdict."""
+
+    verdict: str  # 'rider' or 'grip'
+    grip: float  # the grip scale the selection fitted (apex lateral acceleration)
+    rider: RiderFit  # the corner utilisation fitted on the speeds
+    rmse_mps: dict[str, float]  # held out: nominal, rider, grip
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON form (``rider_check`` of ``motorace diagnose``)."""
+        return {
+            'verdict': self.verdict,
+            'tyre_grip': round(self.grip, 4),
+            'corner_utilisation': round(self.rider.parameters['corner_utilisation'], 4),
+            'at_bound': self.rider.at_bound['corner_utilisation'],
+            'heldout_speed_rmse_mps': {k: round(v, 4) for k, v in self.rmse_mps.items()},
+        }
+
+    def reason(self) -> str:
+        """Why ``tyre_grip`` was dropped (verdict ``rider``)."""
+        r = self.rmse_mps
+        return (
+            "the corner speeds are the rider's: a corner margin predicts the held-out speeds "
+            f'to {r["rider"]:.3g} m/s, a grip loss to {r["grip"]:.3g} m/s (a grip loss would '
+            'limit the entries and exits too)'
+        )
+
+
+def rider_or_grip(ctx: Context, fit: NDArray[np.bool_], grip: float) -> GripCheck:
+    """Whether a selected grip loss ``grip`` is the rider's corner margin (held-out speeds).
+
+    The cheap form of :func:`attribute_corners` the default diagnosis runs when it selects
+    ``tyre_grip`` at ``grip`` (fitted to the apex lateral acceleration, which a rider's
+    margin lowers as much): the lap at that grip against the lap of the corner utilisation
+    fitted to the log's speeds on ``fit`` (Brent on one lap simulator: a grip scale needs a
+    new envelope for every value, ~3 s each, so it keeps the selection's value; the
+    asymmetry favours the rider, and a grip loss still wins by a factor ~2 on its
+    entries and exits). A grip loss limits every corner's entry and exit too, a rider's
+    margin only its apex: the model with the lower held-out speed RMSE is the verdict.
+    """
+    rider_fit = fit_rider(ctx, fit, ('corner_utilisation',))
+    base = ctx.vehicle.rider
+    rmse = {
+        'nominal': rider_fit.rmse_before_mps,
+        'rider': rider_fit.rmse_after_mps,
+        'grip': _Speeds(_grip_context(ctx, grip), base).rmse(base, ~fit),
+    }
+    verdict = 'rider' if rmse['rider'] < rmse['grip'] else 'grip'
+    return GripCheck(verdict=verdict, grip=grip, rider=rider_fit, rmse_mps=rmse)

@@ -27,6 +27,12 @@ others refitted without it, it must still be significant on top of them, or it i
 (a second cause that only repaired a side effect of the first). What the final model leaves
 well above the noise is reported by :mod:`motorace.diagnosis.unexplained`.
 
+A selected ``tyre_grip`` is checked against the rider (``rider_check``, with a track and GPS
+speed: :func:`motorace.diagnosis.rider.rider_or_grip`): the apex lateral acceleration a grip
+loss lowers is lowered as much by a rider's corner margin, the lap's entries and exits are
+not; when the held-out speeds call it the rider's, ``tyre_grip`` is dropped and the rider's
+``rider_corner_utilisation`` named instead.
+
 Every candidate also reports the band of its prior range this log cannot resolve
 (:func:`unresolved_band`): values there would shift its channel by too little against the
 floor of noise and model error to give a held-out gain of ``resolve_gain_pct`` — on a
@@ -47,6 +53,7 @@ from scipy.optimize import minimize, minimize_scalar
 from motorace.diagnosis.causes import CATALOGUE, Cause, by_name, nominal_effects
 from motorace.diagnosis.channels import GROUPS, Context, Prediction, available_groups, predict
 from motorace.diagnosis.log import DiagLog
+from motorace.diagnosis.rider import GripCheck, rider_or_grip
 from motorace.diagnosis.stats import channel_stats, correlation_length
 from motorace.errors import DataError
 from motorace.model.track import Track
@@ -91,6 +98,8 @@ class DiagnoseOptions:
     explain
         Report the channels the selected model leaves unexplained
         (:mod:`motorace.diagnosis.unexplained`).
+    rider_check
+        Check a selected ``tyre_grip`` against the rider's corner margin (see module doc).
     """
 
     fit_fraction: float = 0.6
@@ -102,6 +111,7 @@ class DiagnoseOptions:
     bic_margin: float = 6.0
     resolve_gain_pct: float = 50.0
     explain: bool = True
+    rider_check: bool = True
 
     def check(self) -> None:
         """DataError on a setting out of range."""
@@ -166,9 +176,23 @@ class Diagnosis:
     track: Track | None = field(default=None, repr=False)
     dropped: list[dict[str, Any]] = field(default_factory=list)
     unexplained: list[dict[str, Any]] = field(default_factory=list)
+    rider_check: GripCheck | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """The JSON result of ``motorace diagnose``."""
+        named = []
+        check = self.rider_check
+        if check is not None and check.verdict == 'rider':
+            u = check.rider.parameters['corner_utilisation']
+            named = [
+                {
+                    'cause': 'rider_corner_utilisation',
+                    'kind': 'rider',
+                    'parameters': {'rider_corner_utilisation': round(u, 4)},
+                    'gain_pct': round(check.rider.gain_pct, 2),
+                    'at_bound': check.rider.at_bound['corner_utilisation'],
+                }
+            ]
         return {
             'baseline': {'channels': self.baseline},
             'split_s': self.split_s,
@@ -182,8 +206,10 @@ class Diagnosis:
                     'at_bound': _at_bound(c),
                 }
                 for c in self.selected
-            ],
+            ]
+            + named,
             'dropped': self.dropped,
+            'rider_check': None if check is None else check.as_dict(),
             'extended_heldout': self.heldout_after,
             'unexplained': self.unexplained,
         }
@@ -675,6 +701,13 @@ def diagnose(
         dropped += out
         pool = [c for c in pool if c not in chosen and c.name not in {d['cause'] for d in out}]
         fits = round_of(current, pool)
+    check = _rider_check(problem, current, chosen) if o.rider_check else None
+    if check is not None and check.verdict == 'rider':
+        dropped.append({'cause': 'tyre_grip', 'parameters': {'tyre_grip': current['tyre_grip']},
+                        'reason': check.reason()})  # fmt: skip
+        chosen = [c for c in chosen if c.name != 'tyre_grip']
+        current = {**current, 'tyre_grip': effects['tyre_grip']}
+        current = _fit_joint(problem, current, chosen) if chosen else current
     selected = _selected(problem, current, chosen, effects, opts)
     after = problem.predictions(current, groups)
     held = {
@@ -710,7 +743,23 @@ def diagnose(
         track=track,
         dropped=dropped,
         unexplained=unexplained,
+        rider_check=check,
     )
+
+
+def _rider_check(
+    problem: _Problem, current: Mapping[str, float], chosen: Sequence[Cause]
+) -> GripCheck | None:
+    """Rider or grip for a selected ``tyre_grip`` (None: not selected, or no speeds to test)."""
+    ctx = problem.ctx
+    if not any(c.name == 'tyre_grip' for c in chosen) or ctx.track_index is None:
+        return None
+    if not ctx.log.has('gps_speed_mps'):
+        return None
+    try:
+        return rider_or_grip(ctx, problem.fit, float(current['tyre_grip']))
+    except DataError:  # too few moving samples on one side of the split
+        return None
 
 
 def _selected(

@@ -13,7 +13,7 @@ from motorace.diagnosis.rider import (
     lap_positions,
     utilisation_profile,
 )
-from motorace.diagnosis.select import fit_mask
+from motorace.diagnosis.select import DiagnoseOptions, diagnose, fit_mask
 from motorace.errors import DataError
 from motorace.io.params import load_vehicle
 from motorace.io.tracks import load_track
@@ -120,6 +120,30 @@ def test_rider_never_grip_grip_still_grip(tt, effect_names, verdict, track):
 @pytest.mark.acceptance
 @pytest.mark.slow
 @pytest.mark.parametrize(
+    ('effect', 'named'),
+    [('rider_corner_utilisation', 'rider_corner_utilisation'), ('tyre_grip', 'tyre_grip')],
+)
+def test_default_diagnosis_rider_is_named_rider_grip_is_named_grip(tt, effect, named):
+    """Without --fit-rider, 5 seeds on tracks the check was not tuned to, 0.83-0.91.
+
+    A rider's corner margin is never named ``tyre_grip`` and a grip loss is (>= 90 %).
+    """
+    tracks = ('silverstone_gp', 'phillip_island', 'assen', 'silverstone_gp', 'phillip_island')
+    values = (0.83, 0.91, 0.87, 0.85, 0.89)
+    right = 0
+    for k, (track, value) in enumerate(zip(tracks, values, strict=True)):
+        course = load_track(track)
+        log = synth_log(tt, course, {effect: value}, laps=2, seed=300 + k, imu_rate_hz=20.0)
+        result = diagnose(tt, log, track=course, options=DiagnoseOptions(explain=False))
+        causes = [c['cause'] for c in result.as_dict()['diagnosis']]
+        print(effect, track, value, causes, result.as_dict()['rider_check'])
+        right += named in causes and (effect == 'tyre_grip' or 'tyre_grip' not in causes)
+    assert right >= 5
+
+
+@pytest.mark.acceptance
+@pytest.mark.slow
+@pytest.mark.parametrize(
     ('name', 'track', 'laps'),
     [
         ('rider_corner_utilisation', 'jerez', 2),
@@ -175,9 +199,47 @@ def test_cli_fit_rider_json_extend_report(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert out['rider']['attribution']['verdict'] == 'rider'
     assert 'tyre_grip' not in [d['cause'] for d in out['diagnosis']]
+    # the default selection's own check already named the rider, not the grip
+    check = out['rider_check']
+    assert check['verdict'] == 'rider'
+    r = check['heldout_speed_rmse_mps']
+    assert r['rider'] < 0.9 * r['grip'] < 0.9 * r['nominal']
+    assert check['corner_utilisation'] == pytest.approx(0.86, abs=0.03)
+    named = {d['cause']: d for d in out['diagnosis']}
+    assert named['rider_corner_utilisation']['kind'] == 'rider'
+    assert 'tyre_grip' in [d['cause'] for d in out['dropped']]
     u = out['rider']['parameters']['corner_utilisation']
     assert u == pytest.approx(0.86, rel=0.1)  # 1 lap, three parameters: within 10 %
     written = yaml.safe_load(ext.read_text())
     assert written['rider']['corner_utilisation'] == pytest.approx(u, abs=1e-4)
     assert written['tyres']['lambda_mu_y_front'] == 0.9  # the file's grip, untouched
     assert (rep / 'rider_utilisation.png').stat().st_size > 10_000
+
+
+def test_rider_check_names_the_rider_in_the_diagnosis_json_and_text():
+    """A check that calls a selected grip loss the rider's: named, flagged, rendered."""
+    from motorace.commands.diagnose import render
+    from motorace.diagnosis.rider import GripCheck, RiderFit
+    from motorace.diagnosis.select import Diagnosis
+
+    fit = RiderFit(
+        rider=RiderParams(corner_utilisation=0.86), parameters={'corner_utilisation': 0.86},
+        at_bound={'corner_utilisation': False}, rmse_before_mps=1.6, rmse_after_mps=0.4,
+        gain_pct=75.0, laps=2,
+    )  # fmt: skip
+    rmse = {'nominal': 1.6, 'rider': 0.4, 'grip': 0.8}
+    check = GripCheck(verdict='rider', grip=0.87, rider=fit, rmse_mps=rmse)
+    result = Diagnosis(baseline={}, candidates=[], selected=[], effects={}, rider_check=check)
+    out = result.as_dict()
+    assert out['diagnosis'] == [
+        {'cause': 'rider_corner_utilisation', 'kind': 'rider', 'gain_pct': 75.0,
+         'parameters': {'rider_corner_utilisation': 0.86}, 'at_bound': False}
+    ]  # fmt: skip
+    assert out['rider_check']['heldout_speed_rmse_mps'] == rmse
+    assert 'to 0.4 m/s, a grip loss to 0.8 m/s' in check.reason()
+    text = render({'damage': None, 'baseline': {'channels': {}}, 'candidates': [], **out})
+    assert 'diagnosis: rider_corner_utilisation' in text
+    assert 'tyre_grip against the rider: rider' in text
+    grip = dataclasses.replace(check, verdict='grip')
+    assert Diagnosis(baseline={}, candidates=[], selected=[], effects={},
+                     rider_check=grip).as_dict()['diagnosis'] == []  # fmt: skip

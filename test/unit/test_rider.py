@@ -208,3 +208,28 @@ def test_cli_rider_option(capsys, tmp_path):
         err = capsys.readouterr().err
         assert err.count('\n') == 1
         assert needle in err
+
+
+def test_rehearse_rider_reaches_every_part_of_the_loop(tmp_path):
+    """``rehearse --rider``: the one vehicle file of the loop (nodes and in process) has it."""
+    import argparse
+
+    from motorace.commands import rehearse
+
+    parser = argparse.ArgumentParser()
+    rehearse.add_arguments(parser)
+    args = parser.parse_args(['--track', 'assen', '--rider', 'cautious'])
+    rehearse._check(args)
+    vehicle = load_vehicle(args.vehicle, args.rider)
+    args = rehearse._with_rider(argparse.Namespace(**vars(args), bag=None), vehicle, tmp_path)
+    path = tmp_path / 'vehicle.yaml'
+    assert args.vehicle_file == str(path)
+    assert load_vehicle(path) == vehicle
+    assert load_vehicle(path).rider == load_rider('cautious') != FULL_EFFORT
+    assert rehearse._spec(args).vehicle == str(path)  # the in-process engine
+    node_args, bike_args = rehearse._ros_args(args, 1.0, tmp_path)  # the DDS nodes and bike
+    assert f'vehicle:={path}' in node_args
+    assert f'vehicle:={path}' in bike_args
+    plain = parser.parse_args(['--track', 'assen'])
+    rehearse._check(plain)
+    assert rehearse._with_rider(plain, vehicle, tmp_path).vehicle_file == 'tt2018'

@@ -344,7 +344,7 @@ class GripCheck:
     """Rider or grip for a selected ``tyre_grip``: held-out speed RMSE of each, the verdict."""
 
     verdict: str  # 'rider' or 'grip'
-    grip: float  # the grip scale the selection fitted (apex lateral acceleration)
+    grip: float  # the grip scale fitted on the speeds near the selection's
     rider: RiderFit  # the corner utilisation fitted on the speeds
     rmse_mps: dict[str, float]  # held out: nominal, rider, grip
 
@@ -368,24 +368,52 @@ class GripCheck:
         )
 
 
+_CHECK_STEP = 0.05  # grip nodes either side of the selection's value (apex lateral fit)
+
+
+def _grip_near(ctx: Context, fit: NDArray[np.bool_], grip: float) -> tuple[float, _Speeds]:
+    """Grip scale near ``grip`` that best predicts the fit part's speeds, and its lap.
+
+    Three nodes ``grip ± 0.05`` and the vertex of the parabola through their fit-part RMSE
+    (four envelopes: a grip scale needs a new one, ~3 s each, so no full Brent search);
+    the apex lateral fit can be 5 % off a grip loss' speeds.
+    """
+    base = ctx.vehicle.rider
+    laps: dict[float, _Speeds] = {}
+
+    def cost(g: float) -> float:
+        key = round(float(np.clip(g, _GRIP.low, _GRIP.high)), 4)
+        if key not in laps:
+            laps[key] = _Speeds(_grip_context(ctx, key), base)
+        return laps[key].rmse(base, fit)
+
+    nodes = np.array([grip - _CHECK_STEP, grip, grip + _CHECK_STEP])
+    costs = np.array([cost(g) for g in nodes])
+    curve = costs[0] - 2.0 * costs[1] + costs[2]
+    if curve > 0.0:  # the vertex, within the nodes
+        vertex = grip - 0.5 * _CHECK_STEP * (costs[2] - costs[0]) / curve
+        cost(float(np.clip(vertex, nodes[0], nodes[2])))
+    best = min(laps, key=lambda g: laps[g].rmse(base, fit))
+    return best, laps[best]
+
+
 def rider_or_grip(ctx: Context, fit: NDArray[np.bool_], grip: float) -> GripCheck:
     """Whether a selected grip loss ``grip`` is the rider's corner margin (held-out speeds).
 
     The cheap form of :func:`attribute_corners` the default diagnosis runs when it selects
     ``tyre_grip`` at ``grip`` (fitted to the apex lateral acceleration, which a rider's
-    margin lowers as much): the lap at that grip against the lap of the corner utilisation
-    fitted to the log's speeds on ``fit`` (Brent on one lap simulator: a grip scale needs a
-    new envelope for every value, ~3 s each, so it keeps the selection's value; the
-    asymmetry favours the rider, and a grip loss still wins by a factor ~2 on its
-    entries and exits). A grip loss limits every corner's entry and exit too, a rider's
-    margin only its apex: the model with the lower held-out speed RMSE is the verdict.
+    margin lowers as much): the corner utilisation alone (Brent on one lap simulator)
+    against the grip scale alone (:func:`_grip_near`), both fitted to the log's speeds on
+    ``fit``. A grip loss limits every corner's entry and exit too, a rider's margin only
+    its apex: the model with the lower held-out speed RMSE is the verdict.
     """
     rider_fit = fit_rider(ctx, fit, ('corner_utilisation',))
     base = ctx.vehicle.rider
+    g, speeds = _grip_near(ctx, fit, grip)
     rmse = {
         'nominal': rider_fit.rmse_before_mps,
         'rider': rider_fit.rmse_after_mps,
-        'grip': _Speeds(_grip_context(ctx, grip), base).rmse(base, ~fit),
+        'grip': speeds.rmse(base, ~fit),
     }
     verdict = 'rider' if rmse['rider'] < rmse['grip'] else 'grip'
-    return GripCheck(verdict=verdict, grip=grip, rider=rider_fit, rmse_mps=rmse)
+    return GripCheck(verdict=verdict, grip=g, rider=rider_fit, rmse_mps=rmse)

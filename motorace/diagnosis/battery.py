@@ -5,25 +5,25 @@ Driven by the logged pack current with the current sensor's calibration undone
 channels it declares (:attr:`~motorace.diagnosis.causes.Cause.touches`):
 
 thermal
-    ``cell_temperature``: the RC-1 pack (5.22–5.29) with the cell resistance, the hysteresis
-    M1 and the entropic scale, its start SOC and hysteresis state fixed at those the accepted
+    ``cell_temperature``: the RC-1 pack (5.22–5.29) with the cell resistance, the hysteresis M1
+    and the entropic scale, its start SOC and hysteresis state fixed at those the accepted
     model reads from the log (:meth:`Context.reference_start
-    <motorace.diagnosis.channels.Context.reference_start>`). The heat (5.24) is
-    ``i (V − OCV + T dOCV/dT)`` with the terminal voltage V of (5.27), which holds
-    ``V_hyst = M1 h``: the hysteresis voltage times the current is cell heat, so M1 moves the
-    temperature. A voltage-only cause (series resistance, the voltage sensor) never moves it. The start temperature is
-    matched over the first 10 s; the air is at the start temperature (a thermistor offset
-    therefore moves nothing the log can see: there is no cause for it).
+    <motorace.diagnosis.channels.Context.reference_start>`). The heat (5.24) is ``i (V − OCV +
+    T dOCV/dT)`` with the terminal voltage V of (5.27), which holds ``V_hyst = M1 h``: the
+    hysteresis voltage times the current is cell heat, so M1 moves the temperature. A
+    voltage-only cause (series resistance, the voltage sensor) never moves it. The start
+    temperature is matched over the first 10 s; the air is at the start temperature (a
+    thermistor offset therefore moves nothing the log can see: there is no cause for it).
 voltage
     ``pack_voltage``: the pack with the cell resistance, the hysteresis M1 and a series
     resistance outside the cells (``R_DC``: voltage only), read through the voltage sensor's
-    gain, its cells at the thermal chain's temperature without the entropic scale (no
-    thermal relaxation of its own: a voltage-only cause — a series resistance, the
-    voltage sensor — heats no cell; the hysteresis heats through the thermal chain). The start states a log leaves
-    unknown — SOC ∈ [0, 1], hysteresis state ``h₀ ∈ [−1, 1]`` and the RC current — are
+    gain, its cells at the thermal chain's temperature without the entropic scale (no thermal
+    relaxation of its own: a voltage-only cause — a series resistance, the voltage sensor —
+    heats no cell; the hysteresis heats through the thermal chain). The start states a log
+    leaves unknown — SOC ∈ [0, 1], hysteresis state ``h₀ ∈ [−1, 1]`` and the RC current — are
     fitted by bounded linear least squares on the fit part of the log (their voltage
-    sensitivities: ``n_s OCV′(SOC(t))``, ``n_s M1 Π a_h``, ``−n_s R1 Π a_1``; one
-    Gauss–Newton step from the rested state the first voltage implies, then re-simulated).
+    sensitivities: ``n_s OCV′(SOC(t))``, ``n_s M1 Π a_h``, ``−n_s R1 Π a_1``; one Gauss–Newton
+    step from the rested state the first voltage implies, then re-simulated).
 
 Both chains are remembered per context under the effects they read
 (:meth:`Context.remembered <motorace.diagnosis.channels.Context.remembered>`).
@@ -233,7 +233,10 @@ def _voltage(ctx: Context, eff: Effects, current, current_ms, t0: float, temp) -
 def _thermal(ctx: Context, eff: Effects, current, current_ms, t0: float, guess) -> SimResult:
     """Thermal chain: cell resistance, hysteresis M1 and entropic heat; the reference start."""
     pack = scaled_battery(
-        ctx.pack, eff['battery_resistance'], eff['battery_hysteresis'], eff['battery_entropic_heat']
+        ctx.pack,
+        eff['battery_resistance'],
+        eff['battery_hysteresis'],
+        eff['battery_entropic_heat'],
     )
     soc, h0 = ctx.reference_start()
     state0 = pack.initial_state(soc=soc, t_cell_c=t0, h=h0)

@@ -70,8 +70,8 @@ class LapTables:
         t_max_full, vdc)`` and the scalars ``1/Δv, k_max, n_θ, m, m_eq, m g, θ scale,
         V_dc,0, 1/ΔV_dc, n_Vdc``, each computed as the reference passes compute it.
         """
-        names = ('ay_max', 'x_min', 'x_max', 'frr', 'f_coast', 'f_gain', 'f_offset', 'f_min')
-        names += ('t_max_fast', 't_max_full', 'vdc')
+        names: tuple[str, ...] = ('ay_max', 'x_min', 'x_max', 'frr', 'f_coast', 'f_gain')
+        names += ('f_offset', 'f_min', 't_max_fast', 't_max_full', 'vdc')
         lut = tuple(np.asarray(getattr(self, name), dtype=float) for name in names)
         n_vdc = len(self.vdc)
         scalars = np.array(

@@ -263,7 +263,7 @@ def test_the_energy_outlook_replans_before_the_reserve_margin_is_eaten(plan):
     reserve = float(r.final_soc)
     policy = ReplanPolicy(base=plan, min_interval_s=0.0, race=Race(laps=1, reserve_soc=reserve))
     end = policy.replan(0.0, on_plan).result.final_soc
-    margin, band = soc_margin(policy.margins, 0.0)
+    margin, _band = soc_margin(policy.margins, 0.0)
     assert margin == pytest.approx(0.003)
     assert reserve + margin - 1e-9 <= end <= reserve + margin + plan.settings.tol
     for delta, due in ((-1e-4, True), (1e-4, False)):

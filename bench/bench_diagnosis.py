@@ -19,7 +19,10 @@ def _resolvable_shares() -> list[Figure]:
     out = []
     for name, e in EFFECTS.items():
         ride = ride_of([name])
-        lo, hi = unresolved_bands(ride, 50.0)[name]
+        bands = unresolved_bands(ride, 50.0)
+        if name not in bands:  # no cause of its own (invisible, or the rider check's)
+            continue
+        lo, hi = bands[name]
         out.append(
             Figure(
                 f'{name}: resolvable share at 50 % gain ({ride.track} {ride.laps} laps; '

@@ -115,9 +115,9 @@ inverter:
 battery:
   cells_series: 29
   cells_parallel: 1
-  cell_capacity_ah: 327.5371820121186
+  cell_capacity_ah: 327.5376899316798
   cell_mass_kg: 2.0300000000000002
-  cell_cp_jpkgk: 1449.3692539214853
+  cell_cp_jpkgk: 1449.3687253998494
   r_dc_ohm: 0.0
   hysteresis_m0_v: 0.0
   hysteresis_m1_v: 0.0
@@ -129,7 +129,7 @@ battery:
   - 1.0
   - 0.0
   - 0.0
-  - 0.0010668139612986889
+  - 0.0010668138271771655
   - 0.0
   r1_coeffs:
   - 0.0
@@ -138,7 +138,7 @@ battery:
   - 1.0
   - 0.0
   - 0.0
-  - 0.0005758990992348904
+  - 0.0005758990715189429
   - 0.0
   tau1_coeffs:
   - 0.0
@@ -147,7 +147,7 @@ battery:
   - 1.0
   - 0.0
   - 0.0
-  - 64.10671484472257
+  - 64.10717086077423
   - 0.0
   r2_coeffs:
   - 0.0008
@@ -167,11 +167,11 @@ battery:
   - 0.0
   - 60.0
   - 0.0
-  r_fixed_ohm: 0.0016427130605335793
+  r_fixed_ohm: 0.0016427128986961086
   cell_table: nmc_power_pouch
   thermal:
     cell_area_m2: 0.005
-    h_conv_wpm2k: 0.5000050445878099
+    h_conv_wpm2k: 0.5000050445866132
     emissivity: 0.9
     wire_conductance_wpk: 0.02
   duct:
@@ -204,3 +204,13 @@ sensors:
     position_noise_m: 3.0
     speed_noise_mps: 0.1
   crown_radius_m: 0.09
+rider:
+  corner_utilisation: 1.0
+  slow_corner_utilisation: null
+  slow_corner_speed_mps: 25.0
+  brake_utilisation: 1.0
+  liftoff_s: 0.0
+  throttle_pickup_s: 0.0
+  warmup_distance_m: 0.0
+  warmup_utilisation: 1.0
+  fatigue_per_km: 0.0

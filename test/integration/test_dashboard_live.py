@@ -97,20 +97,30 @@ async def open_page(session, profile, url):
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    port_file = profile / 'DevToolsActivePort'
+    try:
+        return proc, await _connect(session, profile / 'DevToolsActivePort', url)
+    except BaseException:  # a browser that never came up is not left running
+        proc.kill()
+        proc.wait(10)
+        raise
+
+
+async def _connect(session, port_file, url):
     for _ in range(300):
         if port_file.exists() and port_file.read_text().strip():
             break
         await asyncio.sleep(0.05)
     port = port_file.read_text().split()[0]
+    pages = []
     for _ in range(100):
         targets = await (await session.get(f'http://127.0.0.1:{port}/json/list')).json()
         pages = [t for t in targets if t['type'] == 'page' and t['url'].startswith(url)]
         if pages:
             break
         await asyncio.sleep(0.1)
+    assert pages, f'chromium opened no page of {url}'
     ws = await session.ws_connect(pages[0]['webSocketDebuggerUrl'], max_msg_size=0)
-    return proc, Page(ws)
+    return Page(ws)
 
 
 DOM = """JSON.stringify({
@@ -365,7 +375,12 @@ def test_finished_session_from_a_bag_renders_in_the_same_page(tmp_path):
         dom, history = asyncio.run(scenario())
     finally:
         proc.send_signal(subprocess.signal.SIGINT)
-        out, err = proc.communicate(timeout=20)
+        try:
+            out, err = proc.communicate(timeout=20)
+        except subprocess.TimeoutExpired:  # never leave the server behind
+            proc.kill()
+            out, err = proc.communicate()
+            raise
     last = frame(n - 1)
     assert dom['connection'] == 'session (bag)'
     assert float(dom['limit']) == last['torque_limit']

@@ -425,9 +425,13 @@ def test_every_import_obeys_the_layer_matrix(found):
 
 
 def test_model_imports_only_the_standard_library_numpy_and_scipy(found):
+    """And numba in the compiled kernels alone (``model/kernels/``, imported lazily)."""
     stdlib = {*sys.stdlib_module_names, '__future__'}
-    other = {i.target for i in found.foreign if unit(i.source) == 'model'} - stdlib
-    assert other <= {'numpy', 'scipy'}, sorted(other)
+    model = [i for i in found.foreign if unit(i.source) == 'model']
+    other = {i.target for i in model} - stdlib
+    assert other <= {'numpy', 'scipy', 'numba'}, sorted(other)
+    jit = {i.source for i in model if i.target == 'numba'}
+    assert all(m.startswith('motorace.model.kernels') for m in jit), sorted(jit)
 
 
 def test_only_the_live_replay_imports_the_nodes(found):

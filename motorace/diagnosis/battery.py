@@ -8,7 +8,8 @@ thermal
     ``cell_temperature``: the RC-1 pack (5.22–5.29) with the cell resistance, the hysteresis M1
     and the entropic scale, its start SOC and hysteresis state fixed at those the accepted
     model reads from the log (:meth:`Context.reference_start
-    <motorace.diagnosis.channels.Context.reference_start>`). The heat (5.24) is ``i (V − OCV +
+    <motorace.diagnosis.channels.Context.reference_start>`) through the candidate's
+    current-sensor calibration. The heat (5.24) is ``i (V − OCV +
     T dOCV/dT)`` with the terminal voltage V of (5.27), which holds ``V_hyst = M1 h``: the
     hysteresis voltage times the current is cell heat, so M1 moves the temperature. A
     voltage-only cause (series resistance, the voltage sensor) never moves it. The start
@@ -43,6 +44,7 @@ from motorace.errors import DataError
 from motorace.model.battery import Pack, PackState, SimResult
 
 __all__ = [
+    'SHARED_CAUSES',
     'THERMAL_CAUSES',
     'VOLTAGE_CAUSES',
     'battery_predictions',
@@ -73,6 +75,14 @@ THERMAL_CAUSES = (
     'current_offset_a',
 )
 """The effects the thermal chain depends on (with the start state of the accepted model)."""
+SHARED_CAUSES = ('current_gain', 'current_offset_a')
+"""The current sensor's calibration: the start state it read moves the thermal chain's too.
+
+The accepted model's start SOC and h₀ were fitted through the logged current; a candidate
+calibration of that current changes what the same voltage implies. (The cell causes keep
+the accepted start: M1 and h₀ share one voltage column, so a trial M1 would refit h₀ to
+cancel the heat it makes.)
+"""
 _RIDGE = 1e-6  # relative ridge on the start-state fit: an invisible state stays at its prior
 
 
@@ -230,17 +240,19 @@ def _voltage(ctx: Context, eff: Effects, current, current_ms, t0: float, temp) -
     return _simulate(ctx, pack, state0, current, current_ms, guess=guess, temp=temp)
 
 
-def _thermal(ctx: Context, eff: Effects, current, current_ms, t0: float, guess) -> SimResult:
-    """Thermal chain: cell resistance, hysteresis M1 and entropic heat; the reference start."""
+def _thermal(
+    ctx: Context, eff: Effects, start: tuple[float, float], t0: float, guess
+) -> SimResult:
+    """Thermal chain: cell resistance, hysteresis M1 and entropic heat from ``start`` (SOC, h₀)."""
     pack = scaled_battery(
         ctx.pack,
         eff['battery_resistance'],
         eff['battery_hysteresis'],
         eff['battery_entropic_heat'],
     )
-    soc, h0 = ctx.reference_start()
+    soc, h0 = start
     state0 = pack.initial_state(soc=soc, t_cell_c=t0, h=h0)
-    return _simulate(ctx, pack, state0, current, current_ms, guess=guess)
+    return _simulate(ctx, pack, state0, *_true_current(ctx, eff), guess=guess)
 
 
 def _nominal(ctx: Context, eff: Effects) -> dict[str, float]:
@@ -267,27 +279,34 @@ def _chains(ctx: Context, eff: Effects) -> tuple[Array, Array]:
     the entropic heat touches the temperature only). The thermal relaxation starts from
     the nominal model's temperature (fewer rounds; a start that depended on which trial
     came before would make the objective of a fit noisy at the relaxation's tolerance).
+
+    The thermal chain's start SOC and h₀ are those of the accepted model's voltage chain
+    with ``eff``'s current-sensor calibration (:data:`SHARED_CAUSES`): a current offset
+    that biased the accepted model's start state — h₀ decays over a minute of racing, and
+    ``i M1 h`` heats the cells — takes that bias away from the temperature too (a written
+    +4 A on Assen: held-out temperature RMSE 0.154 → 0.088 K, the null log's, where it
+    was named hysteresis + entropic heat), while a voltage-only cause moves no temperature.
     """
     eff = _nominal(ctx, eff)
     current, current_ms = _true_current(ctx, eff)
     t0 = start_temperature(ctx.log.t_s, ctx.temperature)
-    ref = ctx.reference_start()
+    ref = reference_start(ctx, {**ctx.committed, **{k: eff[k] for k in SHARED_CAUSES}})
 
-    def thermal(e: Effects) -> Array:
+    def thermal(e: Effects, start: tuple[float, float]) -> Array:
         def run() -> Array:
-            guess = None if e == start else thermal(start)
-            return _thermal(ctx, e, *_true_current(ctx, e), t0, guess).t_cell_c
+            guess = None if e == nominal else thermal(nominal, ctx.reference_start())
+            return _thermal(ctx, e, start, t0, guess).t_cell_c
 
-        return ctx.remembered(('battery-thermal', *(e[k] for k in THERMAL_CAUSES), ref), run)
+        return ctx.remembered(('battery-thermal', *(e[k] for k in THERMAL_CAUSES), start), run)
 
-    start = _nominal(ctx, {})
+    nominal = _nominal(ctx, {})
     cells = {**eff, 'battery_entropic_heat': 1.0}
 
     def voltage() -> Array:
-        return _voltage(ctx, eff, current, current_ms, t0, thermal(cells)).voltage_v
+        return _voltage(ctx, eff, current, current_ms, t0, thermal(cells, ref)).voltage_v
 
     key = ('battery-voltage', *(eff[k] for k in VOLTAGE_CAUSES), ref)
-    return thermal(eff), ctx.remembered(key, voltage)
+    return thermal(eff, ref), ctx.remembered(key, voltage)
 
 
 def reference_start(ctx: Context, committed: Effects) -> tuple[float, float]:

@@ -284,10 +284,11 @@ def test_two_hidden_effects_over_seeds():
 
 @pytest.mark.xfail(
     strict=True,
-    reason='open (issue 22): 3 of 5 pairs found jointly (0.8 asked). Resistance + hysteresis: '
-    'the synth pack heats by i M1 h (5.24) but the cause is voltage-only, so the hysteresis '
-    'contradicts the temperature through the refitted resistance; gps latency + rolling radius '
-    '1.006: motor_speed_gain 0.994 is the same on every channel but the drive force',
+    reason='open (issue 22): 2 of 5 pairs found jointly (0.8 asked). Resistance 1.65 + '
+    'hysteresis 0.056: named resistance + current offset -3.6 A (both chains read the '
+    'current: the offset takes the hysteresis heat); drag 0.966 + headwind 3.9 m/s: the wind '
+    'alone; gps latency + rolling radius 1.0076: latency + aero drag 1.04 (the radius moves '
+    'the drive force the acceleration channel reads)',
 )
 @pytest.mark.slow
 def test_two_effects_on_one_channel():

@@ -20,6 +20,7 @@ from motorace.io.tracks import load_track
 from motorace.model.effects import EFFECTS
 from motorace.model.rider import RiderParams
 from motorace.synth.hidden import synth_log
+from motorace.synth.session import Rider, corner_fractions, split_seed
 
 
 @pytest.fixture(scope='module')
@@ -180,8 +181,22 @@ def test_hidden_rider_effect_recovered_with_gain(tt, name, track, laps):
     assert ok >= 5
 
 
+def _ridden_utilisation(track, utilisation, seed, laps=1):
+    """The corner utilisation a ``motorace synth --seed`` log's laps show: ``u f²``.
+
+    The virtual rider takes each lap at a fraction ``f`` of the corner speed limit of the
+    rider ``u`` (:func:`~motorace.synth.session.corner_fractions`, ``f_lap ~ N(0.99, 0.02)``
+    and the local noise, from the rider's seed of ``seed``); a corner's lateral
+    acceleration goes as ``v²``, so a lap at ``f`` uses ``u f²`` of a_y,max.
+    """
+    rider_seed, _ = split_seed(seed)
+    step = float(np.median(track.ds_m))
+    f = corner_fractions(Rider(), track.n_points, laps, step, rider_seed)
+    return utilisation * float(np.mean(f * f))
+
+
 @pytest.mark.slow
-def test_cli_fit_rider_json_extend_report(tmp_path, capsys):
+def test_cli_fit_rider_json_extend_report(tmp_path, capsys, assen):
     """A hidden corner margin: the rider in the JSON and the extended file, not tyre_grip."""
     import json
 
@@ -204,12 +219,14 @@ def test_cli_fit_rider_json_extend_report(tmp_path, capsys):
     assert check['verdict'] == 'rider'
     r = check['heldout_speed_rmse_mps']
     assert r['rider'] < 0.9 * r['grip'] < 0.9 * r['nominal']
-    assert check['corner_utilisation'] == pytest.approx(0.86, abs=0.03)
+    # seed 12 rides its lap at f = 0.964 of the 0.86 rider's corner speeds: 0.86 f² = 0.799
+    ridden = _ridden_utilisation(assen, 0.86, 12)
+    assert check['corner_utilisation'] == pytest.approx(ridden, abs=0.03)
     named = {d['cause']: d for d in out['diagnosis']}
     assert named['rider_corner_utilisation']['kind'] == 'rider'
     assert 'tyre_grip' in [d['cause'] for d in out['dropped']]
     u = out['rider']['parameters']['corner_utilisation']
-    assert u == pytest.approx(0.86, rel=0.1)  # 1 lap, three parameters: within 10 %
+    assert u == pytest.approx(ridden, rel=0.1)  # 1 lap, three parameters: within 10 %
     written = yaml.safe_load(ext.read_text())
     assert written['rider']['corner_utilisation'] == pytest.approx(u, abs=1e-4)
     assert written['tyres']['lambda_mu_y_front'] == 0.9  # the file's grip, untouched

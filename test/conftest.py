@@ -2,8 +2,9 @@
 
 Every test run gets its own ROS_DOMAIN_ID (from the pid; per worker under pytest-xdist)
 and localhost-only discovery, so concurrent runs on one machine do not see each other's
-traffic, and its own XDG_STATE_HOME (``motorace run`` persists the plan there), and motorace's DDS transport
-(:data:`motorace.nodes.DDS_TRANSPORT_ENV`, set on import) for the test's own participants.
+traffic, and its own XDG_STATE_HOME (``motorace run`` persists the plan there), and
+motorace's DDS transport (:data:`motorace.nodes.DDS_TRANSPORT_ENV`, set on import) for the
+test's own participants.
 Set before any rclpy import so subprocesses inherit them too.
 """
 

@@ -127,6 +127,10 @@ def test_a_killed_planner_comes_back_with_the_persisted_plan(tmp_path):
             assert spin_until(ex, lambda: late, 60)
         want = [(g.start_m, g.end_m, g.torque_limit_nm) for g in persisted]
         np.testing.assert_allclose(straights_in(late[0]), want, atol=0.05)
+        # the planner logs its republication after publishing it: the line may trail the plan
+        end = time.monotonic() + 30
+        while 'republished the persisted plan' not in err.read_text() and time.monotonic() < end:
+            time.sleep(0.1)
         text = err.read_text()
         assert 'deployment_planner killed by SIGKILL: restarting' in text
         assert 'deployment_planner restarted (pid' in text

@@ -383,7 +383,7 @@ class TelemetryCore:
             self._reset_track('time went backwards')
         self._reset_after_gap(t_ns)
         if self.pos is None:
-            self.pos = self.trackpos.initial(t_ns * 1e-9, east_m, north_m, self.gps_speed or 0.0)
+            self.pos = self.trackpos.initial(t_ns * 1e-9, east_m, north_m, self.gps_speed)
         else:
             try:
                 if self._predict(t_ns):

@@ -32,6 +32,7 @@ from motorace.estimation.kalman import Gaussian, UpdateInfo, ekf_update
 from motorace.model.sensors import GpsParams
 
 __all__ = [
+    'UNKNOWN_SPEED_STD_MPS',
     'CoursePath',
     'Projection',
     'TrackPosOptions',
@@ -167,6 +168,10 @@ class CoursePath:
         return self._project_segments(seg, east, north)
 
 
+UNKNOWN_SPEED_STD_MPS = 40.0
+"""Speed prior of a filter started before any speed: 0 ± 40 m/s (a race bike's range)."""
+
+
 @dataclass(frozen=True, kw_only=True)
 class TrackPosOptions:
     """Tuning of the track-position filter (1σ values).
@@ -247,17 +252,27 @@ class TrackPosition:
         self.gps = gps
         self.opt = options or TrackPosOptions()
 
-    def initial(self, t_s: float, east: float, north: float, speed_mps: float) -> TrackPosState:
-        """From a first fix (global map matching) and speed; a = 0 ± 5 m/s², k = 1 ± 0.05."""
+    def initial(
+        self, t_s: float, east: float, north: float, speed_mps: float | None
+    ) -> TrackPosState:
+        """From a first fix (global map matching) and speed; a = 0 ± 5 m/s², k = 1 ± 0.05.
+
+        The speed is ± 2 m/s when given (a GPS speed); ``None`` (no speed message yet, a
+        logger without one) starts at 0 ± :data:`UNKNOWN_SPEED_STD_MPS`, so the next fixes
+        set it: a confident 0 m/s at racing speed would gate every fix that follows.
+        """
         proj = self.path.project(east, north)
         if abs(proj.offset_m) > self.opt.max_offset_m:
             raise TrackError(
                 f'first GPS fix is {abs(proj.offset_m):.0f} m from the course '
                 f'(limit {self.opt.max_offset_m:.0f} m): wrong track or local frame?'
             )
-        s0 = proj.s_m + speed_mps * self.gps.latency_s
-        x = np.array([s0, speed_mps, 0.0, 1.0])
-        P = np.diag([self.gps.position_noise_m**2 * 2, 2.0**2, 5.0**2, 0.05**2])
+        known = speed_mps is not None and math.isfinite(speed_mps)
+        v0 = float(speed_mps) if known and speed_mps is not None else 0.0
+        s0 = proj.s_m + v0 * self.gps.latency_s
+        x = np.array([s0, v0, 0.0, 1.0])
+        v_std = 2.0 if known else UNKNOWN_SPEED_STD_MPS
+        P = np.diag([self.gps.position_noise_m**2 * 2, v_std**2, 5.0**2, 0.05**2])
         return TrackPosState(t_s=t_s, filt=Gaussian(x=x, P=P))
 
     def predict(self, state: TrackPosState, dt_s: float) -> TrackPosState:

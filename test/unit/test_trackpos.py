@@ -137,6 +137,30 @@ def test_reacquires_after_confident_drift(lap, path, sensors):
     assert _rms(err[out.t_s > 175.0]) < 5.0
 
 
+
+@pytest.mark.parametrize('mid_s', [20.0, 95.0])
+def test_a_start_without_any_speed_locks_on_within_a_second(lap, path, sensors, mid_s):
+    """Started mid-lap from a fix before any speed message (the bike at racing speed).
+
+    Was: 0 ± 2 m/s, so the next fixes were gated while the estimate stood still, tens of
+    metres behind (the DDS pipeline on a loaded machine: no /gps/vel before the first fix).
+    """
+    fixes = sensors[0]
+    k = int(np.searchsorted(fixes.t, mid_s))
+    tp = TrackPosition(path, GPS)
+    state = tp.initial(fixes.t[k], fixes.east[k], fixes.north[k], None)
+    for j in range(k + 1, k + 1 + int(2 * GPS.rate_hz)):  # two seconds of fixes alone
+        state = tp.predict(state, fixes.t[j] - state.t_s)
+        state, _ = tp.update_gps_position(state, fixes.east[j], fixes.north[j])
+        period = _period(lap)
+        true_s = np.interp(state.t_s % period, lap.t, lap.s)
+        true_v = np.interp(state.t_s % period, lap.t, lap.speed)
+        err = (state.filt.x[0] - true_s + path.length_m / 2) % path.length_m - path.length_m / 2
+        if fixes.t[j] - fixes.t[k] >= 1.0:
+            assert abs(err) < 6.0  # 3 m GPS noise at 5 Hz
+    assert state.filt.x[1] == pytest.approx(true_v, abs=10.0)  # from 3 m positions alone
+    assert true_v > 20.0  # it was moving
+
 def test_projection_known_answers():
     # a 100 m × 100 m square, anticlockwise from the origin
     e = np.array([0.0, 100.0, 100.0, 0.0])

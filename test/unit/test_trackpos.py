@@ -137,7 +137,6 @@ def test_reacquires_after_confident_drift(lap, path, sensors):
     assert _rms(err[out.t_s > 175.0]) < 5.0
 
 
-
 @pytest.mark.parametrize('mid_s', [20.0, 95.0])
 def test_a_start_without_any_speed_locks_on_within_a_second(lap, path, sensors, mid_s):
     """Started mid-lap from a fix before any speed message (the bike at racing speed).
@@ -160,6 +159,7 @@ def test_a_start_without_any_speed_locks_on_within_a_second(lap, path, sensors, 
             assert abs(err) < 6.0  # 3 m GPS noise at 5 Hz
     assert state.filt.x[1] == pytest.approx(true_v, abs=10.0)  # from 3 m positions alone
     assert true_v > 20.0  # it was moving
+
 
 def test_projection_known_answers():
     # a 100 m × 100 m square, anticlockwise from the origin

@@ -224,13 +224,18 @@ def test_the_loop_keeps_the_limit_on_a_pack_that_heats_faster(plan, hot, assen, 
     assert t_nominal > t + 1.0
 
 
-def test_outlook_replans_when_the_resistance_moves_and_best_effort_is_not_parked(plan):
-    r = plan.result
-    i = int(np.searchsorted(r.s_m, 2000.0))
-    on_plan = MidLapState(
+def _on_plan(r, distance_m: float) -> tuple[int, MidLapState]:
+    """The plan's own point at ``distance_m`` (its index) as a live state."""
+    i = int(np.searchsorted(r.s_m, distance_m))
+    return i, MidLapState(
         distance_m=float(r.s_m[i]), speed_mps=float(r.v_mps[i]), soc=float(r.soc[i]),
         cell_temp_c=float(r.t_cell_c[i]),
     )  # fmt: skip
+
+
+def test_outlook_replans_when_the_resistance_moves_and_best_effort_is_not_parked(plan):
+    r = plan.result
+    i, on_plan = _on_plan(r, 2000.0)
     policy = ReplanPolicy(base=plan, min_interval_s=0.0)
     policy.replan(0.0, on_plan)
     assert not policy.due(1.0, 0.0, on_plan)
@@ -255,11 +260,7 @@ def test_the_energy_outlook_replans_before_the_reserve_margin_is_eaten(plan):
     """A one-lap race, reserve at the plan's end SOC: the re-plan ends ≥ reserve + 0.003
     (k σ + band); an outlook ending under reserve + k σ re-plans, one above it does not."""
     r = plan.result
-    i = int(np.searchsorted(r.s_m, 2000.0))
-    on_plan = MidLapState(
-        distance_m=float(r.s_m[i]), speed_mps=float(r.v_mps[i]), soc=float(r.soc[i]),
-        cell_temp_c=float(r.t_cell_c[i]),
-    )  # fmt: skip
+    _, on_plan = _on_plan(r, 2000.0)
     reserve = float(r.final_soc)
     policy = ReplanPolicy(base=plan, min_interval_s=0.0, race=Race(laps=1, reserve_soc=reserve))
     end = policy.replan(0.0, on_plan).result.final_soc
